@@ -1,0 +1,65 @@
+"""Joint control: PD position loop Gc1, foot-force loop Gc2, saturation, passive ankle.
+
+Inputs per leg i and joint j (arrays of shape (n, 3), joints hip, knee, ankle):
+measured angles q [rad] and rates qd [rad/s]; planned q_des, qd_des; ``jtf`` = J_F^T F_RF,
+the joint-space image of the measured ground reaction on the leg's foot [Nm].
+Outputs: commanded torque tau_C and applied torque tau_m [Nm], both (n, 3).
+
+- Gc1, eq. (12): PD, Gc1 e = Kp_j e + Kd_j edot with e = q_des - q.
+- Cascade (Fig. 5, MODEL-NOTES): tau_C = Gc2 (Gc1 e - J_F^T F_RF), Gc2 = 0.9. The force loop
+  feeds the torque that the ground load puts on each joint forward, so the PD loop does
+  not have to build an error to carry the body.
+- Plain PD mode: tau_C = Gc1 e.
+- Saturation, eq. (7): tau_m = tau_C if |tau_C| <= tau_max, else sgn(tau_C) tau_max.
+- Passive ankle, eq. (8): tau_i3m = K_3 (theta_i3d - theta_i3) + B_3 (thetadot_i3d -
+  thetadot_i3), a mechanical spring-dashpot: no controller, no saturation.
+
+References:
+    Silva, Machado & Jesus (2006), eq. (7), (8), (12), Section 5.1, Table 2.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+#: Layout of the control-parameter vector.
+CONTROL_PARAMS = (
+    "kp1", "kp2", "kp3", "kd1", "kd2", "kd3",
+    "force_gain", "torque_max", "cascade", "passive_ankle", "K3", "B3",
+)  # fmt: skip
+
+
+def control_params(scenario) -> np.ndarray:
+    """The CONTROL_PARAMS vector of a scenario."""
+    c, a = scenario.control, scenario.ankle
+    return np.array(
+        [
+            *c.kp,
+            *c.kd,
+            c.force_gain,
+            c.torque_max_Nm,
+            1.0 if c.mode == "cascade" else 0.0,
+            1.0 if a.mode == "passive" else 0.0,
+            a.stiffness_Nm_rad,
+            a.damping_Nms_rad,
+        ]
+    )
+
+
+@nb.njit(cache=True)
+def joint_torques(q, qd, q_des, qd_des, jtf, cp, tau_cmd, tau):
+    """Fill tau_cmd (tau_C) and tau (tau_m) [Nm] for every leg; see the module docstring."""
+    gc2, tmax = cp[6], cp[7]
+    cascade, passive = cp[8] > 0.5, cp[9] > 0.5
+    for i in range(q.shape[0]):
+        for j in range(3):
+            pd = cp[j] * (q_des[i, j] - q[i, j]) + cp[3 + j] * (qd_des[i, j] - qd[i, j])
+            if j == 2 and passive:  # eq. (8)
+                t = cp[10] * (q_des[i, 2] - q[i, 2]) + cp[11] * (qd_des[i, 2] - qd[i, 2])
+                tau_cmd[i, 2] = t
+                tau[i, 2] = t
+                continue
+            t = gc2 * (pd - jtf[i, j]) if cascade else pd
+            tau_cmd[i, j] = t
+            tau[i, j] = min(tmax, max(-tmax, t))  # eq. (7)

@@ -1,0 +1,64 @@
+"""hexapod: the walking-robot model of Silva, Machado & Jesus (2006) on MuJoCo.
+
+Blocks (the paper's Fig. 5): :mod:`hexapod.planner` (gaits, paths, inverse kinematics) ->
+``hexapod_controllers`` (cascade PD + force loop, saturation) -> :mod:`hexapod.plant`
+(MuJoCo model, soil contact) -> :mod:`hexapod.observers` (metrics, recordings).
+
+Quick use::
+
+    import hexapod
+    scenario = hexapod.load_scenario("scenarios/paper_passive_ankle.yaml")
+    result = hexapod.simulate(scenario)
+    print(result.metrics["energy_per_distance_J_m"])
+
+Heavy modules (MuJoCo, numba kernels) are imported on first use, so ``import hexapod``
+and the command line start quickly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+from pathlib import Path
+
+__version__ = "0.1.0"
+
+
+def _numba_cache_dir() -> str:
+    """A numba cache folder keyed by the kernels' sources.
+
+    numba invalidates a cached function only when its own file changes, not when a kernel
+    it calls (in another module) does; keying the folder by every kernel source makes a
+    stale compiled kernel impossible. Kept beside the package when writable.
+    """
+    here = Path(__file__).resolve().parent
+    sources = sorted(here.rglob("*.py"))
+    spec = importlib.util.find_spec("hexapod_controllers")  # located, not imported
+    if spec is not None and spec.origin:
+        sources += sorted(Path(spec.origin).resolve().parent.glob("*.py"))
+    digest = hashlib.sha256()
+    for src in sources:
+        digest.update(src.read_bytes())
+    key = f"numba-{digest.hexdigest()[:16]}"
+    base = here / "__pycache__"
+    if not os.access(here, os.W_OK):
+        xdg = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+        base = Path(xdg) / "hexapod"
+    return str(base / key)
+
+
+os.environ.setdefault("NUMBA_CACHE_DIR", _numba_cache_dir())
+__all__ = ["Scenario", "ScenarioError", "SimResult", "load_scenario", "simulate"]
+
+
+def __getattr__(name):
+    if name in ("Scenario", "ScenarioError", "load_scenario"):
+        from hexapod import scenario
+
+        return getattr(scenario, name)
+    if name in ("simulate", "SimResult", "Simulation", "SimulationDiverged"):
+        from hexapod import sim
+
+        return getattr(sim, name)
+    raise AttributeError(f"module 'hexapod' has no attribute {name!r}")

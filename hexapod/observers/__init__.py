@@ -1,0 +1,1 @@
+"""Observer block: metrics and run outputs (timeseries, recordings)."""

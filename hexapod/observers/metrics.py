@@ -1,0 +1,77 @@
+"""Performance indices of a run (observer block, Fig. 5 right).
+
+Inputs: the per-leg accumulators integrated every physics step over the analysis window
+(whole gait cycles after ``simulation.skip_cycles``; see :mod:`hexapod.plant.kernel`), the
+body displacement over the window, step count and wall time.
+Output: a JSON-ready dict (SI units in the key names).
+
+Indices (as used by Silva, Machado et al.):
+- ``energy_per_distance_J_m``: E_av = (1/d) sum_i sum_j int |tau_ijm thetadot_ij| dt over the
+  motor-driven joints (no regeneration; a passive ankle draws no energy and is left out);
+- ``mean_abs_power_W``: the same integral divided by the window's duration;
+- ``hip_error_rms_{x,z}_m``: RMS over legs and time of the hip's deviation from eq. (1);
+- ``foot_error_rms_{x,z}_m``: RMS over legs and time of the toe's deviation from its plan;
+- torques per joint kind (hip, knee, ankle) over all legs: peak |tau_m|, RMS tau_m and the
+  fraction of time the command exceeds tau_max (the actuator saturates, eq. 7);
+- ``duty_factor_measured``: per leg, fraction of the window with heel or toe pushing.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from hexapod.plant import kernel as K
+
+JOINTS = ("hip", "knee", "ankle")
+
+
+def compute_metrics(
+    scenario, acc: np.ndarray, *, steps: int, wall_s: float, window: tuple[float, float],
+    window_steps: int, body_x: tuple[float, float],
+) -> dict[str, Any]:  # fmt: skip
+    h = scenario.simulation.dt_s
+    n = scenario.robot.legs
+    span = window_steps * h
+    distance = body_x[1] - body_x[0]
+    motor = [0, 1, 2] if scenario.ankle.mode == "motor" else [0, 1]
+    energy = float(acc[:, K.ACC_ENERGY + np.array(motor)].sum())
+    simulated = steps * h
+
+    def per_joint(values):
+        return {name: float(values[j]) for j, name in enumerate(JOINTS)}
+
+    tau_peak = acc[:, K.ACC_TAUPK : K.ACC_TAUPK + 3].max(axis=0)
+    tau_rms = np.sqrt(acc[:, K.ACC_TAU2 : K.ACC_TAU2 + 3].sum(axis=0) / (n * span))
+    saturated = acc[:, K.ACC_SAT : K.ACC_SAT + 3].sum(axis=0) / (n * span)
+    rms = lambda col: math.sqrt(acc[:, col].sum() / (n * span))  # noqa: E731
+    weight = scenario.robot.weight_N
+    return {
+        "status": "ok",
+        "simulated_s": simulated,
+        "steps": steps,
+        "dt_s": h,
+        "wall_s": wall_s,
+        "real_time_factor": simulated / wall_s if wall_s > 0 else math.inf,
+        "window_s": [window[0], window[0] + span],
+        "distance_m": distance,
+        "mean_forward_speed_m_s": distance / span,
+        "energy_per_distance_J_m": energy / distance if distance > 0 else math.inf,
+        "mean_abs_power_W": energy / span,
+        "hip_error_rms_x_m": rms(K.ACC_HIP_EX2),
+        "hip_error_rms_z_m": rms(K.ACC_HIP_EZ2),
+        "foot_error_rms_x_m": rms(K.ACC_TOE_EX2),
+        "foot_error_rms_z_m": rms(K.ACC_TOE_EZ2),
+        "torque_peak_Nm": per_joint(tau_peak),
+        "torque_rms_Nm": per_joint(tau_rms),
+        "saturated_fraction": per_joint(saturated),
+        "max_penetration_m": float(acc[:, K.ACC_DEPTH].max()),
+        "mean_vertical_ground_force_N": float(acc[:, K.ACC_FZ].sum() / span),
+        "weight_N": weight,
+        "duty_factor_planned": scenario.locomotion.duty_factor,
+        "duty_factor_measured": [float(x) for x in acc[:, K.ACC_CONTACT_T] / span],
+        "touchdowns": [int(x) for x in acc[:, K.ACC_TOUCHDOWNS]],
+        "contact_fallback_steps": int(acc[:, K.ACC_FALLBACK].sum()),
+    }

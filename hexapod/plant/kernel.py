@@ -1,0 +1,226 @@
+"""The per-step kernel: plan -> control -> soil, between ``mj_step1`` and ``mj_step2``.
+
+One compiled call per physics step does, for every leg (Fig. 5 left to right):
+1. planner: hip, toe and joint plan at time t (:func:`hexapod.planner.trajectory.plan_legs`);
+2. controller: tau_C and saturated tau_m from the measured state and the ground reaction
+   measured at the previous step (:func:`hexapod_controllers.cascade.joint_torques`),
+   written to ``ctrl``;
+3. soil: the implicit complementarity solve of eq. (10)-(11) at heel and toe
+   (:func:`hexapod.plant.soil.solve_leg`), written to ``qfrc_applied`` as J^T F;
+4. observers: metric accumulators and, on sample steps, one timeseries row.
+
+It reads MuJoCo's own kinematics (site positions, joint anchors, the mass matrix, bias and
+passive forces) computed by ``mj_step1``; MuJoCo then integrates in ``mj_step2``.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from hexapod.planner.trajectory import plan_legs
+from hexapod.plant.soil import solve_leg
+from hexapod_controllers.cascade import joint_torques
+
+#: Per-leg timeseries columns (SI units; contact flags 0/1; depth = penetration [m]).
+LEG_COLUMNS = (
+    "hip_x", "hip_z", "hip_x_des", "hip_z_des",
+    "q1", "q2", "q3", "q1_des", "q2_des", "q3_des",
+    "tau1", "tau2", "tau3", "tau1_cmd", "tau2_cmd", "tau3_cmd",
+    "heel_fx", "heel_fz", "toe_fx", "toe_fz", "heel_contact", "toe_contact",
+    "toe_x", "toe_z", "toe_x_des", "toe_z_des",
+    "heel_x", "heel_z", "heel_depth", "toe_depth",
+)  # fmt: skip
+NLEGCOL = len(LEG_COLUMNS)
+GLOBAL_COLUMNS = ("power_W",)
+
+# Index-array layout (one row per leg).
+IX_DOF = 0  # 5 dofs: body_x, body_z, hip, knee, ankle
+IX_HEEL, IX_TOE = 5, 6  # site ids
+IX_JNT = 7  # 3 hinge joint ids (for xanchor)
+IX_ACT = 10  # 3 actuator ids
+NIX = 13
+
+# Accumulator layout (one row per leg), integrals over the analysis window.
+ACC_ENERGY = 0  # 3: int |tau_m qdot| dt [J]
+ACC_TAU2 = 3  # 3: int tau_m^2 dt [N^2 m^2 s]
+ACC_TAUPK = 6  # 3: max |tau_m| [Nm]
+ACC_SAT = 9  # 3: time with |tau_C| > tau_max [s]
+ACC_CONTACT_T = 12  # time with heel or toe pushing [s]
+ACC_TOUCHDOWNS = 13  # count of no-contact -> contact transitions
+ACC_HIP_EX2, ACC_HIP_EZ2 = 14, 15  # int error^2 dt [m^2 s]
+ACC_TOE_EX2, ACC_TOE_EZ2 = 16, 17
+ACC_FZ = 18  # int (heel + toe vertical force) dt [N s]
+ACC_DEPTH = 19  # max penetration depth [m]
+ACC_FALLBACK = 20  # steps where the contact solve used its fallback rule
+NACC = 21
+
+# Contact state per leg and point (heel 0, toe 1): touchdown x0, x0 valid, pushing.
+ST_X0, ST_HAS_X0, ST_PUSH = 0, 1, 2
+NST = 3
+
+
+@nb.njit(cache=True)
+def step(
+    t, h, in_window, qpos, qvel, site_xpos, xanchor, mfull, qfrc_bias, qfrc_passive,
+    ctrl, qfrc_applied, ix, phases, hip_x0, gp, sp, cp,
+    contact, plan, meas, force, work, rows, acc, log, log_row,
+):  # fmt: skip
+    """One step's planner, controller and soil (module docstring). Returns nothing.
+
+    ``meas`` (n, 12) scratch: q(3), qd(3), q_des(3), qd_des(3) then jtf, tau_cmd, tau live
+    in ``meas`` columns 12..20. ``force`` (n, 4): the last applied heel/toe (fx, fz) [N].
+    """
+    n = phases.shape[0]
+    plan_legs(t, phases, hip_x0, gp, plan)
+    q = meas[:, 0:3]
+    qd = meas[:, 3:6]
+    qdes = meas[:, 6:9]
+    qddes = meas[:, 9:12]
+    jtf = meas[:, 12:15]
+    tau_cmd = meas[:, 15:18]
+    tau = meas[:, 18:21]
+    for i in range(n):
+        for j in range(3):
+            dof = ix[i, IX_DOF + 2 + j]
+            q[i, j] = qpos[dof]
+            qd[i, j] = qvel[dof]
+            qdes[i, j] = plan[i, 8 + j]
+            qddes[i, j] = plan[i, 11 + j]
+    joint_torques(q, qd, qdes, qddes, jtf, cp, tau_cmd, tau)
+    kx, kz, bx, bz, vx_exp, vz_exp = sp[0], sp[1], sp[2], sp[3], sp[4], sp[5]
+    tmax = cp[7]
+    m5 = work[9:14, 0:5]
+    f0 = work[9, 5:10]
+    v = work[10, 5:10]
+    jac = work[14:18, 0:5]
+    a = work[11, 5:9]
+    c = work[12, 5:9]
+    fleg = work[13, 5:9]
+    x_on = rows[4:6]  # heel / toe in the soil (0/1)
+    power = 0.0
+    for i in range(n):
+        dofs = ix[i, 0:5]
+        for r in range(5):
+            dr = dofs[r]
+            f0[r] = qfrc_passive[dr] - qfrc_bias[dr]
+            v[r] = qvel[dr]
+            for s in range(5):
+                m5[r, s] = mfull[dr, dofs[s]]
+        for j in range(3):
+            f0[2 + j] += tau[i, j]
+            ctrl[ix[i, IX_ACT + j]] = tau[i, j]
+        depth_max = 0.0
+        for p in range(2):
+            sid = ix[i, IX_HEEL + p]
+            px, pz = site_xpos[sid, 0], site_xpos[sid, 2]
+            rx, rz = 2 * p, 2 * p + 1
+            jac[rx, 0], jac[rx, 1], jac[rz, 0], jac[rz, 1] = 1.0, 0.0, 0.0, 1.0
+            for j in range(3):
+                jid = ix[i, IX_JNT + j]
+                jac[rx, 2 + j] = -(pz - xanchor[jid, 2])
+                jac[rz, 2 + j] = px - xanchor[jid, 0]
+            depth = -pz
+            if depth > depth_max:
+                depth_max = depth
+            st = contact[i, p]
+            x_on[p] = 1 if depth > 0.0 else 0
+            if x_on[p] == 0:
+                st[ST_HAS_X0] = 0.0  # above the ground: the next touchdown is a new one
+            elif st[ST_HAS_X0] < 0.5:
+                st[ST_X0] = px  # touchdown point (x_iF0, y_iF0 = 0) of eq. (10)
+                st[ST_HAS_X0] = 1.0
+            x0 = st[ST_X0] if x_on[p] == 1 else px
+            a[rx] = -kx * (px - x0)  # eq. (10a) spring
+            a[rz] = kz * depth  # eq. (10b) spring
+            d = depth if depth > 0.0 else 0.0
+            c[rx] = bx * d**vx_exp + kx * h  # eq. (10a)-(11) damping + backward-Euler spring
+            c[rz] = bz * d**vz_exp + kz * h  # eq. (10b)-(11)
+            if log_row >= 0:
+                col = 1 + i * NLEGCOL
+                if p == 0:
+                    log[log_row, col + 26] = px  # heel_x
+                    log[log_row, col + 27] = pz  # heel_z
+                log[log_row, col + 28 + p] = depth  # heel_depth, toe_depth
+        set_index, fb = solve_leg(m5, f0, v, jac, a, c, x_on, h, fleg, work[0:9], rows[0:4])
+        pushing_before = contact[i, 0, ST_PUSH] > 0.5 or contact[i, 1, ST_PUSH] > 0.5
+        for p in range(2):
+            st = contact[i, p]
+            push = fleg[2 * p + 1] > 0.0
+            st[ST_PUSH] = 1.0 if push else 0.0
+            force[i, 2 * p] = fleg[2 * p]
+            force[i, 2 * p + 1] = fleg[2 * p + 1]
+        for r in range(5):
+            s = 0.0
+            for k in range(4):
+                s += jac[k, r] * fleg[k]
+            qfrc_applied[dofs[r]] = s
+            if r >= 2:
+                jtf[i, r - 2] = s  # measured J_F^T F_RF for the next step's force loop
+        pushing = contact[i, 0, ST_PUSH] > 0.5 or contact[i, 1, ST_PUSH] > 0.5
+        leg_power = 0.0
+        for j in range(3):
+            leg_power += abs(tau[i, j] * qd[i, j])
+        power += leg_power
+        if in_window:
+            row = acc[i]
+            for j in range(3):
+                row[ACC_ENERGY + j] += abs(tau[i, j] * qd[i, j]) * h
+                row[ACC_TAU2 + j] += tau[i, j] * tau[i, j] * h
+                if abs(tau[i, j]) > row[ACC_TAUPK + j]:
+                    row[ACC_TAUPK + j] = abs(tau[i, j])
+                if abs(tau_cmd[i, j]) > tmax and not (j == 2 and cp[9] > 0.5):
+                    row[ACC_SAT + j] += h
+            if pushing:
+                row[ACC_CONTACT_T] += h
+                if not pushing_before:
+                    row[ACC_TOUCHDOWNS] += 1.0
+            hx = hip_x0[i] + qpos[dofs[0]]
+            hz = qpos[dofs[1]]
+            row[ACC_HIP_EX2] += (hx - plan[i, 0]) ** 2 * h
+            row[ACC_HIP_EZ2] += (hz - plan[i, 1]) ** 2 * h
+            tid = ix[i, IX_TOE]
+            row[ACC_TOE_EX2] += (site_xpos[tid, 0] - plan[i, 4]) ** 2 * h
+            row[ACC_TOE_EZ2] += (site_xpos[tid, 2] - plan[i, 5]) ** 2 * h
+            row[ACC_FZ] += (fleg[1] + fleg[3]) * h
+            if depth_max > row[ACC_DEPTH]:
+                row[ACC_DEPTH] = depth_max
+            row[ACC_FALLBACK] += fb
+        if log_row >= 0:
+            col = 1 + i * NLEGCOL
+            out = log[log_row]
+            out[col + 0] = hip_x0[i] + qpos[dofs[0]]
+            out[col + 1] = qpos[dofs[1]]
+            out[col + 2] = plan[i, 0]
+            out[col + 3] = plan[i, 1]
+            for j in range(3):
+                out[col + 4 + j] = q[i, j]
+                out[col + 7 + j] = qdes[i, j]
+                out[col + 10 + j] = tau[i, j]
+                out[col + 13 + j] = tau_cmd[i, j]
+            for k in range(4):
+                out[col + 16 + k] = fleg[k]
+            out[col + 20] = contact[i, 0, ST_PUSH]
+            out[col + 21] = contact[i, 1, ST_PUSH]
+            tid = ix[i, IX_TOE]
+            out[col + 22] = site_xpos[tid, 0]
+            out[col + 23] = site_xpos[tid, 2]
+            out[col + 24] = plan[i, 4]
+            out[col + 25] = plan[i, 5]
+    if log_row >= 0:
+        log[log_row, 0] = t
+        log[log_row, 1 + n * NLEGCOL] = power
+
+
+def new_buffers(n_legs: int, nv: int):
+    """Scratch and state arrays for :func:`step` (allocated once per run)."""
+    return {
+        "contact": np.zeros((n_legs, 2, NST)),
+        "plan": np.zeros((n_legs, 16)),
+        "meas": np.zeros((n_legs, 21)),
+        "force": np.zeros((n_legs, 4)),
+        "work": np.zeros((18, 16)),
+        "rows": np.zeros(6, dtype=np.int64),
+        "acc": np.zeros((n_legs, NACC)),
+        "mfull": np.zeros((nv, nv)),
+    }

@@ -1,0 +1,321 @@
+"""Scenario: the typed, validated description of one simulation run.
+
+A scenario is a tree of sections (robot, locomotion, ground, control, ankle, simulation,
+output). Every field has a unit in its name or description and a default taken from the
+paper's Tables 1 and 2 (:mod:`hexapod.params`), so the empty scenario is the paper's hexapod
+with motor-driven ankle walking on compact clay.
+
+Inputs: a YAML file, a mapping, and ``section.key=value`` overrides.
+Output: a frozen :class:`Scenario`; errors are collected into one :class:`ScenarioError`
+that lists each problem with its dotted path, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from hexapod import params
+
+GAITS = (
+    "wave",
+    "backward_wave",
+    "equal_phase_half_cycle",
+    "backward_equal_phase_half_cycle",
+    "equal_phase_full_cycle",
+    "backward_equal_phase_full_cycle",
+)
+GaitName = Literal[
+    "wave",
+    "backward_wave",
+    "equal_phase_half_cycle",
+    "backward_equal_phase_half_cycle",
+    "equal_phase_full_cycle",
+    "backward_equal_phase_full_cycle",
+]
+
+
+class ScenarioError(ValueError):
+    """A scenario was refused. ``problems`` lists ``(dotted_path, value, message)``."""
+
+    def __init__(self, problems: list[tuple[str, Any, str]], source: str | None = None):
+        self.problems = problems
+        self.source = source
+        head = f"invalid scenario{f' {source}' if source else ''}"
+        lines = [f"  {path}: {msg} (got {value!r})" for path, value, msg in problems]
+        super().__init__(head + ":\n" + "\n".join(lines))
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+_R = params.TABLE1_ROBOT
+_L = params.TABLE1_LOCOMOTION
+
+
+class Robot(_Section):
+    """Robot geometry, masses and body compliance (Table 1, robot model parameters)."""
+
+    legs: int = Field(6, ge=4, description="number of legs n (even); one body segment per leg")
+    stroke_pitch_m: float = Field(_R["stroke_pitch_m"], gt=0, description="S_P: pair spacing [m]")
+    thigh_length_m: float = Field(_R["thigh_length_m"], gt=0, description="L_i1 [m]")
+    shank_length_m: float = Field(_R["shank_length_m"], gt=0, description="L_i2 [m]")
+    foot_length_m: float = Field(_R["foot_length_m"], gt=0, description="L_i3, heel to toe [m]")
+    foot_offset_m: float = Field(_R["foot_offset_m"], description="O_i: foot path offset [m]")
+    body_mass_kg: float = Field(_R["body_mass_kg"], gt=0, description="M_b, split in n [kg]")
+    thigh_mass_kg: float = Field(_R["thigh_mass_kg"], gt=0, description="M_i1 [kg]")
+    shank_mass_kg: float = Field(_R["shank_mass_kg"], gt=0, description="M_i2 [kg]")
+    foot_mass_kg: float = Field(_R["foot_mass_kg"], gt=0, description="M_i3 [kg]")
+    body_stiffness_x_N_m: float = Field(_R["body_stiffness_x_N_m"], ge=0, description="K_xH")
+    body_stiffness_z_N_m: float = Field(_R["body_stiffness_z_N_m"], ge=0, description="K_yH")
+    body_damping_x_Ns_m: float = Field(_R["body_damping_x_Ns_m"], ge=0, description="B_xH")
+    body_damping_z_Ns_m: float = Field(_R["body_damping_z_Ns_m"], ge=0, description="B_yH")
+    lateral_offset_m: float = Field(0.3, ge=0, description="drawing offset of left/right legs [m]")
+    gravity_m_s2: float = Field(params.GRAVITY_M_S2, gt=0, description="gravity [m/s^2]")
+
+    @field_validator("legs")
+    @classmethod
+    def _even_legs(cls, legs: int) -> int:
+        if legs % 2:
+            raise ValueError("legs must be even (left/right pairs)")
+        return legs
+
+    @property
+    def total_mass_kg(self) -> float:
+        leg = self.thigh_mass_kg + self.shank_mass_kg + self.foot_mass_kg
+        return self.body_mass_kg + self.legs * leg
+
+    @property
+    def weight_N(self) -> float:
+        return self.total_mass_kg * self.gravity_m_s2
+
+
+class Locomotion(_Section):
+    """Gait and motion plan (Table 1, locomotion parameters)."""
+
+    gait: GaitName = Field("wave", description="periodic gait of the paper (Song & Waldron)")
+    phases: tuple[float, ...] | None = Field(
+        None, description="explicit phase vector phi_i in [0, 1), one per leg; overrides gait"
+    )
+    duty_factor: float = Field(_L["duty_factor"], gt=0, lt=1, description="beta, in (0, 1)")
+    step_length_m: float = Field(_L["step_length_m"], gt=0, description="L_S [m]")
+    body_height_m: float = Field(_L["body_height_m"], gt=0, description="H_B [m]")
+    foot_clearance_m: float = Field(_L["foot_clearance_m"], ge=0, description="F_C [m]")
+    speed_m_s: float = Field(_L["speed_m_s"], gt=0, description="V_F; cycle T = L_S / V_F [m/s]")
+    foot_angle_rad: float = Field(
+        0.0, gt=-math.pi / 2, lt=math.pi / 2,
+        description="theta_i3hd: <0 toe-tip, 0 flat foot, >0 heel walking [rad]",
+    )
+
+    @property
+    def cycle_time_s(self) -> float:
+        return self.step_length_m / self.speed_m_s
+
+
+class Ground(_Section):
+    """Soil of eq. (10)-(11); ``preset`` gives the defaults, other fields override them."""
+
+    preset: Literal["compact_clay"] = Field("compact_clay", description="Table 1 soil preset")
+    stiffness_x_N_m: float | None = Field(None, gt=0, description="K_xF [N/m]")
+    stiffness_z_N_m: float | None = Field(None, gt=0, description="K_yF [N/m]")
+    damping_x_Ns_m: float | None = Field(None, ge=0, description="B_xF [Ns/m]")
+    damping_z_Ns_m: float | None = Field(None, ge=0, description="B_yF [Ns/m]")
+    exponent_x: float | None = Field(None, ge=0, description="v_x of eq. (11)")
+    exponent_z: float | None = Field(None, ge=0, description="v_y of eq. (11)")
+    max_penetration_m: float | None = Field(
+        None, gt=0,
+        description="Delta_iyFMax of eq. (11) [m]; default: static penetration of the "
+        "standing robot, weight / (2 n K_yF)",
+    )
+
+    def value(self, name: str) -> float:
+        own = getattr(self, name)
+        return float(own if own is not None else params.SOIL_PRESETS[self.preset][name])
+
+
+class Control(_Section):
+    """Joint control: cascade Gc2 (Gc1 e - J_F^T F_RF) or plain PD Gc1 e (Table 2, eq. 12)."""
+
+    mode: Literal["cascade", "pd"] = Field("cascade", description="cascade or plain PD")
+    kp: tuple[float, float, float] = Field(
+        params.TABLE2_ACTIVE["kp"], description="Kp_j hip, knee, ankle [Nm/rad]"
+    )
+    kd: tuple[float, float, float] = Field(
+        params.TABLE2_ACTIVE["kd"], description="Kd_j hip, knee, ankle [Nms/rad]"
+    )
+    force_gain: float = Field(params.FORCE_LOOP_GAIN, gt=0, description="Gc2 (Kp = 0.9)")
+    torque_max_Nm: float = Field(params.TORQUE_MAX_NM, gt=0, description="tau_max of eq. (7)")
+
+
+class Ankle(_Section):
+    """Ankle (j = 3): motor under the controller, or passive spring-dashpot of eq. (8)."""
+
+    mode: Literal["motor", "passive"] = Field("motor", description="motor or passive")
+    stiffness_Nm_rad: float = Field(
+        params.TABLE2_PASSIVE["K3_Nm_rad"], ge=0, description="K_3 of eq. (8) [Nm/rad]"
+    )
+    damping_Nms_rad: float = Field(
+        params.TABLE2_PASSIVE["B3_Nms_rad"], ge=0, description="B_3 of eq. (8) [Nms/rad]"
+    )
+
+
+class Simulation(_Section):
+    """Time integration and the analysis window."""
+
+    duration_s: float = Field(4.0, gt=0, description="simulated time [s]")
+    dt_s: float = Field(
+        2e-6, gt=0, le=1e-3,
+        description="physics timestep [s]; the default is the largest that keeps the default "
+        "walk within the convergence tolerances of a 1e-6 s reference (docs/convergence.md)",
+    )
+    skip_cycles: int = Field(
+        1, ge=0, description="gait cycles left out of the metrics (start transient)"
+    )
+    seed: int = Field(0, ge=0, description="random seed (the model is deterministic)")
+
+
+class Output(_Section):
+    """What a run writes."""
+
+    rate_hz: float = Field(1000.0, gt=0, description="timeseries sample rate [Hz]")
+
+
+class Scenario(_Section):
+    """One run of the model. The defaults are the paper's motor-ankle case."""
+
+    name: str = Field("paper_motor_ankle", min_length=1, description="label of the run")
+    robot: Robot = Robot()
+    locomotion: Locomotion = Locomotion()
+    ground: Ground = Ground()
+    control: Control = Control()
+    ankle: Ankle = Ankle()
+    simulation: Simulation = Simulation()
+    output: Output = Output()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Scenario:
+        problems = []
+        loc = self.locomotion
+        if loc.phases is not None:
+            if len(loc.phases) != self.robot.legs:
+                problems.append(
+                    f"locomotion.phases needs {self.robot.legs} values (one per leg), "
+                    f"got {len(loc.phases)}"
+                )
+            bad = [p for p in loc.phases if not 0.0 <= p < 1.0]
+            if bad:
+                problems.append(f"locomotion.phases must lie in [0, 1), got {bad}")
+        sim = self.simulation
+        per_sample = 1.0 / (self.output.rate_hz * sim.dt_s)
+        if per_sample < 1.0 - 1e-9 or abs(per_sample - round(per_sample)) > 1e-6 * per_sample:
+            problems.append(
+                f"output.rate_hz={self.output.rate_hz} must divide 1/simulation.dt_s="
+                f"{1.0 / sim.dt_s:g} (a whole number of steps per sample)"
+            )
+        if sim.duration_s < sim.dt_s:
+            problems.append("simulation.duration_s must be at least one timestep")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+    # Derived values used across blocks -------------------------------------------------
+    @property
+    def steps(self) -> int:
+        return int(round(self.simulation.duration_s / self.simulation.dt_s))
+
+    @property
+    def steps_per_sample(self) -> int:
+        return int(round(1.0 / (self.output.rate_hz * self.simulation.dt_s)))
+
+    @property
+    def max_penetration_m(self) -> float:
+        """Delta_iyFMax of eq. (11): scenario value or the static standing penetration."""
+        if self.ground.max_penetration_m is not None:
+            return self.ground.max_penetration_m
+        return self.robot.weight_N / (2 * self.robot.legs * self.ground.value("stiffness_z_N_m"))
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json")
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+def _problems(err: ValidationError) -> list[tuple[str, Any, str]]:
+    out = []
+    for e in err.errors():
+        path = ".".join(str(p) for p in e["loc"]) or "(scenario)"
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key"
+        out.append((path, e.get("input"), msg))
+    return out
+
+
+def _set_dotted(tree: dict, dotted: str, value: Any) -> None:
+    keys = dotted.split(".")
+    node = tree
+    for k in keys[:-1]:
+        node = node.setdefault(k, {})
+        if not isinstance(node, dict):
+            raise ScenarioError([(dotted, value, f"'{k}' is not a section")])
+    node[keys[-1]] = value
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse ``section.key=value`` (the value is read as YAML: numbers, lists, strings)."""
+    if "=" not in text:
+        raise ScenarioError([(text, text, "an override must look like section.key=value")])
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ScenarioError([(text, text, "an override must look like section.key=value")])
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        value = raw
+    return key, value
+
+
+def scenario_from_dict(
+    data: dict[str, Any] | None, overrides: list[str] = (), source: str | None = None
+) -> Scenario:
+    """Build a validated scenario from a mapping and ``section.key=value`` overrides."""
+    tree = dict(data or {})
+    tree = {k: (dict(v) if isinstance(v, dict) else v) for k, v in tree.items()}
+    for item in overrides:
+        key, value = parse_override(item)
+        _set_dotted(tree, key, value)
+    try:
+        return Scenario.model_validate(tree)
+    except ValidationError as err:
+        raise ScenarioError(_problems(err), source) from None
+
+
+def load_scenario(path: str | Path | None = None, overrides: list[str] = ()) -> Scenario:
+    """Read a scenario YAML file (None: the paper's default) and apply overrides."""
+    if path is None:
+        return scenario_from_dict({}, overrides, source="(default)")
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError([("file", str(path), "no such scenario file")])
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise ScenarioError([("file", str(path), f"not valid YAML: {err}")]) from None
+    if not isinstance(data, dict):
+        raise ScenarioError([("file", str(path), "a scenario must be a mapping of sections")])
+    data.setdefault("name", path.stem)
+    return scenario_from_dict(data, overrides, source=str(path))
