@@ -67,8 +67,22 @@ def _rod_inertial(parent, mass, length, axis):
     ET.SubElement(parent, "inertial", pos=_v(*pos), mass=_f(mass), diaginertia=_v(*diag))
 
 
-def build_mjcf(scenario, home_qpos: np.ndarray | None = None) -> str:
-    """The scene MJCF (robot, visual floor, light) of ``scenario`` as a string."""
+def home_qpos(scenario) -> np.ndarray:
+    """qpos of the planned pose at t = 0 (the run's initial state), in MuJoCo's dof order."""
+    from hexapod.planner import MotionPlan
+
+    rob = scenario.robot
+    plan = MotionPlan.from_scenario(
+        scenario, hip_layout(rob.legs, rob.stroke_pitch_m, rob.lateral_offset_m)[:, 0]
+    ).at(0.0)
+    qpos = np.zeros((rob.legs, 5))
+    qpos[:, 1] = plan[:, 1]  # body_z: absolute hip height; body_x: 0 (nominal layout)
+    qpos[:, 2:5] = plan[:, 8:11]
+    return qpos.ravel()
+
+
+def build_mjcf(scenario) -> str:
+    """The MJCF (robot, visual floor, light, ``home`` keyframe) of ``scenario``."""
     rob = scenario.robot
     n = rob.legs
     l1, l2, l3 = rob.thigh_length_m, rob.shank_length_m, rob.foot_length_m
@@ -161,9 +175,8 @@ def build_mjcf(scenario, home_qpos: np.ndarray | None = None) -> str:
             ET.SubElement(act, "motor", name=f"L{i + 1}_{j}", joint=f"L{i + 1}_{j}",
                           attrib={"class": "motor"})  # fmt: skip
 
-    if home_qpos is not None:
-        keyframe = ET.SubElement(root, "keyframe")
-        ET.SubElement(keyframe, "key", name="home", qpos=_v(*home_qpos))
+    keyframe = ET.SubElement(root, "keyframe")
+    ET.SubElement(keyframe, "key", name="home", qpos=_v(*home_qpos(scenario)))
 
     ET.indent(root, space="  ")
     header = (
