@@ -88,9 +88,8 @@ def format_summary(metrics: dict) -> str:
         ("foot error RMS z", metrics["foot_error_rms_z_m"] * 1e3, "mm"),
     ]
     for kind in ("hip", "knee", "ankle"):
-        rows.append((f"{kind} torque peak / RMS",
-                     f"{metrics['torque_peak_Nm'][kind]:.1f} / {metrics['torque_rms_Nm'][kind]:.1f}",
-                     "Nm"))  # fmt: skip
+        peak, rms = metrics["torque_peak_Nm"][kind], metrics["torque_rms_Nm"][kind]
+        rows.append((f"{kind} torque peak / RMS", f"{peak:.1f} / {rms:.1f}", "Nm"))
         rows.append((f"{kind} saturated", metrics["saturated_fraction"][kind] * 100, "%"))
     rows += [
         ("max penetration", metrics["max_penetration_m"] * 1e6, "um"),
@@ -159,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from hexapod.planner import PlanError
     except ImportError:  # pragma: no cover
-        PlanError = ScenarioError  # noqa: N806
+        PlanError = ScenarioError
     try:
         return {"run": cmd_run, "model": cmd_model}[args.command](args)
     except (ScenarioError, PlanError) as err:

@@ -115,7 +115,9 @@ class Locomotion(_Section):
     foot_clearance_m: float = Field(_L["foot_clearance_m"], ge=0, description="F_C [m]")
     speed_m_s: float = Field(_L["speed_m_s"], gt=0, description="V_F; cycle T = L_S / V_F [m/s]")
     foot_angle_rad: float = Field(
-        0.0, gt=-math.pi / 2, lt=math.pi / 2,
+        0.0,
+        gt=-math.pi / 2,
+        lt=math.pi / 2,
         description="theta_i3hd: <0 toe-tip, 0 flat foot, >0 heel walking [rad]",
     )
 
@@ -135,7 +137,8 @@ class Ground(_Section):
     exponent_x: float | None = Field(None, ge=0, description="v_x of eq. (11)")
     exponent_z: float | None = Field(None, ge=0, description="v_y of eq. (11)")
     max_penetration_m: float | None = Field(
-        None, gt=0,
+        None,
+        gt=0,
         description="Delta_iyFMax of eq. (11) [m]; default: static penetration of the "
         "standing robot, weight / (2 n K_yF)",
     )
@@ -176,7 +179,9 @@ class Simulation(_Section):
 
     duration_s: float = Field(4.0, gt=0, description="simulated time [s]")
     dt_s: float = Field(
-        2e-6, gt=0, le=1e-3,
+        2e-6,
+        gt=0,
+        le=1e-3,
         description="physics timestep [s]; the default is the largest that keeps the default "
         "walk within the convergence tolerances of a 1e-6 s reference (docs/convergence.md)",
     )

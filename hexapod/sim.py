@@ -21,6 +21,7 @@ from typing import Any, Protocol
 
 import mujoco
 import numpy as np
+from hexapod_controllers.cascade import control_params
 
 from hexapod.observers.metrics import compute_metrics
 from hexapod.planner import MotionPlan
@@ -28,7 +29,6 @@ from hexapod.plant import kernel
 from hexapod.plant.model import build_mjcf
 from hexapod.plant.soil import soil_params
 from hexapod.scenario import Scenario
-from hexapod_controllers.cascade import control_params
 
 CHUNK_SAMPLES = 250  # timeseries rows handed to the observers at a time
 MAX_DEPTH_M = 0.05  # a point this deep in the soil means the run has diverged
@@ -155,6 +155,8 @@ class Simulation:
         row = 0
         report_every = max(1, nsteps // 100)
         warn = d.warning
+        bad_acc = warn[int(mujoco.mjtWarning.mjWARN_BADQACC)]
+        bad_ctrl = warn[int(mujoco.mjtWarning.mjWARN_BADCTRL)]
         step1, step2, full_m, step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_fullM, kernel.step
         qpos, qvel, site_xpos, xanchor = d.qpos, d.qvel, d.site_xpos, d.xanchor
         qfrc_bias, qfrc_passive, ctrl, qfrc_applied = (d.qfrc_bias, d.qfrc_passive, d.ctrl,
@@ -181,6 +183,8 @@ class Simulation:
                      qfrc_passive, ctrl, qfrc_applied, ix, phases, hip_x0, gp, sp, cp,
                      contact, plan, meas, force, work, rows, acc, chunk, log_row)  # fmt: skip
                 step2(m, d)
+                if bad_acc.number or bad_ctrl.number:  # MuJoCo reset the state: stop now
+                    self._check(t, warn, chunk[max(row - 1, 0)], qvel)
                 win_steps += in_window
                 if log_row >= 0:
                     self._check(t, warn, chunk[row], qvel)
@@ -224,7 +228,7 @@ class Simulation:
     def _check(self, t, warn, last_row, qvel):
         """Raise SimulationDiverged on NaN, a MuJoCo warning or a foot sunk into the soil."""
         for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
-                  mujoco.mjtWarning.mjWARN_BADQPOS):  # fmt: skip
+                  mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADCTRL):  # fmt: skip
             if warn[int(w)].number:
                 raise SimulationDiverged(
                     t, f"MuJoCo warning {w.name} (non-finite or huge state); try a smaller "

@@ -91,8 +91,8 @@ def main(argv=None) -> int:
             rows.append({"dt_s": dt, "wall_s": m["wall_s"], "relative_error": errs,
                          "within_tolerance": ok_all})  # fmt: skip
         ref_vals = {lbl: get(ref) for lbl, get, _ in INDICES}
-        lines += ["", "Reference values: " + ", ".join(f"{k} = {v:.6g}"
-                                                        for k, v in ref_vals.items()), ""]  # fmt: skip
+        listed = ", ".join(f"{k} = {v:.6g}" for k, v in ref_vals.items())
+        lines += ["", f"Reference values: {listed}", ""]
         table[case] = {"reference": ref_vals, "rows": rows}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "convergence.md").write_text("\n".join(lines) + "\n")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from hexapod_controllers import control_params, joint_torques
+
 from tests.conftest import scenario
 
 

@@ -18,7 +18,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_committed_model_equals_the_builder_output():
     committed = (ROOT / "models" / "hexapod" / "hexapod.xml").read_text()
-    assert committed == build_mjcf(scenario()), "run `hexapod model --out models/hexapod/hexapod.xml`"
+    assert committed == build_mjcf(scenario()), (
+        "run `hexapod model --out models/hexapod/hexapod.xml`"
+    )
 
 
 @pytest.mark.parametrize("legs", [4, 6, 8, 12])

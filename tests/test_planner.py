@@ -48,9 +48,16 @@ def test_wave_at_half_duty_is_the_tripod():
 
 @settings(max_examples=200, deadline=None)
 @given(
-    gait=st.sampled_from(["wave", "backward_wave", "equal_phase_half_cycle",
-                          "backward_equal_phase_half_cycle", "equal_phase_full_cycle",
-                          "backward_equal_phase_full_cycle"]),  # fmt: skip
+    gait=st.sampled_from(
+        [
+            "wave",
+            "backward_wave",
+            "equal_phase_half_cycle",
+            "backward_equal_phase_half_cycle",
+            "equal_phase_full_cycle",
+            "backward_equal_phase_full_cycle",
+        ]
+    ),
     beta=st.floats(0.05, 0.95),
     pairs=st.integers(2, 8),
 )
@@ -77,9 +84,7 @@ def test_support_intervals_follow_the_duty_factor():
 
 
 @settings(max_examples=300, deadline=None)
-@given(
-    q1=st.floats(-1.2, 1.2), q2=st.floats(-2.8, -0.05), q3=st.floats(-1.5, 1.5)
-)
+@given(q1=st.floats(-1.2, 1.2), q2=st.floats(-2.8, -0.05), q3=st.floats(-1.5, 1.5))
 def test_inverse_kinematics_round_trip(q1, q2, q3):
     x, z, _, _ = forward(q1, q2, q3, L1, L2, L3)
     r1, r2, r3, excess = inverse(x, z, q1 + q2 + q3, L1, L2, L3)

@@ -17,10 +17,10 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from hexapod_controllers.cascade import joint_torques
 
 from hexapod.planner.trajectory import plan_legs
 from hexapod.plant.soil import solve_leg
-from hexapod_controllers.cascade import joint_torques
 
 #: Per-leg timeseries columns (SI units; contact flags 0/1; depth = penetration [m]).
 LEG_COLUMNS = (

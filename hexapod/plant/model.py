@@ -130,8 +130,8 @@ def build_mjcf(scenario) -> str:
     layout = hip_layout(n, rob.stroke_pitch_m, rob.lateral_offset_m)
     for i in range(n):
         p = f"L{i + 1}_"
-        seg = ET.SubElement(world, "body", name=p + "segment", pos=_v(layout[i, 0], layout[i, 1], 0),
-                            childclass="hexapod")  # fmt: skip
+        pos = _v(layout[i, 0], layout[i, 1], 0)
+        seg = ET.SubElement(world, "body", name=p + "segment", pos=pos, childclass="hexapod")
         ET.SubElement(seg, "joint", name=p + "body_x", attrib={"class": "slide_x"})
         ET.SubElement(seg, "joint", name=p + "body_z", attrib={"class": "slide_z"})
         a, b, c = SEGMENT_HALF_SIZE
@@ -188,4 +188,3 @@ def build_mjcf(scenario) -> str:
 
 def compile_model(xml: str) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(xml)
-

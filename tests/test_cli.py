@@ -1,0 +1,91 @@
+"""Command line: outputs of `hexapod run`, `hexapod model`, and bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from hexapod.cli import main
+from hexapod.observers.outputs import read_timeseries
+from hexapod.plant.model import build_mjcf
+from hexapod.scenario import load_scenario
+from hexapod.sim import timeseries_columns
+from tests.conftest import scenario
+
+SHORT = ["--set", "simulation.duration_s=0.05", "--set", "simulation.dt_s=1e-5"]
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "hexapod.cli", *args], capture_output=True,
+                          text=True, cwd=cwd)  # fmt: skip
+
+
+def test_help_lists_the_commands():
+    out = _cli("--help")
+    assert out.returncode == 0 and "run" in out.stdout and "model" in out.stdout
+
+
+def test_run_writes_scenario_metrics_and_timeseries(tmp_path):
+    out = tmp_path / "run"
+    assert main(["run", *SHORT, "--quiet", "--out", str(out)]) == 0
+    resolved = load_scenario(out / "scenario.yaml")
+    assert resolved.simulation.duration_s == 0.05 and resolved.simulation.dt_s == 1e-5
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["steps"] == 5000 and metrics["status"] == "ok"
+    columns, data = read_timeseries(out / "timeseries.csv")
+    assert columns == timeseries_columns(6)
+    assert columns[:4] == ("t", "L1.hip_x", "L1.hip_z", "L1.hip_x_des")
+    assert data.shape == (50, len(columns))  # duration x rate samples
+    np.testing.assert_allclose(data[:, 0], np.arange(50) * 1e-3, atol=1e-12)
+
+
+def test_model_command_writes_the_builders_mjcf(tmp_path):
+    f = tmp_path / "m.xml"
+    assert main(["model", "--set", "robot.legs=4", "--out", str(f)]) == 0
+    assert f.read_text() == build_mjcf(scenario("robot.legs=4"))
+
+
+def test_bad_values_are_all_reported_with_exit_2_and_no_traceback(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"locomotion": {"duty_factor": 1.5, "gait": "gallop"},
+                                   "robot": {"thigh_length_m": -1}, "simulation":
+                                   {"dt_s": 0}, "typo": 1}))  # fmt: skip
+    out = _cli("run", str(bad))
+    assert out.returncode == 2
+    assert "Traceback" not in out.stderr
+    for path in ("locomotion.duty_factor", "locomotion.gait", "robot.thigh_length_m",
+                 "simulation.dt_s", "typo"):  # fmt: skip
+        assert path in out.stderr
+    assert "1.5" in out.stderr and "unknown key" in out.stderr
+
+
+def test_out_of_reach_plan_is_refused_before_the_run(tmp_path):
+    out = _cli("run", "--set", "locomotion.body_height_m=0.99", "--out", str(tmp_path / "r"))
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "out of reach: leg" in out.stderr and "t = " in out.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_divergence_is_named_and_keeps_the_outputs(tmp_path):
+    # unsaturated PD far too stiff for the step: the state blows up within a few samples
+    out = _cli("run", "--set", "control.kp=[1e9, 1e9, 1e9]", "--set", "control.torque_max_Nm=1e15",
+               "--set", "simulation.dt_s=1e-4", "--set", "simulation.duration_s=0.5", "--quiet",
+               "--out", str(tmp_path / "r"))  # fmt: skip
+    assert out.returncode == 3, out.stderr
+    assert "diverged at t =" in out.stderr and "Traceback" not in out.stderr
+    metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert metrics["status"] == "diverged"
+    columns, data = read_timeseries(tmp_path / "r" / "timeseries.csv")
+    assert data.shape[0] >= 1 and data[:, 0].max() <= metrics["simulated_s"]
+
+
+def test_yaml_numbers_written_as_strings_are_read_as_numbers(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text("simulation:\n  dt_s: 1e-5\n  duration_s: 2e-1\n")  # YAML 1.1: strings
+    scn = load_scenario(f)
+    assert scn.simulation.dt_s == 1e-5 and scn.simulation.duration_s == pytest.approx(0.2)

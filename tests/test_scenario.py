@@ -1,0 +1,65 @@
+"""Scenario parsing and validation."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hexapod import params
+from hexapod.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
+
+
+def test_defaults_are_the_papers_tables():
+    s = Scenario()
+    assert s.robot.body_mass_kg == params.TABLE1_ROBOT["body_mass_kg"] == 88.0
+    assert s.locomotion.cycle_time_s == 1.0 and s.locomotion.duty_factor == 0.5
+    assert s.control.kp == (8000.0, 500.0, 100.0) and s.control.kd == (60.0, 40.0, 2.5)
+    assert s.ankle.stiffness_Nm_rad == 5.0 and s.ankle.damping_Nms_rad == 2.5
+    assert s.ground.value("stiffness_z_N_m") == 1705199.0
+    assert s.control.torque_max_Nm == 400.0 and s.control.force_gain == 0.9
+
+
+def test_shipped_scenarios_load():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    motor = load_scenario(root / "paper_motor_ankle.yaml")
+    passive = load_scenario(root / "paper_passive_ankle.yaml")
+    assert motor.model_dump(exclude={"name"}) == Scenario().model_dump(exclude={"name"})
+    assert passive.ankle.mode == "passive"
+
+
+@settings(max_examples=100, deadline=None)
+@given(beta=st.floats(-2, 3, allow_nan=False), dt=st.floats(-1e-3, 2e-3, allow_nan=False))
+def test_domain_errors_name_the_field(beta, dt):
+    overrides = [f"locomotion.duty_factor={beta!r}", f"simulation.dt_s={dt!r}"]
+    beta_ok, dt_ok = 0 < beta < 1, 0 < dt <= 1e-3
+    try:
+        scenario_from_dict({}, overrides)
+    except ScenarioError as err:
+        paths = {p for p, _, _ in err.problems}
+        assert ("locomotion.duty_factor" in paths) == (not beta_ok)
+        if not dt_ok:
+            assert "simulation.dt_s" in paths
+        return
+    assert beta_ok and dt_ok
+
+
+def test_override_syntax_errors():
+    with pytest.raises(ScenarioError, match=r"section\.key=value"):
+        scenario_from_dict({}, ["simulation.dt_s"])
+    with pytest.raises(ScenarioError, match="unknown key"):
+        scenario_from_dict({}, ["simulation.dtt=1"])
+
+
+def test_rate_must_divide_the_step():
+    with pytest.raises(ScenarioError, match=r"output\.rate_hz"):
+        scenario_from_dict({}, ["simulation.dt_s=3e-4"])
+
+
+def test_resolved_scenario_round_trips(tmp_path):
+    s = scenario_from_dict({"name": "x"}, ["ankle.mode=passive", "robot.legs=8"])
+    f = tmp_path / "s.yaml"
+    f.write_text(s.to_yaml())
+    assert load_scenario(f) == s
