@@ -27,23 +27,9 @@ from pydantic import (
 )
 
 from hexapod import params
+from hexapod.planner.gaits import GAITS
 
-GAITS = (
-    "wave",
-    "backward_wave",
-    "equal_phase_half_cycle",
-    "backward_equal_phase_half_cycle",
-    "equal_phase_full_cycle",
-    "backward_equal_phase_full_cycle",
-)
-GaitName = Literal[
-    "wave",
-    "backward_wave",
-    "equal_phase_half_cycle",
-    "backward_equal_phase_half_cycle",
-    "equal_phase_full_cycle",
-    "backward_equal_phase_full_cycle",
-]
+GaitName = Literal[GAITS]  # the gait names of hexapod.planner.gaits
 
 
 class ScenarioError(ValueError):

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hexapod.planner import PLAN_FIELDS, MotionPlan, PlanError, gait_phases, support_intervals
+from hexapod.planner.gaits import GAITS
 from hexapod.planner.kinematics import forward, inverse, jacobian, joint_rates
 from hexapod.plant.model import hip_layout
 from tests.conftest import scenario
@@ -48,16 +49,7 @@ def test_wave_at_half_duty_is_the_tripod():
 
 @settings(max_examples=200, deadline=None)
 @given(
-    gait=st.sampled_from(
-        [
-            "wave",
-            "backward_wave",
-            "equal_phase_half_cycle",
-            "backward_equal_phase_half_cycle",
-            "equal_phase_full_cycle",
-            "backward_equal_phase_full_cycle",
-        ]
-    ),
+    gait=st.sampled_from(GAITS),
     beta=st.floats(0.05, 0.95),
     pairs=st.integers(2, 8),
 )

@@ -32,6 +32,16 @@ import numpy as np
 
 _EPS = 1e-12
 
+#: The paper's six gaits (Section 2), in the order of the table above.
+GAITS = (
+    "wave",
+    "backward_wave",
+    "equal_phase_half_cycle",
+    "backward_equal_phase_half_cycle",
+    "equal_phase_full_cycle",
+    "backward_equal_phase_full_cycle",
+)
+
 
 def _frac(x: np.ndarray) -> np.ndarray:
     f = np.mod(x, 1.0)
