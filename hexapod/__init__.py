@@ -49,7 +49,7 @@ def _numba_cache_dir() -> str:
 
 
 os.environ.setdefault("NUMBA_CACHE_DIR", _numba_cache_dir())
-__all__ = ["Scenario", "ScenarioError", "SimResult", "load_scenario", "simulate"]
+__all__ = ["Scenario", "ScenarioError", "SimResult", "compare", "load_scenario", "simulate"]
 
 
 def __getattr__(name):
@@ -57,6 +57,10 @@ def __getattr__(name):
         from hexapod import scenario
 
         return getattr(scenario, name)
+    if name in ("compare", "Comparison"):
+        from hexapod import comparison
+
+        return getattr(comparison, name)
     if name in ("simulate", "SimResult", "Simulation", "SimulationDiverged"):
         from hexapod import sim
 

@@ -1,7 +1,8 @@
-"""Command line: ``hexapod run``, ``hexapod model``.
+"""Command line: ``hexapod run | compare | validate | schema | model``.
 
-Exit codes: 0 success; 1 internal error; 2 bad input (scenario, option, plan out of reach);
-3 the simulation diverged (outputs so far are kept); 130 interrupted (outputs so far kept).
+Exit codes: 0 success; 1 a run's indices are out of tolerance of its ``--expect`` baseline;
+2 bad input (scenario, option, baseline, plan out of reach); 3 a simulation diverged
+(outputs so far are kept); 130 interrupted (outputs so far are kept).
 Heavy modules are imported inside the commands so that ``hexapod --help`` is instant.
 """
 
@@ -12,7 +13,8 @@ import sys
 import time
 from pathlib import Path
 
-EXIT_OK, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+EXIT_OK, EXIT_REGRESSION, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+SET_HELP = "override a scenario value, e.g. simulation.duration_s=2 (repeatable)"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -22,18 +24,43 @@ def _parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    def overrides(q, help_text=SET_HELP):
+        q.add_argument(
+            "--set", dest="overrides", action="append", default=[],
+            metavar="SECTION.KEY=VALUE", help=help_text,
+        )  # fmt: skip
+
     def scenario_args(q):
-        q.add_argument("scenario", nargs="?", help="scenario YAML (default: the paper's "
-                       "hexapod, motor-driven ankle, compact clay, tripod gait, 4 s)")  # fmt: skip
-        q.add_argument("--set", dest="overrides", action="append", default=[],
-                       metavar="SECTION.KEY=VALUE",
-                       help="override a scenario value, e.g. simulation.duration_s=2 "
-                       "(repeatable)")  # fmt: skip
+        q.add_argument(
+            "scenario", nargs="?",
+            help="scenario YAML (default: the paper's hexapod, motor-driven ankle, compact "
+            "clay, tripod gait, 4 s)",
+        )  # fmt: skip
+        overrides(q)
 
     run = sub.add_parser("run", help="simulate a scenario and write its outputs")
     scenario_args(run)
     run.add_argument("--out", type=Path, help="output folder (default runs/<name>-<time>/)")
     run.add_argument("--quiet", action="store_true", help="no progress line")
+    run.add_argument(
+        "--expect", type=Path, metavar="BASELINE.json",
+        help="compare the indices with a stored metrics.json and exit 1 if any is out of "
+        'tolerance (per-index rtol under "tolerances" in the file)',
+    )  # fmt: skip
+    run.add_argument("--rtol", type=float, default=0.01, help="rtol of --expect (0.01)")
+
+    cmp = sub.add_parser("compare", help="run scenarios side by side and compare their indices")
+    cmp.add_argument("scenarios", nargs="*", type=Path, help="scenario YAML files (2 or more)")
+    cmp.add_argument("--paper", action="store_true", help="the paper's motor vs passive ankle")
+    overrides(cmp, "override a value in every scenario (repeatable)")
+    cmp.add_argument("--out", type=Path, help="output folder (default runs/compare-<time>/)")
+    cmp.add_argument("--workers", type=int, help="parallel runs (default: one per core)")
+
+    val = sub.add_parser("validate", help="check scenario files without running them")
+    val.add_argument("files", nargs="+", type=Path, help="scenario YAML files")
+
+    sch = sub.add_parser("schema", help="print the JSON Schema of scenario files")
+    sch.add_argument("--out", type=Path, help="write it to this file instead")
 
     model = sub.add_parser("model", help="write the MJCF model of a scenario")
     scenario_args(model)
@@ -48,7 +75,7 @@ def _error(msg: str) -> None:
 def _load(args):
     from hexapod.scenario import load_scenario
 
-    return load_scenario(args.scenario, args.overrides)
+    return load_scenario(args.scenario, args.overrides, check_plan=True)
 
 
 class _Progress:
@@ -109,35 +136,109 @@ def format_summary(metrics: dict) -> str:
 
 def cmd_run(args) -> int:
     scn = _load(args)
-    from hexapod.observers.outputs import CsvSink, write_metrics
-    from hexapod.sim import Simulation, SimulationDiverged
+    from hexapod.runner import check_against, format_checks, load_baseline, run_to_dir
 
-    sim = Simulation(scn)  # builds and checks the plan before any output is written
+    baseline = None
+    if args.expect is not None:
+        try:
+            baseline = load_baseline(args.expect)
+        except (OSError, ValueError) as err:
+            _error(f"--expect {args.expect}: {err}")
+            return EXIT_USAGE
+    if args.rtol < 0:
+        _error(f"--rtol must be >= 0, got {args.rtol}")
+        return EXIT_USAGE
     out = args.out or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "scenario.yaml").write_text(scn.to_yaml())
     sim_s = scn.simulation
-    print(f"hexapod run: {scn.name}: {sim_s.duration_s:g} s simulated in {scn.steps} steps "
-          f"of {sim_s.dt_s:g} s -> {out}/", file=sys.stderr)  # fmt: skip
-    progress = _Progress(sim_s.duration_s, not args.quiet)
-    try:
-        result = sim.run([CsvSink(out / "timeseries.csv")], progress)
-    except SimulationDiverged as err:
-        write_metrics(out / "metrics.json", {"status": "diverged", "error": str(err),
-                                             "simulated_s": err.t})  # fmt: skip
-        _error(f"{err}\n  outputs up to t = {err.t:.5f} s are in {out}/")
+    print(
+        f"hexapod run: {scn.name}: {sim_s.duration_s:g} s simulated in {scn.steps} steps "
+        f"of {sim_s.dt_s:g} s -> {out}/",
+        file=sys.stderr,
+    )
+    outcome = run_to_dir(scn, out, _Progress(sim_s.duration_s, not args.quiet))
+    if outcome.status == "diverged":
+        _error(f"{outcome.error}\n  outputs up to that time are in {out}/")
         return EXIT_DIVERGED
-    except KeyboardInterrupt:
-        write_metrics(out / "metrics.json", {"status": "interrupted"})
+    if outcome.status == "interrupted":
         _error(f"interrupted; outputs so far are in {out}/")
         return EXIT_INTERRUPTED
-    write_metrics(out / "metrics.json", result.metrics)
-    m = result.metrics
-    print(f"\n{scn.name}: {m['simulated_s']:g} s simulated in {m['wall_s']:.1f} s wall "
-          f"({m['real_time_factor']:.2f}x real time); metrics over t = "
-          f"[{m['window_s'][0]:g}, {m['window_s'][1]:g}] s")  # fmt: skip
+    m = outcome.metrics
+    print(
+        f"\n{scn.name}: {m['simulated_s']:g} s simulated in {m['wall_s']:.1f} s wall "
+        f"({m['real_time_factor']:.2f}x real time); metrics over t = "
+        f"[{m['window_s'][0]:g}, {m['window_s'][1]:g}] s"
+    )
     print(format_summary(m))
     print(f"\noutputs: {out}/ (scenario.yaml, timeseries.csv, metrics.json)")
+    if baseline is not None:
+        checks = check_against(m, *baseline, rtol=args.rtol)
+        failed = [c for c in checks if not c.ok]
+        print(f"\nagainst {args.expect}:\n{format_checks(checks)}")
+        if failed:
+            print(f"{len(failed)} of {len(checks)} indices out of tolerance", file=sys.stderr)
+            return EXIT_REGRESSION
+        print(f"all {len(checks)} indices within tolerance")
+    return EXIT_OK
+
+
+def cmd_compare(args) -> int:
+    from hexapod.comparison import compare
+    from hexapod.scenario import load_scenario, paper_scenarios
+
+    items = paper_scenarios() if args.paper else []
+    items += [load_scenario(f, check_plan=True) for f in args.scenarios]
+    if len(items) < 2:
+        _error("compare needs two or more scenario files, or --paper")
+        return EXIT_USAGE
+    if args.workers is not None and args.workers < 1:
+        _error(f"--workers must be >= 1, got {args.workers}")
+        return EXIT_USAGE
+    out = args.out or Path("runs") / f"compare-{time.strftime('%Y%m%d-%H%M%S')}"
+    print(f"hexapod compare: {len(items)} scenarios -> {out}/", file=sys.stderr)
+
+    def progress(name, outcome):
+        wall = outcome.metrics.get("wall_s")
+        took = f" in {wall:.1f} s" if wall else ""
+        print(f"  {name}: {outcome.status}{took}", file=sys.stderr, flush=True)
+
+    result = compare(items, out, args.workers, args.overrides, progress)
+    print(result.format_table())
+    figures = ", ".join(p.name for p in result.figures)
+    print(f"\n{out}/: comparison.md (table and figures), comparison.csv, {figures}; "
+          "each run's outputs in <name>/")  # fmt: skip
+    return EXIT_OK if result.ok else EXIT_DIVERGED
+
+
+def cmd_validate(args) -> int:
+    from hexapod.scenario import ScenarioError, load_scenario
+
+    bad = 0
+    for f in args.files:
+        try:
+            scn = load_scenario(f, check_plan=True)
+        except ScenarioError as err:
+            bad += 1
+            print(f"{f}: {err}", file=sys.stderr)
+            continue
+        print(
+            f"{f}: ok ({scn.name}: {scn.robot.legs} legs, {scn.locomotion.gait}, "
+            f"ankle {scn.ankle.mode}, control {scn.control.mode}, "
+            f"{scn.simulation.duration_s:g} s)"
+        )
+    return EXIT_USAGE if bad else EXIT_OK
+
+
+def cmd_schema(args) -> int:
+    import json
+
+    from hexapod.scenario import json_schema
+
+    text = json.dumps(json_schema(), indent=2) + "\n"
+    if args.out:
+        args.out.write_text(text)
+        print(f"wrote {args.out}", file=sys.stderr)
+    else:
+        sys.stdout.write(text)
     return EXIT_OK
 
 
@@ -153,15 +254,19 @@ def cmd_model(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    from hexapod.planner import PlanError
     from hexapod.scenario import ScenarioError
 
+    commands = {
+        "run": cmd_run,
+        "compare": cmd_compare,
+        "validate": cmd_validate,
+        "schema": cmd_schema,
+        "model": cmd_model,
+    }
     try:
-        from hexapod.planner import PlanError
-    except ImportError:  # pragma: no cover
-        PlanError = ScenarioError
-    try:
-        return {"run": cmd_run, "model": cmd_model}[args.command](args)
-    except (ScenarioError, PlanError) as err:
+        return commands[args.command](args)
+    except (ScenarioError, PlanError, ValueError) as err:
         _error(str(err))
         return EXIT_USAGE
 

@@ -43,6 +43,14 @@ class ScenarioError(ValueError):
         super().__init__(head + ":\n" + "\n".join(lines))
 
 
+class _Inconsistent(ValueError):
+    """Cross-field problems of a scenario, each (dotted path, value, message)."""
+
+    def __init__(self, problems: list[tuple[str, Any, str]]):
+        self.problems = problems
+        super().__init__("; ".join(f"{p}: {m}" for p, _, m in problems))
+
+
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
@@ -201,24 +209,22 @@ class Scenario(_Section):
         loc = self.locomotion
         if loc.phases is not None:
             if len(loc.phases) != self.robot.legs:
-                problems.append(
-                    f"locomotion.phases needs {self.robot.legs} values (one per leg), "
-                    f"got {len(loc.phases)}"
-                )
+                msg = f"needs {self.robot.legs} values, one per leg (robot.legs)"
+                problems.append(("locomotion.phases", list(loc.phases), msg))
             bad = [p for p in loc.phases if not 0.0 <= p < 1.0]
             if bad:
-                problems.append(f"locomotion.phases must lie in [0, 1), got {bad}")
+                problems.append(("locomotion.phases", bad, "phases must lie in [0, 1)"))
         sim = self.simulation
         per_sample = 1.0 / (self.output.rate_hz * sim.dt_s)
         if per_sample < 1.0 - 1e-9 or abs(per_sample - round(per_sample)) > 1e-6 * per_sample:
-            problems.append(
-                f"output.rate_hz={self.output.rate_hz} must divide 1/simulation.dt_s="
-                f"{1.0 / sim.dt_s:g} (a whole number of steps per sample)"
-            )
+            problems.append(("output.rate_hz", self.output.rate_hz,
+                             f"must divide 1 / simulation.dt_s = {1.0 / sim.dt_s:g} Hz "
+                             "(a whole number of physics steps per sample)"))  # fmt: skip
         if sim.duration_s < sim.dt_s:
-            problems.append("simulation.duration_s must be at least one timestep")
+            problems.append(("simulation.duration_s", sim.duration_s,
+                             f"must be at least one timestep ({sim.dt_s:g} s)"))  # fmt: skip
         if problems:
-            raise ValueError("; ".join(problems))
+            raise _Inconsistent(problems)
         return self
 
     # Derived values used across blocks -------------------------------------------------
@@ -247,6 +253,10 @@ class Scenario(_Section):
 def _problems(err: ValidationError) -> list[tuple[str, Any, str]]:
     out = []
     for e in err.errors():
+        inner = e.get("ctx", {}).get("error")
+        if isinstance(inner, _Inconsistent):
+            out += inner.problems
+            continue
         path = ".".join(str(p) for p in e["loc"]) or "(scenario)"
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
@@ -280,33 +290,122 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, value
 
 
+def _merge(base: dict, over: dict) -> dict:
+    """Deep merge: sections merge key by key, other values of ``over`` replace."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
 def scenario_from_dict(
-    data: dict[str, Any] | None, overrides: list[str] = (), source: str | None = None
+    data: dict[str, Any] | None,
+    overrides: list[str] = (),
+    source: str | None = None,
+    check_plan: bool = False,
 ) -> Scenario:
-    """Build a validated scenario from a mapping and ``section.key=value`` overrides."""
-    tree = dict(data or {})
-    tree = {k: (dict(v) if isinstance(v, dict) else v) for k, v in tree.items()}
+    """Build a validated scenario from a mapping and ``section.key=value`` overrides.
+
+    Every problem found (override syntax, unknown keys, types, ranges, inconsistent
+    combinations; with ``check_plan`` also a planned pose out of reach) is reported at
+    once in one :class:`ScenarioError`.
+    """
+    tree = _merge({}, dict(data or {}))
+    problems: list[tuple[str, Any, str]] = []
     for item in overrides:
-        key, value = parse_override(item)
-        _set_dotted(tree, key, value)
+        try:
+            key, value = parse_override(item)
+            _set_dotted(tree, key, value)
+        except ScenarioError as err:
+            problems += err.problems
     try:
-        return Scenario.model_validate(tree)
+        scenario = Scenario.model_validate(tree)
     except ValidationError as err:
-        raise ScenarioError(_problems(err), source) from None
+        raise ScenarioError(problems + _problems(err), source) from None
+    if check_plan and not problems:
+        problems += plan_problems(scenario)
+    if problems:
+        raise ScenarioError(problems, source)
+    return scenario
 
 
-def load_scenario(path: str | Path | None = None, overrides: list[str] = ()) -> Scenario:
-    """Read a scenario YAML file (None: the paper's default) and apply overrides."""
-    if path is None:
-        return scenario_from_dict({}, overrides, source="(default)")
+def plan_problems(scenario: Scenario) -> list[tuple[str, Any, str]]:
+    """The motion plan's problems (a pose out of reach), checked without MuJoCo."""
+    from hexapod.planner import MotionPlan, PlanError
+    from hexapod.plant.model import hip_layout
+
+    rob = scenario.robot
+    layout = hip_layout(rob.legs, rob.stroke_pitch_m, rob.lateral_offset_m)
+    try:
+        MotionPlan.from_scenario(scenario, layout[:, 0]).check_reach()
+    except PlanError as err:
+        loc = scenario.locomotion
+        return [("locomotion", {"body_height_m": loc.body_height_m,
+                                "step_length_m": loc.step_length_m}, str(err))]  # fmt: skip
+    return []
+
+
+def read_scenario_tree(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The mapping of a scenario file with its ``base:`` chain merged in (base first).
+
+    ``base`` is a path relative to the file that names it; a child's values override its
+    base's, section by section.
+    """
     path = Path(path)
     if not path.is_file():
-        raise ScenarioError([("file", str(path), "no such scenario file")])
+        raise ScenarioError([("base" if _seen else "file", str(path), "no such scenario file")])
+    if path.resolve() in _seen:
+        raise ScenarioError([("base", str(path), "circular base: a file inherits from itself")])
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as err:
         raise ScenarioError([("file", str(path), f"not valid YAML: {err}")]) from None
     if not isinstance(data, dict):
         raise ScenarioError([("file", str(path), "a scenario must be a mapping of sections")])
-    data.setdefault("name", path.stem)
-    return scenario_from_dict(data, overrides, source=str(path))
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ScenarioError([("base", base, "must be the path of another scenario file")])
+    parent = read_scenario_tree(path.parent / base, (*_seen, path.resolve()))
+    parent.pop("name", None)
+    return _merge(parent, data)
+
+
+def load_scenario(
+    path: str | Path | None = None, overrides: list[str] = (), check_plan: bool = False
+) -> Scenario:
+    """Read a scenario YAML file (None: the paper's default) and apply overrides.
+
+    The file may name a ``base:`` scenario to inherit from. Without a ``name`` the
+    scenario is named after the file.
+    """
+    if path is None:
+        return scenario_from_dict({}, overrides, "(default)", check_plan)
+    data = read_scenario_tree(path)
+    data.setdefault("name", Path(path).stem)
+    return scenario_from_dict(data, overrides, str(path), check_plan)
+
+
+def json_schema() -> dict[str, Any]:
+    """JSON Schema of the scenario file format (for editors), ``base`` included."""
+    schema = Scenario.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "hexapod scenario"
+    schema["properties"]["base"] = {
+        "type": "string",
+        "description": "path of a scenario file to inherit from (relative to this file)",
+    }
+    return schema
+
+
+def paper_scenarios() -> list[Scenario]:
+    """The paper's two cases (Section 5.2): motor-driven ankle, passive ankle (Table 2).
+
+    ``scenarios/paper_motor_ankle.yaml`` and ``scenarios/paper_passive_ankle.yaml`` spell
+    the same scenarios out (a test checks it).
+    """
+    return [
+        scenario_from_dict({"name": "paper_motor_ankle"}),
+        scenario_from_dict({"name": "paper_passive_ankle", "ankle": {"mode": "passive"}}),
+    ]

@@ -1,0 +1,241 @@
+"""Side-by-side comparison of scenarios (``hexapod compare``, :func:`compare`).
+
+Input: scenarios (files or objects), an output folder, a worker count.
+Output: each run's own folder (``<out>/<name>/``), ``comparison.csv`` (one row per index,
+one column per scenario, plus the ratio to the first), ``comparison.md`` (the table and the
+figures) and PNG figures in the manner of the paper's Fig. 6: ``torques.png`` (tau_11m and
+tau_12m against time, tau_max marked), ``hip_errors.png`` (leg 1 hip tracking error, x and
+z) and ``power.png`` (total absolute joint power).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hexapod.runner import RunOutcome, run_to_dir
+from hexapod.scenario import Scenario, load_scenario, scenario_from_dict
+
+#: (label, metric key or (key, joint), unit, scale) of the comparison table.
+INDICES = (
+    ("energy per distance E_av", "energy_per_distance_J_m", "J/m", 1.0),
+    ("mean absolute power", "mean_abs_power_W", "W", 1.0),
+    ("hip error RMS x", "hip_error_rms_x_m", "mm", 1e3),
+    ("hip error RMS z", "hip_error_rms_z_m", "mm", 1e3),
+    ("foot error RMS x", "foot_error_rms_x_m", "mm", 1e3),
+    ("foot error RMS z", "foot_error_rms_z_m", "mm", 1e3),
+    ("hip torque peak", ("torque_peak_Nm", "hip"), "Nm", 1.0),
+    ("knee torque peak", ("torque_peak_Nm", "knee"), "Nm", 1.0),
+    ("ankle torque peak", ("torque_peak_Nm", "ankle"), "Nm", 1.0),
+    ("hip torque RMS", ("torque_rms_Nm", "hip"), "Nm", 1.0),
+    ("knee torque RMS", ("torque_rms_Nm", "knee"), "Nm", 1.0),
+    ("ankle torque RMS", ("torque_rms_Nm", "ankle"), "Nm", 1.0),
+    ("hip saturated", ("saturated_fraction", "hip"), "%", 100.0),
+    ("knee saturated", ("saturated_fraction", "knee"), "%", 100.0),
+    ("max penetration", "max_penetration_m", "um", 1e6),
+    ("mean forward speed", "mean_forward_speed_m_s", "m/s", 1.0),
+)
+
+
+@dataclass
+class Comparison:
+    out: Path
+    names: list[str]
+    outcomes: list[RunOutcome]
+    table: list[dict[str, Any]] = field(default_factory=list)  # one row per index
+    figures: list[Path] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return all(o.status == "ok" for o in self.outcomes)
+
+    def format_table(self) -> str:
+        w0 = max(len(r["index"]) for r in self.table)
+        w = max(12, *(len(n) for n in self.names))
+        head = f"  {'index':<{w0}}  {'unit':<4}" + "".join(f"  {n:>{w}}" for n in self.names)
+        head += "".join(f"  {'ratio ' + str(i + 2):>9}" for i in range(len(self.names) - 1))
+        lines = [head, "  " + "-" * (len(head) - 2)]
+        for r in self.table:
+            vals = "".join(f"  {_fmt(v):>{w}}" for v in r["values"])
+            ratios = "".join(f"  {_fmt(x, ratio=True):>9}" for x in r["ratios"][1:])
+            lines.append(f"  {r['index']:<{w0}}  {r['unit']:<4}{vals}{ratios}")
+        return "\n".join(lines)
+
+
+def _fmt(x, ratio=False) -> str:
+    if x is None or not np.isfinite(x):
+        return "-"
+    return f"{x:.3f}" if ratio else f"{x:.4g}"
+
+
+def _metric(metrics: dict, key) -> float | None:
+    if metrics.get("status") != "ok":
+        return None
+    if isinstance(key, tuple):
+        return metrics[key[0]][key[1]]
+    return metrics[key]
+
+
+def _run_one(job) -> RunOutcome:
+    data, out = job
+    return run_to_dir(scenario_from_dict(data), Path(out))
+
+
+def compare(
+    scenarios: list[Scenario | str | Path],
+    out: str | Path,
+    workers: int | None = None,
+    overrides: list[str] = (),
+    progress=None,
+) -> Comparison:
+    """Run ``scenarios`` (in parallel processes) and write the comparison into ``out``.
+
+    ``overrides`` (``section.key=value``) apply to every scenario. ``progress(name,
+    outcome)`` is called as each run finishes. The first scenario is the reference of the
+    ratios.
+    """
+    scns = []
+    for s in scenarios:
+        if isinstance(s, Scenario):
+            s = scenario_from_dict(s.to_dict(), overrides) if overrides else s
+        else:
+            s = load_scenario(s, overrides)
+        scns.append(s)
+    if len(scns) < 2:
+        raise ValueError("compare needs at least two scenarios")
+    names, seen = [], {}
+    for s in scns:  # unique folder names
+        seen[s.name] = seen.get(s.name, 0) + 1
+        names.append(s.name if seen[s.name] == 1 else f"{s.name}-{seen[s.name]}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(s.to_dict(), str(out / n)) for s, n in zip(scns, names, strict=True)]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    outcomes: list[RunOutcome | None] = [None] * len(jobs)
+    if workers == 1:
+        for i, job in enumerate(jobs):
+            outcomes[i] = _run_one(job)
+            if progress:
+                progress(names[i], outcomes[i])
+    else:
+        with ProcessPoolExecutor(workers) as pool:
+            futures = {pool.submit(_run_one, job): i for i, job in enumerate(jobs)}
+            for fut in futures:
+                i = futures[fut]
+                outcomes[i] = fut.result()
+                if progress:
+                    progress(names[i], outcomes[i])
+    cmp = Comparison(out, names, outcomes)
+    for label, key, unit, scale in INDICES:
+        vals = [_metric(o.metrics, key) for o in outcomes]
+        vals = [None if v is None else v * scale for v in vals]
+        first = vals[0]
+        ratios = [None if (v is None or not first) else v / first for v in vals]
+        cmp.table.append({"index": label, "unit": unit, "values": vals, "ratios": ratios})
+    _write_csv(cmp, scns)
+    cmp.figures = _figures(cmp, scns)
+    _write_markdown(cmp, scns)
+    return cmp
+
+
+def _write_csv(cmp: Comparison, scns) -> None:
+    with (cmp.out / "comparison.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["index", "unit", *cmp.names, *[f"ratio_{n}" for n in cmp.names[1:]]])
+        for r in cmp.table:
+            vals = ["" if v is None else f"{v:.10g}" for v in r["values"]]
+            ratios = ["" if v is None else f"{v:.10g}" for v in r["ratios"][1:]]
+            w.writerow([r["index"], r["unit"], *vals, *ratios])
+
+
+def _figures(cmp: Comparison, scns) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hexapod.observers.outputs import read_timeseries
+
+    series = []
+    for name, o in zip(cmp.names, cmp.outcomes, strict=True):
+        if (o.out / "timeseries.csv").is_file():
+            cols, data = read_timeseries(o.out / "timeseries.csv")
+            series.append((name, {c: data[:, k] for k, c in enumerate(cols)}))
+    tmax = max(s.control.torque_max_Nm for s in scns)
+    paths = []
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, dpi=90)
+    panels = (("L1.tau1", r"$\tau_{11m}$ hip"), ("L1.tau2", r"$\tau_{12m}$ knee"))
+    for ax, (col, label) in zip(axes, panels, strict=True):
+        for name, d in series:
+            ax.plot(d["t"], d[col], lw=0.8, label=name)
+        for sign in (1, -1):
+            ax.axhline(sign * tmax, color="k", ls="--", lw=0.8)
+        ax.set_ylabel(f"{label} [Nm]")
+        ax.grid(alpha=0.3)
+    axes[0].set_title(rf"Leg 1 joint torques ($\tau_{{max}}$ = {tmax:g} Nm dashed)")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[1].set_xlabel("t [s]")
+    paths.append(_save(fig, cmp.out / "torques.png"))
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True, dpi=90)
+    for ax, axis in zip(axes, ("x", "z"), strict=True):
+        for name, d in series:
+            ax.plot(d["t"], 1e3 * (d[f"L1.hip_{axis}"] - d[f"L1.hip_{axis}_des"]), lw=0.8,
+                    label=name)  # fmt: skip
+        ax.set_ylabel(f"hip {axis} error [mm]")
+        ax.grid(alpha=0.3)
+    axes[0].set_title("Leg 1 hip tracking error (actual - planned)")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[1].set_xlabel("t [s]")
+    paths.append(_save(fig, cmp.out / "hip_errors.png"))
+
+    fig, ax = plt.subplots(figsize=(8, 3.2), dpi=90)
+    for name, d in series:
+        ax.plot(d["t"], d["power_W"], lw=0.8, label=name)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(r"$\sum |\tau \dot\theta|$ [W]")
+    ax.set_title("Total absolute joint power")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    paths.append(_save(fig, cmp.out / "power.png"))
+    return paths
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return path
+
+
+def _write_markdown(cmp: Comparison, scns) -> None:
+    names = cmp.names
+    lines = ["# Scenario comparison", ""]
+    for n, s, o in zip(names, scns, cmp.outcomes, strict=True):
+        m = o.metrics
+        status = "ok" if o.status == "ok" else f"**{o.status}**: {o.error}"
+        extra = (f", metrics over t = [{m['window_s'][0]:g}, {m['window_s'][1]:g}] s"
+                 if o.status == "ok" else "")  # fmt: skip
+        lines.append(f"- `{n}`: {s.simulation.duration_s:g} s, dt {s.simulation.dt_s:g} s, "
+                     f"ankle {s.ankle.mode}, control {s.control.mode}, gait "
+                     f"{s.locomotion.gait} ({status}{extra}); outputs in `{n}/`")  # fmt: skip
+    lines += ["", "| index | unit | " + " | ".join(names) + " | "
+              + " | ".join(f"ratio {n} / {names[0]}" for n in names[1:]) + " |",
+              "|---|---|" + "---|" * (2 * len(names) - 1)]  # fmt: skip
+    for r in cmp.table:
+        vals = " | ".join(_fmt(v) for v in r["values"])
+        ratios = " | ".join(_fmt(x, ratio=True) for x in r["ratios"][1:])
+        lines.append(f"| {r['index']} | {r['unit']} | {vals} | {ratios} |")
+    lines.append("")
+    for p in cmp.figures:
+        lines += [f"![{p.stem}]({p.name})", ""]
+    (cmp.out / "comparison.md").write_text("\n".join(lines))

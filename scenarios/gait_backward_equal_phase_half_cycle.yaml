@@ -1,0 +1,5 @@
+# The paper's motor-ankle hexapod in the backward equal phase half cycle gait (beta = 0.5).
+base: paper_motor_ankle.yaml
+name: gait_backward_equal_phase_half_cycle
+locomotion:
+  gait: backward_equal_phase_half_cycle

@@ -1,0 +1,5 @@
+# The paper's motor-ankle hexapod in the equal phase full cycle gait (beta = 0.5).
+base: paper_motor_ankle.yaml
+name: gait_equal_phase_full_cycle
+locomotion:
+  gait: equal_phase_full_cycle

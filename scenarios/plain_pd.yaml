@@ -1,0 +1,5 @@
+# Plain PD joint control (Gc1 only, no foot-force loop), to compare with the cascade.
+base: paper_motor_ankle.yaml
+name: plain_pd
+control:
+  mode: pd

@@ -1,0 +1,113 @@
+"""`hexapod compare` outputs and the `--expect` regression gate."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hexapod.cli import main
+from hexapod.comparison import INDICES, compare
+from hexapod.scenario import paper_scenarios
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORT = ["simulation.duration_s=0.4", "simulation.dt_s=2e-5"]
+
+
+@pytest.fixture(scope="module")
+def paper_comparison(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cmp")
+    return compare(paper_scenarios(), out, workers=2, overrides=SHORT)
+
+
+def test_comparison_writes_table_csv_figures_and_runs(paper_comparison):
+    cmp = paper_comparison
+    out = cmp.out
+    assert cmp.ok and cmp.names == ["paper_motor_ankle", "paper_passive_ankle"]
+    for name in cmp.names:
+        for f in ("scenario.yaml", "metrics.json", "timeseries.csv"):
+            assert (out / name / f).is_file()
+    for png in ("torques.png", "hip_errors.png", "power.png"):
+        data = (out / png).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) < 300_000
+    md = (out / "comparison.md").read_text()
+    assert "![torques](torques.png)" in md and "| energy per distance E_av | J/m |" in md
+    rows = list(csv.reader((out / "comparison.csv").open()))
+    assert rows[0] == ["index", "unit", *cmp.names, "ratio_paper_passive_ankle"]
+    assert len(rows) == 1 + len(INDICES)
+
+
+def test_table_values_and_ratios_are_the_runs_metrics(paper_comparison):
+    cmp = paper_comparison
+    metrics = [json.loads((cmp.out / n / "metrics.json").read_text()) for n in cmp.names]
+    row = next(r for r in cmp.table if r["index"] == "energy per distance E_av")
+    e = [m["energy_per_distance_J_m"] for m in metrics]
+    assert row["values"] == pytest.approx(e)
+    assert row["ratios"][1] == pytest.approx(e[1] / e[0])
+    hip = next(r for r in cmp.table if r["index"] == "hip error RMS x")
+    assert hip["values"][0] == pytest.approx(1e3 * metrics[0]["hip_error_rms_x_m"])
+
+
+def test_cli_compare_prints_the_table(tmp_path):
+    a = ROOT / "scenarios" / "paper_motor_ankle.yaml"
+    b = ROOT / "scenarios" / "plain_pd.yaml"
+    out = subprocess.run([sys.executable, "-m", "hexapod.cli", "compare", str(a), str(b),
+                          *[x for s in SHORT for x in ("--set", s)], "--out", str(tmp_path)],
+                         capture_output=True, text=True)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "energy per distance E_av" in out.stdout and "ratio 2" in out.stdout
+    assert (tmp_path / "comparison.md").is_file()
+
+
+def test_compare_needs_two_scenarios(tmp_path):
+    assert main(["compare", str(ROOT / "scenarios" / "plain_pd.yaml")]) == 2
+
+
+@pytest.mark.parametrize("case", ["paper_motor_ankle", "paper_passive_ankle"])
+def test_paper_scenarios_match_their_committed_baselines(case, tmp_path):
+    """The project's own regression gate (baselines: scripts/make_baselines.py)."""
+    baseline = json.loads((ROOT / "tests" / "baselines" / f"{case}_short.json").read_text())
+    args = [
+        "run",
+        str(ROOT / "scenarios" / f"{case}.yaml"),
+        "--quiet",
+        "--out",
+        str(tmp_path),
+        "--expect",
+        str(ROOT / "tests" / "baselines" / f"{case}_short.json"),
+        "--rtol",
+        "1e-3",
+    ]
+    for item in baseline["about"].split("--set ")[1:]:
+        args += ["--set", item.strip()]
+    assert main(args) == 0
+
+
+def test_expect_fails_on_a_changed_model_and_honours_per_index_tolerances(tmp_path, capsys):
+    base = json.loads((ROOT / "tests" / "baselines" / "paper_motor_ankle_short.json").read_text())
+    run = ["run", str(ROOT / "scenarios" / "paper_motor_ankle.yaml"), "--quiet",
+           "--set", "simulation.duration_s=1.2", "--set", "simulation.dt_s=2e-5",
+           "--set", "control.kp=[7000, 500, 100]"]  # fmt: skip
+    f = tmp_path / "base.json"
+    f.write_text(json.dumps(base))
+    assert main([*run, "--out", str(tmp_path / "a"), "--expect", str(f)]) == 1
+    assert "FAIL" in capsys.readouterr().out
+    # loosen every index that moved: the same run then passes
+    moved = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    from hexapod.runner import check_against, flatten
+
+    failed = [c.name for c in check_against(moved, flatten(base), {}, rtol=0.01) if not c.ok]
+    assert failed
+    base["tolerances"] = {name: 1.0 for name in failed}
+    f.write_text(json.dumps(base))
+    assert main([*run, "--out", str(tmp_path / "b"), "--expect", str(f)]) == 0
+
+
+def test_expect_with_a_bad_baseline_is_a_usage_error(tmp_path):
+    f = tmp_path / "bad.json"
+    f.write_text("[1, 2]")
+    assert main(["run", "--expect", str(f), "--set", "simulation.duration_s=0.01"]) == 2

@@ -1,0 +1,101 @@
+"""Bad scenarios: one test per kind of mistake, each reported with path, value, allowed."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hexapod.scenario import ScenarioError, load_scenario, scenario_from_dict
+
+
+def _problems(tmp_path, text, **kw):
+    f = tmp_path / "s.yaml"
+    f.write_text(text)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(f, **kw)
+    return {p: (v, m) for p, v, m in err.value.problems}
+
+
+def test_unknown_key_top_level_and_nested(tmp_path):
+    probs = _problems(tmp_path, "robott: {legs: 6}\nlocomotion: {dutyfactor: 0.5}\n")
+    assert probs["robott"][1] == probs["locomotion.dutyfactor"][1] == "unknown key"
+
+
+def test_wrong_type(tmp_path):
+    probs = _problems(tmp_path, "robot: {legs: six}\ncontrol: {kp: 100}\n")
+    assert probs["robot.legs"][0] == "six" and "integer" in probs["robot.legs"][1]
+    assert "control.kp" in probs
+
+
+def test_out_of_range(tmp_path):
+    probs = _problems(tmp_path, "locomotion: {duty_factor: 1.2}\nrobot: {thigh_length_m: 0}\n"
+                                "simulation: {dt_s: -1e-5}\n")  # fmt: skip
+    assert probs["locomotion.duty_factor"] == (1.2, "Input should be less than 1")
+    assert "greater than 0" in probs["robot.thigh_length_m"][1]
+    assert "greater than 0" in probs["simulation.dt_s"][1]
+
+
+def test_unknown_choice_lists_the_allowed_values(tmp_path):
+    probs = _problems(tmp_path, "locomotion: {gait: tripod}\n")
+    assert "'wave'" in probs["locomotion.gait"][1]
+    assert "'backward_equal_phase_full_cycle'" in probs["locomotion.gait"][1]
+
+
+def test_inconsistent_combinations(tmp_path):
+    probs = _problems(tmp_path, "locomotion: {phases: [0, 0.5]}\nsimulation: {dt_s: 3e-4}\n")
+    assert "one per leg" in probs["locomotion.phases"][1]
+    assert "whole number of physics steps" in probs["output.rate_hz"][1]
+
+
+def test_pose_out_of_reach(tmp_path):
+    probs = _problems(tmp_path, "locomotion: {body_height_m: 0.99}\n", check_plan=True)
+    assert "out of reach: leg" in probs["locomotion"][1]
+
+
+def test_bad_base(tmp_path):
+    assert "no such scenario file" in _problems(tmp_path, "base: nothere.yaml\n")["base"][1]
+    (tmp_path / "a.yaml").write_text("base: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\n")
+    with pytest.raises(ScenarioError, match="circular"):
+        load_scenario(tmp_path / "a.yaml")
+
+
+def test_not_yaml_or_not_a_mapping(tmp_path):
+    assert "not valid YAML" in _problems(tmp_path, "robot: {legs: [\n")["file"][1]
+    assert "mapping" in _problems(tmp_path, "- 1\n- 2\n")["file"][1]
+
+
+def test_base_inherits_and_overrides_section_by_section(tmp_path):
+    (tmp_path / "base.yaml").write_text("name: parent\nrobot: {legs: 8, body_mass_kg: 100}\n")
+    (tmp_path / "child.yaml").write_text("base: base.yaml\nrobot: {legs: 4}\n")
+    scn = load_scenario(tmp_path / "child.yaml")
+    assert scn.robot.legs == 4 and scn.robot.body_mass_kg == 100 and scn.name == "child"
+
+
+def test_cli_validate_reports_every_file(tmp_path):
+    good, bad = tmp_path / "good.yaml", tmp_path / "bad.yaml"
+    good.write_text("ankle: {mode: passive}\n")
+    bad.write_text("ankle: {mode: spring}\nlocomotion: {duty_factor: 2}\n")
+    out = subprocess.run([sys.executable, "-m", "hexapod.cli", "validate", str(good), str(bad)],
+                         capture_output=True, text=True)  # fmt: skip
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert f"{good}: ok" in out.stdout
+    assert "ankle.mode" in out.stderr and "locomotion.duty_factor" in out.stderr
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    value=st.floats(1e-3, 10.0, allow_nan=False),
+    key=st.sampled_from(
+        ["locomotion.step_length_m", "robot.body_mass_kg", "ankle.stiffness_Nm_rad"]
+    ),
+)
+def test_set_overrides_parse_any_float_spelling(value, key):
+    for text in (repr(value), f"{value:e}", f"{value:.17g}"):
+        scn = scenario_from_dict({}, [f"{key}={text}"])
+        section, name = key.split(".")
+        assert getattr(getattr(scn, section), name) == pytest.approx(float(text), rel=1e-15)
