@@ -39,7 +39,9 @@ def _numba_cache_dir() -> str:
         sources += sorted(Path(spec.origin).resolve().parent.glob("*.py"))
     digest = hashlib.sha256()
     for src in sources:
-        digest.update(src.read_bytes())
+        text = src.read_bytes()
+        if b"njit" in text:  # only the compiled kernels' sources key the cache
+            digest.update(text)
     key = f"numba-{digest.hexdigest()[:16]}"
     base = here / "__pycache__"
     if not os.access(here, os.W_OK):

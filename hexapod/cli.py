@@ -48,6 +48,7 @@ def _parser() -> argparse.ArgumentParser:
         'tolerance (per-index rtol under "tolerances" in the file)',
     )  # fmt: skip
     run.add_argument("--rtol", type=float, default=0.01, help="rtol of --expect (0.01)")
+    run.add_argument("--no-record", action="store_true", help="write no run.rrd / run.mcap")
 
     cmp = sub.add_parser("compare", help="run scenarios side by side and compare their indices")
     cmp.add_argument("scenarios", nargs="*", type=Path, help="scenario YAML files (2 or more)")
@@ -58,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate", help="check scenario files without running them")
     val.add_argument("files", nargs="+", type=Path, help="scenario YAML files")
+
+    view = sub.add_parser("view", help="open a run's recording in the Rerun viewer")
+    view.add_argument("run", type=Path, help="run folder (or its run.rrd)")
 
     sch = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sch.add_argument("--out", type=Path, help="write it to this file instead")
@@ -155,7 +159,8 @@ def cmd_run(args) -> int:
         f"of {sim_s.dt_s:g} s -> {out}/",
         file=sys.stderr,
     )
-    outcome = run_to_dir(scn, out, _Progress(sim_s.duration_s, not args.quiet))
+    outcome = run_to_dir(scn, out, _Progress(sim_s.duration_s, not args.quiet),
+                         record=not args.no_record)  # fmt: skip
     if outcome.status == "diverged":
         _error(f"{outcome.error}\n  outputs up to that time are in {out}/")
         return EXIT_DIVERGED
@@ -169,7 +174,11 @@ def cmd_run(args) -> int:
         f"[{m['window_s'][0]:g}, {m['window_s'][1]:g}] s"
     )
     print(format_summary(m))
-    print(f"\noutputs: {out}/ (scenario.yaml, timeseries.csv, metrics.json)")
+    files = [f.name for f in sorted(out.iterdir()) if f.is_file()]
+    print(f"\noutputs: {out}/ ({', '.join(files)})")
+    if (out / "run.rrd").is_file():
+        print(f"open the recording: hexapod view {out}  (or: rerun {out / 'run.rrd'}; "
+              "run.mcap opens in Foxglove or Lichtblick)")  # fmt: skip
     if baseline is not None:
         checks = check_against(m, *baseline, rtol=args.rtol)
         failed = [c for c in checks if not c.ok]
@@ -228,6 +237,24 @@ def cmd_validate(args) -> int:
     return EXIT_USAGE if bad else EXIT_OK
 
 
+def cmd_view(args) -> int:
+    import shutil
+    import subprocess
+
+    rrd = args.run if args.run.suffix == ".rrd" else args.run / "run.rrd"
+    if not rrd.is_file():
+        _error(f"no recording at {rrd}: run `hexapod run` (without --no-record) first")
+        return EXIT_USAGE
+    viewer = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    if not Path(viewer).is_file():
+        _error("the Rerun viewer is not installed: `pip install rerun-sdk` provides the "
+               f"`rerun` command; or open {rrd} at https://app.rerun.io, or "
+               f"{rrd.with_suffix('.mcap')} in Foxglove or Lichtblick")  # fmt: skip
+        return EXIT_USAGE
+    print(f"opening {rrd} in the Rerun viewer ({viewer})", file=sys.stderr)
+    return subprocess.call([viewer, str(rrd)])
+
+
 def cmd_schema(args) -> int:
     import json
 
@@ -254,7 +281,14 @@ def cmd_model(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    import signal
+
     from hexapod.planner import PlanError
+
+    def terminate(signum, frame):  # SIGTERM ends a run like Ctrl-C: outputs are kept
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, terminate)
     from hexapod.scenario import ScenarioError
 
     commands = {
@@ -262,6 +296,7 @@ def main(argv: list[str] | None = None) -> int:
         "compare": cmd_compare,
         "validate": cmd_validate,
         "schema": cmd_schema,
+        "view": cmd_view,
         "model": cmd_model,
     }
     try:

@@ -28,8 +28,10 @@ class RunOutcome:
     error: str | None = None
 
 
-def run_to_dir(scenario: Scenario, out: Path, progress=None) -> RunOutcome:
-    """Simulate ``scenario`` writing scenario.yaml, timeseries.csv, metrics.json in ``out``.
+def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True) -> RunOutcome:
+    """Simulate ``scenario`` writing scenario.yaml, timeseries.csv, metrics.json in ``out``,
+    and the recordings run.rrd and run.mcap (``output.rerun``/``output.mcap``; ``record``
+    False skips both).
 
     The model is built and the plan checked before the folder is created, so bad input
     leaves nothing behind. Divergence and Ctrl-C are caught and reported in the outcome.
@@ -40,8 +42,17 @@ def run_to_dir(scenario: Scenario, out: Path, progress=None) -> RunOutcome:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.yaml").write_text(scenario.to_yaml())
+    sinks = [CsvSink(out / "timeseries.csv")]
+    if record and scenario.output.rerun:
+        from hexapod.observers.recording import RerunSink
+
+        sinks.append(RerunSink(out / "run.rrd"))
+    if record and scenario.output.mcap:
+        from hexapod.observers.recording import McapSink
+
+        sinks.append(McapSink(out / "run.mcap"))
     try:
-        result = sim.run([CsvSink(out / "timeseries.csv")], progress)
+        result = sim.run(sinks, progress)
     except SimulationDiverged as err:
         metrics = {"status": "diverged", "error": str(err), "simulated_s": err.t}
         write_metrics(out / "metrics.json", metrics)

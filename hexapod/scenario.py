@@ -189,6 +189,8 @@ class Output(_Section):
     """What a run writes."""
 
     rate_hz: float = Field(1000.0, gt=0, description="timeseries sample rate [Hz]")
+    rerun: bool = Field(True, description="write run.rrd (Rerun viewer) with `hexapod run`")
+    mcap: bool = Field(True, description="write run.mcap (Foxglove, Lichtblick) with `hexapod run`")
 
 
 class Scenario(_Section):

@@ -15,6 +15,8 @@ The loop, per physics step of ``simulation.dt_s``::
 from __future__ import annotations
 
 import math
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -165,8 +167,14 @@ class Simulation:
         sp, cp = self.soil, self.control
         contact, plan, meas, force = buf["contact"], buf["plan"], buf["meas"], buf["force"]
         work, rows, acc, mfull = buf["work"], buf["rows"], buf["acc"], buf["mfull"]
+        # Ctrl-C / SIGTERM stop the run at the next sample, never inside an observer's write
+        stop: list[int] = []
+        handlers = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                handlers[sig] = signal.signal(sig, lambda signum, frame: stop.append(signum))
         wall0 = time.perf_counter()
-        error: SimulationDiverged | None = None
+        error: SimulationDiverged | KeyboardInterrupt | None = None
         k = 0
         try:
             for k in range(nsteps):
@@ -189,13 +197,18 @@ class Simulation:
                 if log_row >= 0:
                     self._check(t, warn, chunk[row], qvel)
                     row += 1
+                    if stop:
+                        raise KeyboardInterrupt
                     if row == CHUNK_SAMPLES:
                         self._flush(chunk, row, samples, sinks)
                         row = 0
                 if progress is not None and k % report_every == 0:
                     progress(k / nsteps, t)
-        except SimulationDiverged as err:
+        except (SimulationDiverged, KeyboardInterrupt) as err:
             error = err
+        finally:
+            for sig, handler in handlers.items():
+                signal.signal(sig, handler)
         wall = time.perf_counter() - wall0
         if math.isnan(body_x_win[1]):
             body_x_win[1] = float(np.mean(hip_x0 + qpos[body_dofs]))
@@ -212,8 +225,9 @@ class Simulation:
         for s in sinks:
             s.close(result.metrics if error is None else None)
         if error is not None:
-            error.result = result
-            error.steps_done = k
+            if isinstance(error, SimulationDiverged):
+                error.result = result
+                error.steps_done = k
             raise error
         return result
 
