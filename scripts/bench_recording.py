@@ -1,0 +1,59 @@
+"""Recording overhead: the same run with and without run.rrd + run.mcap, in one process.
+
+    python scripts/bench_recording.py [--duration 4] [--repeats 1] [--set k=v ...]
+
+Prints wall seconds of each, the ratio (recordings on / off) and the file sizes, and
+writes the results to docs/bench_recording.json. The CSV and JSON outputs are written in
+both cases; the first run of a process also pays the kernels' load, so a warm-up run
+comes first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=4.0)
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--out", type=Path, default=Path("docs") / "bench_recording.json")
+    args = ap.parse_args(argv)
+    from hexapod.runner import run_to_dir
+    from hexapod.scenario import scenario_from_dict
+
+    scn = scenario_from_dict({}, [f"simulation.duration_s={args.duration}", *args.overrides])
+    tmp = Path(tempfile.mkdtemp())
+    run_to_dir(scenario_from_dict({}, ["simulation.duration_s=0.01"]), tmp / "warm")
+    walls = {False: [], True: []}
+    sizes = {}
+    for rep in range(args.repeats):
+        for record in (False, True):
+            out = tmp / f"run-{rep}-{record}"
+            t0 = time.perf_counter()
+            run_to_dir(scn, out, record=record)
+            walls[record].append(time.perf_counter() - t0)
+            if record:
+                sizes = {p.name: p.stat().st_size for p in sorted(out.iterdir())}
+    off, on = statistics.median(walls[False]), statistics.median(walls[True])
+    result = {
+        "scenario": scn.name, "duration_s": scn.simulation.duration_s,
+        "dt_s": scn.simulation.dt_s, "rate_hz": scn.output.rate_hz,
+        "wall_s_recordings_off": off, "wall_s_recordings_on": on,
+        "ratio_on_off": on / off, "file_bytes": sizes,
+    }  # fmt: skip
+    print(json.dumps(result, indent=2))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
