@@ -8,7 +8,9 @@ Outputs: commanded torque tau_C and applied torque tau_m [Nm], both (n, 3).
 - Gc1, eq. (12): PD, Gc1 e = Kp_j e + Kd_j edot with e = q_des - q.
 - Cascade (Fig. 5, MODEL-NOTES): tau_C = Gc2 (Gc1 e - J_F^T F_RF), Gc2 = 0.9. The force loop
   feeds the torque that the ground load puts on each joint forward, so the PD loop does
-  not have to build an error to carry the body.
+  not have to build an error to carry the body. :func:`leg_law` states the law as
+  tau_C = a - g J_F^T F_RF so that the simulation can solve F_RF and tau of the same
+  instant together (no sensor delay); :func:`joint_torques` applies it for a given F_RF.
 - Plain PD mode: tau_C = Gc1 e.
 - Saturation, eq. (7): tau_m = tau_C if |tau_C| <= tau_max, else sgn(tau_C) tau_max.
 - Passive ankle, eq. (8): tau_i3m = K_3 (theta_i3d - theta_i3) + B_3 (thetadot_i3d -
@@ -48,18 +50,37 @@ def control_params(scenario) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def joint_torques(q, qd, q_des, qd_des, jtf, cp, tau_cmd, tau):
-    """Fill tau_cmd (tau_C) and tau (tau_m) [Nm] for every leg; see the module docstring."""
-    gc2, tmax = cp[6], cp[7]
+def leg_law(q, qd, q_des, qd_des, cp, a, g, limited):
+    """The control law of one leg as tau_C = a - g * (J_F^T F_RF), per joint (arrays of 3).
+
+    Cascade, motor joint: a = Gc2 Gc1 e, g = Gc2. Plain PD: a = Gc1 e, g = 0. Passive ankle,
+    eq. (8): a = K_3 e + B_3 edot, g = 0. ``limited[j]`` is 1 where the actuator saturates
+    at tau_max (eq. 7), 0 for the passive ankle. Written this way, the simulation can solve
+    the ground force and the force-loop torque of the same instant together.
+    """
+    gc2 = cp[6]
     cascade, passive = cp[8] > 0.5, cp[9] > 0.5
+    for j in range(3):
+        if j == 2 and passive:  # eq. (8): a mechanical spring-dashpot
+            a[2] = cp[10] * (q_des[2] - q[2]) + cp[11] * (qd_des[2] - qd[2])
+            g[2] = 0.0
+            limited[2] = 0
+            continue
+        pd = cp[j] * (q_des[j] - q[j]) + cp[3 + j] * (qd_des[j] - qd[j])  # eq. (12)
+        a[j] = gc2 * pd if cascade else pd
+        g[j] = gc2 if cascade else 0.0
+        limited[j] = 1
+
+
+@nb.njit(cache=True)
+def joint_torques(q, qd, q_des, qd_des, jtf, cp, tau_cmd, tau):
+    """Fill tau_cmd (tau_C) and tau (tau_m) [Nm] for every leg given J_F^T F_RF (``jtf``)."""
+    tmax = cp[7]
+    a, g = np.empty(3), np.empty(3)
+    limited = np.empty(3, dtype=np.int64)
     for i in range(q.shape[0]):
+        leg_law(q[i], qd[i], q_des[i], qd_des[i], cp, a, g, limited)
         for j in range(3):
-            pd = cp[j] * (q_des[i, j] - q[i, j]) + cp[3 + j] * (qd_des[i, j] - qd[i, j])
-            if j == 2 and passive:  # eq. (8)
-                t = cp[10] * (q_des[i, 2] - q[i, 2]) + cp[11] * (qd_des[i, 2] - qd[i, 2])
-                tau_cmd[i, 2] = t
-                tau[i, 2] = t
-                continue
-            t = gc2 * (pd - jtf[i, j]) if cascade else pd
+            t = a[j] - g[j] * jtf[i, j]
             tau_cmd[i, j] = t
-            tau[i, j] = min(tmax, max(-tmax, t))  # eq. (7)
+            tau[i, j] = min(tmax, max(-tmax, t)) if limited[j] else t  # eq. (7)

@@ -59,9 +59,17 @@ def test_solve_leg_satisfies_the_complementarity_conditions(seed, h):
     c = np.abs(rng.normal(size=4)) * 10 ** rng.uniform(2, 7)
     x_on = (rng.random(2) < 0.7).astype(np.int64)
     force, work, rows = np.zeros(4), np.zeros((9, 16)), np.zeros(4, dtype=np.int64)
-    set_index, fallback = solve_leg(m5, f0, v, jac, a, c, x_on, h, force, work, rows)
-    assert fallback == 0
-    v_next = v + h * np.linalg.solve(m5, f0 + jac.T @ force)
+    bmat = jac.T.copy()
+    loop = rng.random() < 0.5  # a force loop feeds part of the hinge rows back
+    if loop:
+        bmat[2:] *= 1.0 - 0.9 * (rng.random((3, 1)) < 0.5)
+    set_index, fallback = solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, force, work, rows)
+    if not loop:  # B = J^T: a mixed LCP with a positive definite matrix always has a solution
+        assert fallback == 0
+    if fallback:  # B != J^T may have no consistent set: the fallback's forces still push
+        assert force[1] >= 0 and force[3] >= 0
+        return
+    v_next = v + h * np.linalg.solve(m5, f0 + bmat @ force)
     law = a - c * (jac @ v_next)  # the implicit force law F = a - C J v+
     pushing = [(0, 1), (0,), (1,), ()][set_index]
     for p in range(2):
@@ -89,8 +97,9 @@ def test_single_point_implicit_force_is_the_backward_euler_value():
     a = np.array([0, kz * depth, 0, 0])
     c = np.array([1, cz + kz * h, 1, 1.0])
     force = np.zeros(4)
-    solve_leg(m5, f0, np.array([0, vz, 0, 0, 0.0]), jac, a, c, np.array([0, 0]), h, force,
-              np.zeros((9, 16)), np.zeros(4, dtype=np.int64))  # fmt: skip
+    v = np.array([0, vz, 0, 0, 0.0])
+    work, rows = np.zeros((9, 16)), np.zeros(4, dtype=np.int64)
+    solve_leg(m5, f0, v, jac, jac.T.copy(), a, c, np.array([0, 0]), h, force, work, rows)
     w = vz + h * (-9.81)
     expected = (a[1] - c[1] * w) / (1 + h * c[1] / m)
     assert force[1] == pytest.approx(expected)

@@ -2,11 +2,12 @@
 
 One compiled call per physics step does, for every leg (Fig. 5 left to right):
 1. planner: hip, toe and joint plan at time t (:func:`hexapod.planner.trajectory.plan_legs`);
-2. controller: tau_C and saturated tau_m from the measured state and the ground reaction
-   measured at the previous step (:func:`hexapod_controllers.cascade.joint_torques`),
-   written to ``ctrl``;
+2. controller: the control law of each joint as tau_C = a - g J_F^T F_RF
+   (:func:`hexapod_controllers.cascade.leg_law`);
 3. soil: the implicit complementarity solve of eq. (10)-(11) at heel and toe
-   (:func:`hexapod.plant.soil.solve_leg`), written to ``qfrc_applied`` as J^T F;
+   (:func:`hexapod.plant.soil.solve_leg`), solved together with the force loop and the
+   saturation of eq. (7), so the torque fed back is that of the end-of-step ground force
+   (no sensor delay); the forces go to ``qfrc_applied`` as J^T F, the torques to ``ctrl``;
 4. observers: metric accumulators and, on sample steps, one timeseries row.
 
 It reads MuJoCo's own kinematics (site positions, joint anchors, the mass matrix, bias and
@@ -17,7 +18,7 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-from hexapod_controllers.cascade import joint_torques
+from hexapod_controllers.cascade import leg_law
 
 from hexapod.planner.trajectory import plan_legs
 from hexapod.plant.soil import solve_leg
@@ -87,7 +88,6 @@ def step(
             qd[i, j] = qvel[dof]
             qdes[i, j] = plan[i, 8 + j]
             qddes[i, j] = plan[i, 11 + j]
-    joint_torques(q, qd, qdes, qddes, jtf, cp, tau_cmd, tau)
     kx, kz, bx, bz, vx_exp, vz_exp = sp[0], sp[1], sp[2], sp[3], sp[4], sp[5]
     tmax = cp[7]
     m5 = work[9:14, 0:5]
@@ -98,18 +98,22 @@ def step(
     c = work[12, 5:9]
     fleg = work[13, 5:9]
     x_on = rows[4:6]  # heel / toe in the soil (0/1)
+    bmat = work[18:23, 0:4]
+    f_base = work[18, 5:10]
+    law_a = work[19, 5:8]
+    law_g = work[20, 5:8]
+    limited = rows[6:9]
+    sat = rows[9:12]  # -1 / 0 / +1: joint saturated low / not / high
     power = 0.0
     for i in range(n):
         dofs = ix[i, 0:5]
         for r in range(5):
             dr = dofs[r]
-            f0[r] = qfrc_passive[dr] - qfrc_bias[dr]
+            f_base[r] = qfrc_passive[dr] - qfrc_bias[dr]
             v[r] = qvel[dr]
             for s in range(5):
                 m5[r, s] = mfull[dr, dofs[s]]
-        for j in range(3):
-            f0[2 + j] += tau[i, j]
-            ctrl[ix[i, IX_ACT + j]] = tau[i, j]
+        leg_law(q[i], qd[i], qdes[i], qddes[i], cp, law_a, law_g, limited)
         depth_max = 0.0
         for p in range(2):
             sid = ix[i, IX_HEEL + p]
@@ -142,7 +146,49 @@ def step(
                     log[log_row, col + 26] = px  # heel_x
                     log[log_row, col + 27] = pz  # heel_z
                 log[log_row, col + 28 + p] = depth  # heel_depth, toe_depth
-        set_index, fb = solve_leg(m5, f0, v, jac, a, c, x_on, h, fleg, work[0:9], rows[0:4])
+        # Solve the soil forces F and the joint torques of this instant together: a motor
+        # joint under the cascade applies tau = a - g (J^T F)_j, so its share of the soil's
+        # generalized force is fed back at once (B = J^T less g on that joint's row), and
+        # a saturated joint applies +-tau_max whatever F is (eq. 7). The saturated set is
+        # found by repeating the solve until it no longer changes.
+        for j in range(3):
+            sat[j] = 0
+        fb = 0
+        for it in range(4):
+            for r in range(5):
+                f0[r] = f_base[r]
+                for k in range(4):
+                    bmat[r, k] = jac[k, r]
+            for j in range(3):
+                if sat[j] != 0:
+                    f0[2 + j] += sat[j] * tmax
+                else:
+                    f0[2 + j] += law_a[j]
+                    for k in range(4):
+                        bmat[2 + j, k] -= law_g[j] * jac[k, 2 + j]
+            set_index, fb = solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, fleg, work[0:9],
+                                      rows[0:4])  # fmt: skip
+            changed = False
+            for j in range(3):
+                s = 0.0
+                for k in range(4):
+                    s += jac[k, 2 + j] * fleg[k]
+                jtf[i, j] = s
+                t_cmd = law_a[j] - law_g[j] * s
+                tau_cmd[i, j] = t_cmd
+                want = 0
+                if limited[j] == 1 and t_cmd > tmax:
+                    want = 1
+                elif limited[j] == 1 and t_cmd < -tmax:
+                    want = -1
+                if want != sat[j] and it < 3:  # the last pass keeps the set it solved with
+                    sat[j] = want
+                    changed = True
+            if not changed:
+                break
+        for j in range(3):
+            tau[i, j] = sat[j] * tmax if sat[j] != 0 else tau_cmd[i, j]
+            ctrl[ix[i, IX_ACT + j]] = tau[i, j]
         pushing_before = contact[i, 0, ST_PUSH] > 0.5 or contact[i, 1, ST_PUSH] > 0.5
         for p in range(2):
             st = contact[i, p]
@@ -155,8 +201,6 @@ def step(
             for k in range(4):
                 s += jac[k, r] * fleg[k]
             qfrc_applied[dofs[r]] = s
-            if r >= 2:
-                jtf[i, r - 2] = s  # measured J_F^T F_RF for the next step's force loop
         pushing = contact[i, 0, ST_PUSH] > 0.5 or contact[i, 1, ST_PUSH] > 0.5
         leg_power = 0.0
         for j in range(3):
@@ -219,8 +263,8 @@ def new_buffers(n_legs: int, nv: int):
         "plan": np.zeros((n_legs, 16)),
         "meas": np.zeros((n_legs, 21)),
         "force": np.zeros((n_legs, 4)),
-        "work": np.zeros((18, 16)),
-        "rows": np.zeros(6, dtype=np.int64),
+        "work": np.zeros((23, 16)),
+        "rows": np.zeros(12, dtype=np.int64),
         "acc": np.zeros((n_legs, NACC)),
         "mfull": np.zeros((nv, nv)),
     }

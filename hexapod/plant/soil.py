@@ -19,7 +19,9 @@ damping and, by backward Euler, the spring too (delta+ = delta - h zdot+)::
     F = a - C J v+,   a = (-K_x (x - x_0), K_z delta),   C = diag(B'_x delta^v_x + K_x h,
                                                                 B'_z delta^v_z + K_z h)
 
-so ``(I + h C G) F = a - C w`` with G = J M^-1 J^T and w = J (v + h M^-1 f0). Which points
+so ``(I + h C G) F = a - C w`` with G = J M^-1 B and w = J (v + h M^-1 f0), where B F is
+the generalized force the soil forces produce: J^T F, less what the controller's force loop
+feeds back within the same step (:mod:`hexapod.plant.kernel`). Which points
 push is a complementarity problem (f_z >= 0 for pushing points, f_z < 0 would result for the
 others); each leg has two points, so every subset is tried and the consistent one kept.
 The legs are inertially independent (M is block diagonal, one 5x5 block per leg: segment
@@ -163,11 +165,13 @@ def _solve_set(set_index, x_on, a, c, w, g, h, sys, rhs, rows, force):
 
 
 @nb.njit(cache=True)
-def solve_leg(m5, f0, v, jac, a, c, x_on, h, force, work, rows):
+def solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, force, work, rows):
     """Implicit complementarity contact solve for one leg (module docstring).
 
     m5 (5x5) the leg's mass-matrix block [kg, kg m, kg m^2]; f0 (5) the generalized forces
     other than soil [N, Nm]; v (5) velocities; jac (4x5) rows heel x, heel z, toe x, toe z;
+    bmat (5x4) the generalized force of the soil forces F: J^T, or J^T less the part the
+    force loop of the controller feeds back at once (B F is added to f0);
     a (4), c (4) the affine force law F = a - c * (J v+); x_on (2) whether heel / toe is
     in the soil (its horizontal force of eq. 10a acts); h the timestep [s].
     The vertical forces are complementary: f_z >= 0 where it acts, and where it does not,
@@ -189,9 +193,9 @@ def solve_leg(m5, f0, v, jac, a, c, x_on, h, force, work, rows):
             lo[i, k] = m5[i, k]
     _cholesky(lo, 5)
     _chol_solve(lo, y0, 5)
-    for r in range(4):  # Y = M^-1 J^T
+    for r in range(4):  # Y = M^-1 B
         for i in range(5):
-            col[i] = jac[r, i]
+            col[i] = bmat[i, r]
         _chol_solve(lo, col, 5)
         for i in range(5):
             ymat[i, r] = col[i]
