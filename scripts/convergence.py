@@ -66,6 +66,14 @@ def main(argv=None) -> int:
         "power, hip z error and torque RMS; 3 % for maximum penetration and hip x error). "
         "Wall time is for this machine, one run per core.",
         "",
+        "Reading the table: the motor-ankle walk is sensitive to the step through touchdown "
+        "chatter. Feet that land early (their segment sags during the swing) bounce, losing "
+        "and regaining contact, until the plan reaches the ground, and how many times depends "
+        "on the step (`touchdowns` in `metrics.json`: 10 to 15 per corner leg over four "
+        "cycles). The passive ankle, compliant at touchdown, barely chatters and converges "
+        "from 5e-5 s on, which is the paper's argument for a compliant ankle. The default "
+        "step, 2e-6 s, is the largest that meets every tolerance in both cases.",
+        "",
     ]
     table = {}
     for case in CASES:
