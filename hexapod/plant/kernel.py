@@ -53,7 +53,8 @@ ACC_HIP_EX2, ACC_HIP_EZ2 = 14, 15  # int error^2 dt [m^2 s]
 ACC_TOE_EX2, ACC_TOE_EZ2 = 16, 17
 ACC_FZ = 18  # int (heel + toe vertical force) dt [N s]
 ACC_DEPTH = 19  # max penetration depth [m]
-ACC_FALLBACK = 20  # steps where the contact solve used its fallback rule
+ACC_FALLBACK = 20  # leg-steps where the contact solve used its fallback rule or the
+# saturated set of the force loop did not settle in four solves
 NACC = 21
 
 # Contact state per leg and point (heel 0, toe 1): touchdown x0, x0 valid, pushing.
@@ -186,8 +187,16 @@ def step(
                     changed = True
             if not changed:
                 break
+            if it == 3:
+                fb = 1  # the saturated set did not settle: counted with the fallbacks
         for j in range(3):
-            tau[i, j] = sat[j] * tmax if sat[j] != 0 else tau_cmd[i, j]
+            t_cmd = tau_cmd[i, j]
+            if sat[j] != 0:
+                tau[i, j] = sat[j] * tmax
+            elif limited[j] == 1:
+                tau[i, j] = min(tmax, max(-tmax, t_cmd))  # eq. (7), never beyond the limit
+            else:
+                tau[i, j] = t_cmd
             ctrl[ix[i, IX_ACT + j]] = tau[i, j]
         pushing_before = contact[i, 0, ST_PUSH] > 0.5 or contact[i, 1, ST_PUSH] > 0.5
         for p in range(2):
