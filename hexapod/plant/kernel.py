@@ -182,13 +182,14 @@ def step(
                     want = 1
                 elif limited[j] == 1 and t_cmd < -tmax:
                     want = -1
-                if want != sat[j] and it < 3:  # the last pass keeps the set it solved with
-                    sat[j] = want
-                    changed = True
+                if want != sat[j]:
+                    if it < 3:
+                        sat[j] = want
+                        changed = True
+                    else:  # the last pass keeps the set it solved with: count it
+                        fb = 1
             if not changed:
                 break
-            if it == 3:
-                fb = 1  # the saturated set did not settle: counted with the fallbacks
         for j in range(3):
             t_cmd = tau_cmd[i, j]
             if sat[j] != 0:
