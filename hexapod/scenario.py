@@ -189,6 +189,11 @@ class Output(_Section):
     """What a run writes."""
 
     rate_hz: float = Field(1000.0, gt=0, description="timeseries sample rate [Hz]")
+    scene_rate_hz: float = Field(
+        100.0, gt=0,
+        description="sample rate of the 3D scene in the recordings [Hz] (plots and channels "
+        "use rate_hz); must divide rate_hz",
+    )  # fmt: skip
     rerun: bool = Field(True, description="write run.rrd (Rerun viewer) with `hexapod run`")
     mcap: bool = Field(True, description="write run.mcap (Foxglove, Lichtblick) with `hexapod run`")
 
@@ -222,6 +227,10 @@ class Scenario(_Section):
             problems.append(("output.rate_hz", self.output.rate_hz,
                              f"must divide 1 / simulation.dt_s = {1.0 / sim.dt_s:g} Hz "
                              "(a whole number of physics steps per sample)"))  # fmt: skip
+        ratio = self.output.rate_hz / self.output.scene_rate_hz
+        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+            msg = f"must divide output.rate_hz = {self.output.rate_hz:g} Hz"
+            problems.append(("output.scene_rate_hz", self.output.scene_rate_hz, msg))
         if sim.duration_s < sim.dt_s:
             problems.append(("simulation.duration_s", sim.duration_s,
                              f"must be at least one timestep ({sim.dt_s:g} s)"))  # fmt: skip

@@ -17,7 +17,8 @@ from rerun.chunk import RrdReader
 from hexapod.cli import main
 from hexapod.observers.outputs import read_timeseries
 
-SAMPLES = 300  # 0.3 s at 1 kHz
+SAMPLES = 300  # 0.3 s at 1 kHz (output.rate_hz)
+SCENE = 30  # 0.3 s at 100 Hz (output.scene_rate_hz)
 SHORT = ["--set", "simulation.duration_s=0.3", "--set", "simulation.dt_s=2e-5"]
 
 
@@ -56,9 +57,12 @@ def test_rerun_recording_entities_counts_and_blueprint(run_dir):
     reader = RrdReader(rrd)
     assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
     ent = _rrd(rrd)
-    per_sample = ["/world/robot/legs", "/world/robot/segments", "/world/robot/contacts",
-                  "/world/robot/ground_forces", "/world/traces/hips", "/world/traces/knees",
-                  "/world/traces/toes", "/plots/gait", "/plots/power"]  # fmt: skip
+    scene = ["/world/robot/legs", "/world/robot/segments", "/world/robot/contacts",
+             "/world/robot/ground_forces", "/world/traces/hips", "/world/traces/knees",
+             "/world/traces/toes"]  # fmt: skip
+    for path in scene:
+        assert ent[path]["rows"] == SCENE, path
+    per_sample = ["/plots/gait", "/plots/power"]
     for i in range(1, 7):
         per_sample += [f"/plots/joints/L{i}/{j}" for j in ("hip", "knee", "ankle")]
         per_sample += [f"/plots/torques/L{i}/{j}" for j in ("hip", "knee", "ankle")]
@@ -113,7 +117,7 @@ def test_mcap_channels_schemas_counts_and_values(run_dir):
         schema, channel = topics[topic]
         assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
         assert counts[topic] == SAMPLES, topic
-    assert counts["/tf"] == counts["/contacts"] == SAMPLES
+    assert counts["/tf"] == counts["/contacts"] == SCENE
     assert counts["/robot"] == counts["/scenario"] == counts["/metrics"] == 1
     joints_schema = json.loads(topics["/joints"][0].data)
     assert set(joints_schema["properties"]["L1"]["properties"]) == {"hip", "knee", "ankle"}
@@ -158,7 +162,7 @@ def test_a_run_stopped_half_way_leaves_readable_recordings(tmp_path):
     ent = _rrd(out / "run.rrd")
     assert ent["/plots/power"]["rows"] == n
     _, counts, _, _ = _mcap(out / "run.mcap")
-    assert counts["/joints"] == counts["/tf"] == n
+    assert counts["/joints"] == n and counts["/tf"] == (n + 9) // 10
     assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
 
 

@@ -64,6 +64,15 @@ class _Geometry:
         pos = {c: k for k, c in enumerate(columns)}
         self.col = lambda name: np.array([pos[f"L{i + 1}.{name}"] for i in range(self.n)])
         self.power = pos["power_W"]
+        out = scenario.output
+        self.scene_stride = int(round(out.rate_hz / out.scene_rate_hz))
+        self.sample = 0  # index of the next row's sample
+
+    def scene_rows(self, rows):
+        """The rows of the 3D scene (every ``scene_stride``-th sample), then advance."""
+        k = self.sample + np.arange(rows.shape[0])
+        self.sample += rows.shape[0]
+        return rows[k % self.scene_stride == 0]
 
     def points(self, rows):
         """hip, knee, heel, toe: arrays (rows, n, 3)."""
@@ -300,37 +309,11 @@ class RerunSink:
     def write(self, rows: np.ndarray) -> None:
         rr, rec, g = self.rr, self.rec, self.g
         n, r = g.n, rows.shape[0]
-        idx = [rr.TimeColumn("sim_time", duration=rows[:, 0])]
-        hip, knee, heel, toe = g.points(rows)
         send = rec.send_columns
-        legs = np.stack([hip, knee, heel, toe], axis=2).reshape(r * n, 4, 3)
-        send("/world/robot/legs", idx, rr.LineStrips3D.columns(strips=legs).partition([n] * r))
-        send(
-            "/world/robot/segments",
-            idx,
-            rr.Boxes3D.columns(centers=hip.reshape(-1, 3)).partition([n] * r),
-        )
-        pts, forces, push = g.contacts(rows)
-        colors = np.where(push.reshape(-1, 1), PUSH_RGBA, FREE_RGBA).astype(np.uint8)
-        send(
-            "/world/robot/contacts",
-            idx,
-            rr.Points3D.columns(positions=pts.reshape(-1, 3), colors=colors).partition([2 * n] * r),
-        )
-        send(
-            "/world/robot/ground_forces",
-            idx,
-            rr.Arrows3D.columns(
-                origins=pts.reshape(-1, 3),
-                vectors=ARROW_M_PER_N * forces.reshape(-1, 3),
-            ).partition([2 * n] * r),
-        )
-        for part, p in (("hips", hip), ("knees", knee), ("toes", toe)):
-            send(
-                f"/world/traces/{part}",
-                idx,
-                rr.Points3D.columns(positions=p.reshape(-1, 3)).partition([n] * r),
-            )
+        scene = g.scene_rows(rows)
+        if scene.shape[0]:
+            self._scene(scene)
+        idx = [rr.TimeColumn("sim_time", duration=rows[:, 0])]
         c = g.col
         scalars = rr.Scalars.columns
         lim = np.full(r, self.tmax)
@@ -353,6 +336,28 @@ class RerunSink:
         gait = (n - np.arange(n))[None, :] + 0.8 * contact  # leg 1 on top, bar = support
         send("/plots/gait", idx, scalars(scalars=gait))
         send("/plots/power", idx, scalars(scalars=rows[:, g.power]))
+
+    def _scene(self, rows: np.ndarray) -> None:
+        rr, g = self.rr, self.g
+        n, r = g.n, rows.shape[0]
+        send = self.rec.send_columns
+        idx = [rr.TimeColumn("sim_time", duration=rows[:, 0])]
+        hip, knee, heel, toe = g.points(rows)
+        legs = np.stack([hip, knee, heel, toe], axis=2).reshape(r * n, 4, 3)
+        send("/world/robot/legs", idx, rr.LineStrips3D.columns(strips=legs).partition([n] * r))
+        segments = rr.Boxes3D.columns(centers=hip.reshape(-1, 3))
+        send("/world/robot/segments", idx, segments.partition([n] * r))
+        pts, forces, push = g.contacts(rows)
+        colors = np.where(push.reshape(-1, 1), PUSH_RGBA, FREE_RGBA).astype(np.uint8)
+        contacts = rr.Points3D.columns(positions=pts.reshape(-1, 3), colors=colors)
+        send("/world/robot/contacts", idx, contacts.partition([2 * n] * r))
+        arrows = rr.Arrows3D.columns(
+            origins=pts.reshape(-1, 3), vectors=ARROW_M_PER_N * forces.reshape(-1, 3)
+        )
+        send("/world/robot/ground_forces", idx, arrows.partition([2 * n] * r))
+        for part, p in (("hips", hip), ("knees", knee), ("toes", toe)):
+            points = rr.Points3D.columns(positions=p.reshape(-1, 3))
+            send(f"/world/traces/{part}", idx, points.partition([n] * r))
 
     def close(self, metrics) -> None:
         if self.rec is None:
@@ -580,96 +585,103 @@ class McapSink:
         self.robot.log(fm.SceneUpdate(entities=entities), log_time=0)
 
     def write(self, rows: np.ndarray) -> None:
+        g = self.g
+        scene = (g.sample + np.arange(rows.shape[0])) % g.scene_stride == 0
+        g.sample += rows.shape[0]
+        pts, forces, push = g.contacts(rows)
+        for k in range(rows.shape[0]):
+            row = rows[k]
+            ns = int(round(float(row[0]) * 1e9))
+            if scene[k]:
+                self._scene_row(row, ns, pts[k], forces[k], push[k])
+            self._log_json(row, ns)
+            self.power.log({"t": float(row[0]), "power_W": float(row[g.power])}, log_time=ns)
+        self._last_ns = int(round(float(rows[-1, 0]) * 1e9))
+
+    def _scene_row(self, row, ns, pts, forces, push):
+        """One sample of the 3D scene: /tf frame transforms and /contacts markers."""
         fm, g, cols = self.fm, self.g, self.cols
         n = g.n
         l1, l2, _ = self.lengths
-        pts, forces, push = g.contacts(rows)
         zero_q = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
-        for k in range(rows.shape[0]):
-            row = rows[k]
-            t = float(row[0])
-            ns = int(round(t * 1e9))
-            stamp = fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
-            v = {name: row[idx] for name, idx in cols.items()}
-            transforms = []
-            for i in range(n):
-                p = f"L{i + 1}_"
+        stamp = fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+        v = {name: row[idx] for name, idx in cols.items()}
+        transforms = []
+        for i in range(n):
+            p = f"L{i + 1}_"
+            transforms.append(
+                fm.FrameTransform(
+                    timestamp=stamp,
+                    parent_frame_id="world",
+                    child_frame_id=p + "hip",
+                    translation=fm.Vector3(x=v["hip_x"][i], y=g.y[i], z=v["hip_z"][i]),
+                    rotation=zero_q,
+                )
+            )
+            for parent, child, offset, q in (
+                ("hip", "thigh", 0.0, v["q1"][i]),
+                ("thigh", "shank", -l1, v["q2"][i]),
+                ("shank", "foot", -l2, v["q3"][i]),
+            ):
+                qx, qy, qz, qw = _quat_about_lateral(q)
                 transforms.append(
                     fm.FrameTransform(
                         timestamp=stamp,
-                        parent_frame_id="world",
-                        child_frame_id=p + "hip",
-                        translation=fm.Vector3(x=v["hip_x"][i], y=g.y[i], z=v["hip_z"][i]),
-                        rotation=zero_q,
+                        parent_frame_id=p + parent,
+                        child_frame_id=p + child,
+                        translation=fm.Vector3(x=0.0, y=0.0, z=offset),
+                        rotation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw),
                     )
                 )
-                for parent, child, offset, q in (
-                    ("hip", "thigh", 0.0, v["q1"][i]),
-                    ("thigh", "shank", -l1, v["q2"][i]),
-                    ("shank", "foot", -l2, v["q3"][i]),
-                ):
-                    qx, qy, qz, qw = _quat_about_lateral(q)
-                    transforms.append(
-                        fm.FrameTransform(
-                            timestamp=stamp,
-                            parent_frame_id=p + parent,
-                            child_frame_id=p + child,
-                            translation=fm.Vector3(x=0.0, y=0.0, z=offset),
-                            rotation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw),
-                        )
-                    )
-            self.tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
-            spheres, arrows = [], []
-            for m in range(2 * n):
-                x, y, z = pts[k, m]
-                on = bool(push[k, m])
-                color = (
-                    fm.Color(r=0.15, g=0.8, b=0.3, a=1.0)
-                    if on
-                    else fm.Color(r=0.6, g=0.6, b=0.6, a=1.0)
-                )
-                spheres.append(
-                    fm.SpherePrimitive(
-                        pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=zero_q),
-                        size=fm.Vector3(x=0.04, y=0.04, z=0.04),
-                        color=color,
-                    )
-                )
-                fx, _, fz = forces[k, m]
-                mag = float(np.hypot(fx, fz))
-                if mag > 0.0:
-                    ang = float(np.arctan2(fz, fx))  # arrow along +x rotated about -y
-                    qx, qy, qz, qw = _quat_about_lateral(ang)
-                    arrows.append(
-                        fm.ArrowPrimitive(
-                            pose=fm.Pose(
-                                position=fm.Vector3(x=x, y=y, z=z),
-                                orientation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw),
-                            ),
-                            shaft_length=ARROW_M_PER_N * mag,
-                            shaft_diameter=0.01,
-                            head_length=0.03,
-                            head_diameter=0.025,
-                            color=fm.Color(r=0.86, g=0.24, b=0.24, a=1.0),
-                        )
-                    )
-            self.contact_scene.log(
-                fm.SceneUpdate(
-                    entities=[
-                        fm.SceneEntity(
-                            timestamp=stamp,
-                            frame_id="world",
-                            id="contacts",
-                            spheres=spheres,
-                            arrows=arrows,
-                        )
-                    ]
-                ),
-                log_time=ns,
+        self.tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
+        spheres, arrows = [], []
+        for m in range(2 * n):
+            x, y, z = pts[m]
+            on = bool(push[m])
+            color = (
+                fm.Color(r=0.15, g=0.8, b=0.3, a=1.0)
+                if on
+                else fm.Color(r=0.6, g=0.6, b=0.6, a=1.0)
             )
-            self._log_json(row, ns)
-            self.power.log({"t": t, "power_W": float(row[g.power])}, log_time=ns)
-        self._last_ns = int(round(float(rows[-1, 0]) * 1e9))
+            spheres.append(
+                fm.SpherePrimitive(
+                    pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=zero_q),
+                    size=fm.Vector3(x=0.04, y=0.04, z=0.04),
+                    color=color,
+                )
+            )
+            fx, _, fz = forces[m]
+            mag = float(np.hypot(fx, fz))
+            if mag > 0.0:
+                ang = float(np.arctan2(fz, fx))  # arrow along +x rotated about -y
+                qx, qy, qz, qw = _quat_about_lateral(ang)
+                arrows.append(
+                    fm.ArrowPrimitive(
+                        pose=fm.Pose(
+                            position=fm.Vector3(x=x, y=y, z=z),
+                            orientation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw),
+                        ),
+                        shaft_length=ARROW_M_PER_N * mag,
+                        shaft_diameter=0.01,
+                        head_length=0.03,
+                        head_diameter=0.025,
+                        color=fm.Color(r=0.86, g=0.24, b=0.24, a=1.0),
+                    )
+                )
+        self.contact_scene.log(
+            fm.SceneUpdate(
+                entities=[
+                    fm.SceneEntity(
+                        timestamp=stamp,
+                        frame_id="world",
+                        id="contacts",
+                        spheres=spheres,
+                        arrows=arrows,
+                    )
+                ]
+            ),
+            log_time=ns,
+        )
 
     def _log_json(self, row, ns):
         values = row[self.json_index].tolist()
