@@ -2,10 +2,11 @@
 
     python scripts/bench_recording.py [--duration 4] [--repeats 1] [--set k=v ...]
 
-Prints wall seconds of each, the ratio (recordings on / off) and the file sizes, and
-writes the results to docs/bench_recording.json. The CSV and JSON outputs are written in
-both cases; the first run of a process also pays the kernels' load, so a warm-up run
-comes first.
+Prints the wall and CPU seconds of each (CPU: ``time.process_time``, all threads of the
+process, so the recorders' background threads count and other load on the machine does
+not), the ratios (recordings on / off) and the file sizes, and writes the results to
+docs/bench_recording.json. The CSV and JSON outputs are written in both cases; a warm-up
+run comes first (the first run of a process also pays the kernels' load).
 """
 
 from __future__ import annotations
@@ -33,21 +34,26 @@ def main(argv=None) -> int:
     tmp = Path(tempfile.mkdtemp())
     run_to_dir(scenario_from_dict({}, ["simulation.duration_s=0.01"]), tmp / "warm")
     walls = {False: [], True: []}
+    cpus = {False: [], True: []}
     sizes = {}
     for rep in range(args.repeats):
         for record in (False, True):
             out = tmp / f"run-{rep}-{record}"
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             run_to_dir(scn, out, record=record)
             walls[record].append(time.perf_counter() - t0)
+            cpus[record].append(time.process_time() - c0)
             if record:
                 sizes = {p.name: p.stat().st_size for p in sorted(out.iterdir())}
     off, on = statistics.median(walls[False]), statistics.median(walls[True])
+    cpu_off, cpu_on = statistics.median(cpus[False]), statistics.median(cpus[True])
     result = {
         "scenario": scn.name, "duration_s": scn.simulation.duration_s,
         "dt_s": scn.simulation.dt_s, "rate_hz": scn.output.rate_hz,
         "wall_s_recordings_off": off, "wall_s_recordings_on": on,
-        "ratio_on_off": on / off, "file_bytes": sizes,
+        "ratio_on_off": on / off, "cpu_s_recordings_off": cpu_off,
+        "cpu_s_recordings_on": cpu_on, "cpu_ratio_on_off": cpu_on / cpu_off,
+        "file_bytes": sizes,
     }  # fmt: skip
     print(json.dumps(result, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)
