@@ -1,6 +1,6 @@
 """Recording overhead: the same run with and without run.rrd + run.mcap, in one process.
 
-    python scripts/bench_recording.py [--duration 4] [--repeats 1] [--set k=v ...]
+    python scripts/bench_recording.py [--duration 4] [--repeats 3] [--set k=v ...]
 
 Prints the wall and CPU seconds of each (CPU: ``time.process_time``, all threads of the
 process, so the recorders' background threads count and other load on the machine does
@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import tempfile
 import time
@@ -23,7 +22,7 @@ from pathlib import Path
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=4.0)
-    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--out", type=Path, default=Path("docs") / "bench_recording.json")
     args = ap.parse_args(argv)
@@ -45,10 +44,12 @@ def main(argv=None) -> int:
             cpus[record].append(time.process_time() - c0)
             if record:
                 sizes = {p.name: p.stat().st_size for p in sorted(out.iterdir())}
-    off, on = statistics.median(walls[False]), statistics.median(walls[True])
-    cpu_off, cpu_on = statistics.median(cpus[False]), statistics.median(cpus[True])
+    # the minimum over interleaved repeats: other load on a shared machine only adds time
+    off, on = min(walls[False]), min(walls[True])
+    cpu_off, cpu_on = min(cpus[False]), min(cpus[True])
     result = {
-        "scenario": scn.name, "duration_s": scn.simulation.duration_s,
+        "scenario": scn.name, "duration_s": scn.simulation.duration_s, "repeats": args.repeats,
+        "statistic": "minimum over interleaved repeats",
         "dt_s": scn.simulation.dt_s, "rate_hz": scn.output.rate_hz,
         "wall_s_recordings_off": off, "wall_s_recordings_on": on,
         "ratio_on_off": on / off, "cpu_s_recordings_off": cpu_off,

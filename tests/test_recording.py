@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -176,3 +177,14 @@ def test_view_opens_the_recording_in_the_viewer(tmp_path, run_dir, monkeypatch):
     assert main(["view", str(run_dir)]) == 0
     assert log.read_text().strip() == str(run_dir / "run.rrd")
     assert main(["view", str(tmp_path)]) == 2  # no recording there
+
+
+def test_rerun_tooling_verifies_the_recording(run_dir, tmp_path):
+    """`rerun rrd verify` loads and interprets every store (data and blueprint)."""
+    rerun = Path(sys.executable).with_name("rerun")
+    env = {**os.environ, "HOME": str(tmp_path), "XDG_CONFIG_HOME": str(tmp_path / "config"),
+           "XDG_DATA_HOME": str(tmp_path / "data"), "RERUN_ANALYTICS": "0"}  # fmt: skip
+    out = subprocess.run([str(rerun), "rrd", "verify", str(run_dir / "run.rrd")],
+                         capture_output=True, text=True, env=env, timeout=120)  # fmt: skip
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "verified without error" in out.stdout + out.stderr
