@@ -250,7 +250,9 @@ class Simulation:
         if not (np.isfinite(last_row).all() and np.isfinite(qvel).all()):
             raise SimulationDiverged(t, "non-finite state; try a smaller simulation.dt_s")
         n = self.scenario.robot.legs
-        depths = last_row[1 : 1 + n * kernel.NLEGCOL].reshape(n, kernel.NLEGCOL)[:, 28:30]
+        first = kernel.LEG_COLUMNS.index("heel_depth")
+        legs = last_row[1 : 1 + n * kernel.NLEGCOL].reshape(n, kernel.NLEGCOL)
+        depths = legs[:, first : first + 2]
         if depths.max() > MAX_DEPTH_M:
             raise SimulationDiverged(
                 t, f"a foot is {depths.max():.3f} m deep in the soil (limit {MAX_DEPTH_M} m): "

@@ -44,6 +44,35 @@ def test_run_writes_scenario_metrics_and_timeseries(tmp_path):
     np.testing.assert_allclose(data[:, 0], np.arange(50) * 1e-3, atol=1e-12)
 
 
+def test_timeseries_columns_hold_what_their_names_say(tmp_path):
+    """Forward kinematics of the logged joint angles from the logged hip gives the logged
+    heel and toe; planned angles give the planned toe; contact flags match the forces."""
+    from hexapod.planner.kinematics import forward
+
+    out = tmp_path / "run"
+    assert main(["run", *SHORT, "--quiet", "--no-record", "--out", str(out)]) == 0
+    columns, data = read_timeseries(out / "timeseries.csv")
+    col = lambda name: data[:, columns.index(name)]  # noqa: E731
+    for leg in (1, 4):
+        p = f"L{leg}."
+        for k in (0, 17, 49):
+            at = lambda name: col(p + name)[k]  # noqa: B023, E731
+            xt, zt, xa, za = forward(at("q1"), at("q2"), at("q3"), 0.5, 0.5, 0.1)
+            hx, hz = at("hip_x"), at("hip_z")
+            np.testing.assert_allclose([hx + xt, hz + zt], [at("toe_x"), at("toe_z")], atol=1e-8)
+            np.testing.assert_allclose([hx + xa, hz + za], [at("heel_x"), at("heel_z")], atol=1e-8)
+            xt, zt, _, _ = forward(at("q1_des"), at("q2_des"), at("q3_des"), 0.5, 0.5, 0.1)
+            hx, hz = at("hip_x_des"), at("hip_z_des")
+            np.testing.assert_allclose(
+                [hx + xt, hz + zt], [at("toe_x_des"), at("toe_z_des")], atol=1e-8
+            )
+        for pt in ("heel", "toe"):
+            pushing = col(p + f"{pt}_contact") > 0
+            assert np.all(col(p + f"{pt}_fz")[pushing] > 0)
+            assert np.all(col(p + f"{pt}_fz")[~pushing] == 0)
+            assert np.all(col(p + f"{pt}_depth")[pushing] > -1e-4)
+
+
 def test_model_command_writes_the_builders_mjcf(tmp_path):
     f = tmp_path / "m.xml"
     assert main(["model", "--set", "robot.legs=4", "--out", str(f)]) == 0
