@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-import mujoco
 import numpy as np
 
 INERTIA_EPS = 1e-6  # relative axial inertia of a slender rod (no dof turns about it)
@@ -184,7 +183,3 @@ def build_mjcf(scenario) -> str:
         f"'{scenario.name}'. Do not edit by hand: `hexapod model` regenerates it. -->\n"
     )
     return header + ET.tostring(root, encoding="unicode") + "\n"
-
-
-def compile_model(xml: str) -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_string(xml)
