@@ -50,13 +50,15 @@ def control_params(scenario) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def leg_law(q, qd, q_des, qd_des, cp, a, g, limited):
+def leg_law(q, qd, q_des, qd_des, cp, a, g, k, d, limited):
     """The control law of one leg as tau_C = a - g * (J_F^T F_RF), per joint (arrays of 3).
 
     Cascade, motor joint: a = Gc2 Gc1 e, g = Gc2. Plain PD: a = Gc1 e, g = 0. Passive ankle,
     eq. (8): a = K_3 e + B_3 edot, g = 0. ``limited[j]`` is 1 where the actuator saturates
     at tau_max (eq. 7), 0 for the passive ankle. Written this way, the simulation can solve
     the ground force and the force-loop torque of the same instant together.
+    ``k``, ``d``: the law's stiffness d tau/d(-q) and damping d tau/d(-qd) (Gc2 Kp, Gc2 Kd;
+    Kp, Kd; K_3, B_3), with which the simulation integrates the law implicitly.
     """
     gc2 = cp[6]
     cascade, passive = cp[8] > 0.5, cp[9] > 0.5
@@ -64,11 +66,15 @@ def leg_law(q, qd, q_des, qd_des, cp, a, g, limited):
         if j == 2 and passive:  # eq. (8): a mechanical spring-dashpot
             a[2] = cp[10] * (q_des[2] - q[2]) + cp[11] * (qd_des[2] - qd[2])
             g[2] = 0.0
+            k[2] = cp[10]
+            d[2] = cp[11]
             limited[2] = 0
             continue
         pd = cp[j] * (q_des[j] - q[j]) + cp[3 + j] * (qd_des[j] - qd[j])  # eq. (12)
         a[j] = gc2 * pd if cascade else pd
         g[j] = gc2 if cascade else 0.0
+        k[j] = gc2 * cp[j] if cascade else cp[j]
+        d[j] = gc2 * cp[3 + j] if cascade else cp[3 + j]
         limited[j] = 1
 
 
@@ -76,10 +82,10 @@ def leg_law(q, qd, q_des, qd_des, cp, a, g, limited):
 def joint_torques(q, qd, q_des, qd_des, jtf, cp, tau_cmd, tau):
     """Fill tau_cmd (tau_C) and tau (tau_m) [Nm] for every leg given J_F^T F_RF (``jtf``)."""
     tmax = cp[7]
-    a, g = np.empty(3), np.empty(3)
+    a, g, k, d = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     limited = np.empty(3, dtype=np.int64)
     for i in range(q.shape[0]):
-        leg_law(q[i], qd[i], q_des[i], qd_des[i], cp, a, g, limited)
+        leg_law(q[i], qd[i], q_des[i], qd_des[i], cp, a, g, k, d, limited)
         for j in range(3):
             t = a[j] - g[j] * jtf[i, j]
             tau_cmd[i, j] = t

@@ -66,6 +66,14 @@ def _parser() -> argparse.ArgumentParser:
     sch = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sch.add_argument("--out", type=Path, help="write it to this file instead")
 
+    bench = sub.add_parser(
+        "bench", help="measure speed, memory and accuracy (writes bench.json/.md and a plot)"
+    )
+    bench.add_argument("--out", type=Path, default=Path("docs"), help="folder (default docs/)")
+    bench.add_argument("--quick", action="store_true", help="tiny sizes (CI: checks it runs)")
+    bench.add_argument("--workers", type=int, default=2, help="parallel accuracy runs (2)")
+    bench.add_argument("--repeats", type=int, default=3, help="repeats of the per-step timing")
+
     model = sub.add_parser("model", help="write the MJCF model of a scenario")
     scenario_args(model)
     model.add_argument("--out", type=Path, required=True, help="MJCF file to write")
@@ -155,8 +163,13 @@ def cmd_run(args) -> int:
     out = args.out or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     sim_s = scn.simulation
     print(
-        f"hexapod run: {scn.name}: {sim_s.duration_s:g} s simulated in {scn.steps} steps "
-        f"of {sim_s.dt_s:g} s -> {out}/",
+        f"hexapod run: {scn.name}: {sim_s.duration_s:g} s simulated in steps of "
+        + (
+            f"{sim_s.dt_s:g} s"
+            if sim_s.dt_coarse_s is None
+            else f"{sim_s.dt_coarse_s:g} s, {sim_s.dt_s:g} s at contact events"
+        )
+        + f" -> {out}/",
         file=sys.stderr,
     )
     outcome = run_to_dir(scn, out, _Progress(sim_s.duration_s, not args.quiet),
@@ -279,6 +292,27 @@ def cmd_model(args) -> int:
     return EXIT_OK
 
 
+def cmd_bench(args) -> int:
+    if args.workers < 1 or args.repeats < 1:
+        _error(f"--workers and --repeats must be >= 1, got {args.workers}, {args.repeats}")
+        return EXIT_USAGE
+    from hexapod import bench
+
+    report = bench.run(args.out, quick=args.quick, workers=args.workers, repeats=args.repeats,
+                       command="hexapod bench" + (" --quick" if args.quick else ""))  # fmt: skip
+    ps = report["per_step"]
+    print(
+        f"per step at dt {ps['dt_s']:g} s: floor {ps['floor_us_per_step']:.2f} us, full "
+        f"{ps['full_us_per_step']:.2f} us ({ps['ratio_full_floor']:.2f}x), recorded "
+        f"{ps['recorded_us_per_step']:.2f} us ({ps['ratio_recorded_full']:.3f}x full)"
+    )
+    for case, r in report["realtime"].items():
+        print(f"{case}: {r['real_time_factor_cpu']:.2f}x real time (CPU), "
+              f"{r['steps']} steps ({r['fine_steps']} fine)")  # fmt: skip
+    print(f"wrote {args.out / 'bench.md'}, bench.json, accuracy_speed.png")
+    return EXIT_OK
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     import signal
@@ -298,6 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         "schema": cmd_schema,
         "view": cmd_view,
         "model": cmd_model,
+        "bench": cmd_bench,
     }
     try:
         return commands[args.command](args)

@@ -174,10 +174,25 @@ class Simulation(_Section):
     duration_s: float = Field(4.0, gt=0, description="simulated time [s]")
     dt_s: float = Field(
         2e-6,
+        ge=1e-8,
+        le=1e-3,
+        description="physics timestep [s]: the fine step around contact events when "
+        "dt_coarse_s is set, else the fixed step. The default is the largest that keeps the "
+        "default walk within the convergence tolerances of a 1e-6 s reference (docs/bench.md)",
+    )
+    dt_coarse_s: float | None = Field(
+        1e-4,
         gt=0,
         le=1e-3,
-        description="physics timestep [s]; the default is the largest that keeps the default "
-        "walk within the convergence tolerances of a 1e-6 s reference (docs/convergence.md)",
+        description="step [s] away from contact events, rounded down to a whole multiple of "
+        "dt_s; null (or <= dt_s): a fixed step of dt_s. dt_s is then the fine step taken "
+        "around touchdown, bounce and lift-off (hexapod.plant.loop)",
+    )
+    touchdown_lead_s: float = Field(
+        0.002, ge=0, description="fine steps start this long before a predicted touchdown [s]"
+    )
+    contact_settle_s: float = Field(
+        0.003, ge=0, description="fine steps go on this long after a contact change [s]"
     )
     skip_cycles: int = Field(
         1, ge=0, description="gait cycles left out of the metrics (start transient)"
@@ -242,6 +257,14 @@ class Scenario(_Section):
     @property
     def steps(self) -> int:
         return int(round(self.simulation.duration_s / self.simulation.dt_s))
+
+    @property
+    def coarse_ticks(self) -> int:
+        """The coarse step in base steps dt_s, rounded down (1: a fixed step of dt_s)."""
+        sim = self.simulation
+        if sim.dt_coarse_s is None:
+            return 1
+        return max(1, math.floor(sim.dt_coarse_s / sim.dt_s + 1e-9))
 
     @property
     def steps_per_sample(self) -> int:

@@ -5,7 +5,8 @@ timeseries (``output.rate_hz``), the metrics of :mod:`hexapod.observers.metrics`
 scenario. Observers (``sinks``) receive the timeseries in chunks while the run goes, so a
 run that stops early leaves its outputs readable.
 
-The loop, per physics step of ``simulation.dt_s``::
+The loop (:mod:`hexapod.plant.loop`, compiled), per physics step of ``simulation.dt_s`` or,
+away from contact events, ``simulation.dt_coarse_s``::
 
     mj_step1            kinematics, mass matrix, bias and passive (spine) forces
     kernel.step         plan, control (ctrl), soil forces (qfrc_applied), metrics, log row
@@ -27,12 +28,13 @@ from hexapod_controllers.cascade import control_params
 
 from hexapod.observers.metrics import compute_metrics
 from hexapod.planner import MotionPlan
-from hexapod.plant import kernel
+from hexapod.plant import kernel, loop, mjc
 from hexapod.plant.model import build_mjcf
 from hexapod.plant.soil import soil_params
 from hexapod.scenario import Scenario
 
 CHUNK_SAMPLES = 250  # timeseries rows handed to the observers at a time
+SAMPLES_PER_CALL = 25  # rows per call of the compiled loop (Ctrl-C latency)
 MAX_DEPTH_M = 0.05  # a point this deep in the soil means the run has diverged
 
 
@@ -107,6 +109,12 @@ class Simulation:
             for k, jn in enumerate(("hip", "knee", "ankle")):
                 ix[i, kernel.IX_JNT + k] = name(J, p + jn)
                 ix[i, kernel.IX_ACT + k] = name(A, p + jn)
+            dofs = ix[i, kernel.IX_DOF : kernel.IX_DOF + 5]
+            for r in range(5):  # the leg's rows of the sparse mass matrix: one dof chain
+                adr, nnz = m.M_rowadr[dofs[r]], m.M_rownnz[dofs[r]]
+                if nnz != r + 1 or list(m.M_colind[adr : adr + nnz]) != list(dofs[: r + 1]):
+                    raise RuntimeError(f"leg {i + 1}: mass-matrix rows are not one dof chain")
+                ix[i, kernel.IX_MADR + r] = adr
         self.ix = ix
         # Geometry read back from the compiled model: the hips' nominal x.
         self.hip_x0 = np.array([m.body_pos[name(B, f"L{i + 1}_segment"), 0] for i in range(n)])
@@ -142,8 +150,7 @@ class Simulation:
         """
         scn, m, d = self.scenario, self.model, self.data
         n = scn.robot.legs
-        h = scn.simulation.dt_s
-        nsteps, decim = scn.steps, scn.steps_per_sample
+        sim = scn.simulation
         columns = timeseries_columns(n)
         buf = kernel.new_buffers(n, m.nv)
         chunk = np.zeros((CHUNK_SAMPLES, len(columns)))
@@ -151,83 +158,87 @@ class Simulation:
         for s in sinks:
             s.start(columns, scn)
         t0_win, t1_win = analysis_window(scn)
-        body_dofs = self.ix[:, kernel.IX_DOF]
-        body_x_win = [np.nan, np.nan]
-        win_steps = 0
-        row = 0
-        report_every = max(1, nsteps // 100)
-        warn = d.warning
-        bad_acc = warn[int(mujoco.mjtWarning.mjWARN_BADQACC)]
-        bad_ctrl = warn[int(mujoco.mjtWarning.mjWARN_BADCTRL)]
-        step1, step2, full_m, step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_fullM, kernel.step
-        qpos, qvel, site_xpos, xanchor = d.qpos, d.qvel, d.site_xpos, d.xanchor
-        qfrc_bias, qfrc_passive, ctrl, qfrc_applied = (d.qfrc_bias, d.qfrc_passive, d.ctrl,
-                                                        d.qfrc_applied)  # fmt: skip
-        ix, phases, hip_x0, gp = self.ix, self.plan.phases, self.hip_x0, self.plan.gait_params
-        sp, cp = self.soil, self.control
-        contact, plan, meas, force = buf["contact"], buf["plan"], buf["meas"], buf["force"]
-        work, rows, acc, mfull = buf["work"], buf["rows"], buf["acc"], buf["mfull"]
-        # Ctrl-C / SIGTERM stop the run at the next sample, never inside an observer's write
+        dt = sim.dt_s
+        tps = scn.steps_per_sample
+        sched = np.zeros(loop.NSC, dtype=np.int64)
+        sched[loop.SC_TPS] = tps
+        sched[loop.SC_END] = scn.steps
+        sched[loop.SC_W0] = round(t0_win / dt)
+        sched[loop.SC_W1] = round(t1_win / dt)
+        sched[loop.SC_COARSE] = scn.coarse_ticks
+        rule = np.zeros(loop.NRU)
+        rule[loop.RU_DT] = dt
+        rule[loop.RU_LEAD] = sim.touchdown_lead_s
+        rule[loop.RU_SETTLE] = sim.contact_settle_s
+        rule[loop.RU_MAXDEPTH] = MAX_DEPTH_M
+        clock = np.zeros(loop.NCK, dtype=np.int64)
+        marks = np.full(2, np.nan)
+        timestep = mjc.timestep_view(m)
+        warning = d.warning.number
+        args = (m._address, d._address, timestep, warning, d.qpos, d.qvel, d.site_xpos,
+                d.xanchor, d.M, d.qfrc_bias, d.qfrc_passive, d.ctrl, d.qfrc_applied,
+                self.ix, self.plan.phases, self.hip_x0, self.plan.gait_params, self.soil,
+                self.control, buf["contact"], buf["plan"], buf["meas"], buf["force"],
+                buf["work"], buf["rows"], buf["acc"], chunk, clock, sched, rule, marks)  # fmt: skip
+        # Ctrl-C / SIGTERM stop the run between calls, never inside an observer's write
         stop: list[int] = []
         handlers = {}
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 handlers[sig] = signal.signal(sig, lambda signum, frame: stop.append(signum))
+        total_samples = -(-scn.steps // tps)
+        done_samples = 0
+        report_every = max(1, total_samples // 100)
+        next_report = 0
         wall0 = time.perf_counter()
         error: SimulationDiverged | KeyboardInterrupt | None = None
-        k = 0
         try:
-            for k in range(nsteps):
-                t = k * h
-                in_window = t0_win - 0.5 * h <= t < t1_win - 0.5 * h
-                if in_window and win_steps == 0:
-                    body_x_win[0] = float(np.mean(hip_x0 + qpos[body_dofs]))
-                elif not in_window and win_steps and math.isnan(body_x_win[1]):
-                    body_x_win[1] = float(np.mean(hip_x0 + qpos[body_dofs]))
-                step1(m, d)
-                full_m(m, d, mfull)
-                log_row = row if k % decim == 0 else -1
-                step(t, h, in_window, qpos, qvel, site_xpos, xanchor, mfull, qfrc_bias,
-                     qfrc_passive, ctrl, qfrc_applied, ix, phases, hip_x0, gp, sp, cp,
-                     contact, plan, meas, force, work, rows, acc, chunk, log_row)  # fmt: skip
-                step2(m, d)
-                if bad_acc.number or bad_ctrl.number:  # MuJoCo reset the state: stop now
-                    self._check(t, warn, chunk[max(row - 1, 0)], qvel)
-                win_steps += in_window
-                if log_row >= 0:
-                    self._check(t, warn, chunk[row], qvel)
-                    row += 1
-                    if stop:
-                        raise KeyboardInterrupt
-                    if row == CHUNK_SAMPLES:
-                        self._flush(chunk, row, samples, sinks)
-                        row = 0
-                if progress is not None and k % report_every == 0:
-                    progress(k / nsteps, t)
+            while clock[loop.CK_TICK] < scn.steps:
+                row0 = int(clock[loop.CK_ROW])
+                upto = min(CHUNK_SAMPLES, row0 + SAMPLES_PER_CALL)
+                loop.run_steps(*args, upto)
+                row = int(clock[loop.CK_ROW])
+                done_samples += row - row0
+                if clock[loop.CK_STATUS] != loop.OK:
+                    t = float(clock[loop.CK_TICK] * dt)
+                    self._check(t, warning, chunk[max(row - 1, 0)], d.qvel)
+                    raise SimulationDiverged(t, "the step loop flagged the state")
+                if row == CHUNK_SAMPLES:
+                    self._flush(chunk, row, samples, sinks)
+                    clock[loop.CK_ROW] = 0
+                if stop:
+                    raise KeyboardInterrupt
+                if progress is not None and done_samples >= next_report:
+                    progress(done_samples / total_samples, float(clock[loop.CK_TICK] * dt))
+                    next_report += report_every
         except (SimulationDiverged, KeyboardInterrupt) as err:
             error = err
         finally:
             for sig, handler in handlers.items():
                 signal.signal(sig, handler)
+            m.opt.timestep = dt
         wall = time.perf_counter() - wall0
-        if math.isnan(body_x_win[1]):
-            body_x_win[1] = float(np.mean(hip_x0 + qpos[body_dofs]))
-        self._flush(chunk, row, samples, sinks)
+        if math.isnan(marks[1]):
+            marks[1] = float(np.mean(self.hip_x0 + d.qpos[self.ix[:, kernel.IX_DOF]]))
+        self._flush(chunk, int(clock[loop.CK_ROW]), samples, sinks)
         data = np.concatenate(samples) if samples else np.zeros((0, len(columns)))
         result = SimResult(scn, columns, data)
+        self.clock = clock
         if error is None:
             if progress is not None:
-                progress(1.0, nsteps * h)
+                progress(1.0, scn.steps * dt)
             result.metrics = compute_metrics(
-                scn, acc, steps=nsteps, wall_s=wall, window=(t0_win, t1_win),
-                window_steps=win_steps, body_x=tuple(body_x_win),
+                scn, buf["acc"], steps=int(clock[loop.CK_STEPS]),
+                fine_steps=int(clock[loop.CK_FINE]), ticks=scn.steps, wall_s=wall,
+                window=(t0_win, t1_win), window_ticks=int(clock[loop.CK_WIN_TICKS]),
+                body_x=(float(marks[0]), float(marks[1])),
             )  # fmt: skip
         for s in sinks:
             s.close(result.metrics if error is None else None)
         if error is not None:
             if isinstance(error, SimulationDiverged):
                 error.result = result
-                error.steps_done = k
+                error.steps_done = int(clock[loop.CK_STEPS])
             raise error
         return result
 
@@ -243,7 +254,7 @@ class Simulation:
         """Raise SimulationDiverged on NaN, a MuJoCo warning or a foot sunk into the soil."""
         for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
                   mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADCTRL):  # fmt: skip
-            if warn[int(w)].number:
+            if warn[int(w)]:
                 raise SimulationDiverged(
                     t, f"MuJoCo warning {w.name} (non-finite or huge state); try a smaller "
                     "simulation.dt_s or check the gains and soil parameters")  # fmt: skip

@@ -17,7 +17,7 @@ BASELINES = {
     "paper_motor_ankle_short": ("scenarios/paper_motor_ankle.yaml", []),
     "paper_passive_ankle_short": ("scenarios/paper_passive_ankle.yaml", []),
 }
-SHORT = ["simulation.duration_s=1.2", "simulation.dt_s=2e-5"]
+SHORT = ["simulation.duration_s=1.2"]  # default numerics (adaptive step), one cycle + 0.2 s
 
 
 def main() -> int:

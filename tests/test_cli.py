@@ -36,7 +36,8 @@ def test_run_writes_scenario_metrics_and_timeseries(tmp_path):
     resolved = load_scenario(out / "scenario.yaml")
     assert resolved.simulation.duration_s == 0.05 and resolved.simulation.dt_s == 1e-5
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["steps"] == 5000 and metrics["status"] == "ok"
+    assert metrics["status"] == "ok" and metrics["simulated_s"] == pytest.approx(0.05)
+    assert metrics["fine_steps"] < metrics["steps"] < 5000  # adaptive: 1e-4 s away from contact
     columns, data = read_timeseries(out / "timeseries.csv")
     assert columns == timeseries_columns(6)
     assert columns[:4] == ("t", "L1.hip_x", "L1.hip_z", "L1.hip_x_des")
@@ -101,10 +102,11 @@ def test_out_of_reach_plan_is_refused_before_the_run(tmp_path):
 
 
 def test_divergence_is_named_and_keeps_the_outputs(tmp_path):
-    # unsaturated PD far too stiff for the step: the state blows up within a few samples
-    out = _cli("run", "--set", "control.kp=[1e9, 1e9, 1e9]", "--set", "control.torque_max_Nm=1e15",
-               "--set", "simulation.dt_s=1e-4", "--set", "simulation.duration_s=0.5", "--quiet",
-               "--out", str(tmp_path / "r"))  # fmt: skip
+    # a spine spring far too stiff for the step (MuJoCo integrates it explicitly; the joint
+    # laws and the soil are implicit and would not blow up): the state diverges at once
+    out = _cli("run", "--set", "robot.body_stiffness_x_N_m=1e12",
+               "--set", "simulation.dt_s=1e-4", "--set", "simulation.duration_s=0.5",
+               "--quiet", "--out", str(tmp_path / "r"))  # fmt: skip
     assert out.returncode == 3, out.stderr
     assert "diverged at t =" in out.stderr and "Traceback" not in out.stderr
     metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())

@@ -89,9 +89,15 @@ def test_paper_scenarios_match_their_committed_baselines(case, tmp_path):
 
 def test_expect_fails_on_a_changed_model_and_honours_per_index_tolerances(tmp_path, capsys):
     base = json.loads((ROOT / "tests" / "baselines" / "paper_motor_ankle_short.json").read_text())
-    run = ["run", str(ROOT / "scenarios" / "paper_motor_ankle.yaml"), "--quiet",
-           "--set", "simulation.duration_s=1.2", "--set", "simulation.dt_s=2e-5",
-           "--set", "control.kp=[7000, 500, 100]"]  # fmt: skip
+    run = [
+        "run",
+        str(ROOT / "scenarios" / "paper_motor_ankle.yaml"),
+        "--quiet",
+        "--set",
+        "simulation.duration_s=1.2",
+        "--set",
+        "control.kp=[7000, 500, 100]",
+    ]
     f = tmp_path / "base.json"
     f.write_text(json.dumps(base))
     assert main([*run, "--out", str(tmp_path / "a"), "--expect", str(f)]) == 1

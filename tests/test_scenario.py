@@ -34,7 +34,7 @@ def test_shipped_scenarios_load():
 @given(beta=st.floats(-2, 3, allow_nan=False), dt=st.floats(-1e-3, 2e-3, allow_nan=False))
 def test_domain_errors_name_the_field(beta, dt):
     overrides = [f"locomotion.duty_factor={beta!r}", f"simulation.dt_s={dt!r}"]
-    beta_ok, dt_ok = 0 < beta < 1, 0 < dt <= 1e-3
+    beta_ok, dt_ok = 0 < beta < 1, 1e-8 <= dt <= 1e-3
     try:
         scenario_from_dict({}, overrides)
     except ScenarioError as err:

@@ -63,7 +63,9 @@ def test_solve_leg_satisfies_the_complementarity_conditions(seed, h):
     loop = rng.random() < 0.5  # a force loop feeds part of the hinge rows back
     if loop:
         bmat[2:] *= 1.0 - 0.9 * (rng.random((3, 1)) < 0.5)
-    set_index, fallback = solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, force, work, rows)
+    set_index, fallback = solve_leg(
+        m5, f0, v, jac, bmat, a, c, x_on, h, np.zeros(4), force, work, rows
+    )
     if not loop:  # B = J^T: a mixed LCP with a positive definite matrix always has a solution
         assert fallback == 0
     if fallback:  # B != J^T may have no consistent set: the fallback's forces still push
@@ -99,7 +101,9 @@ def test_single_point_implicit_force_is_the_backward_euler_value():
     force = np.zeros(4)
     v = np.array([0, vz, 0, 0, 0.0])
     work, rows = np.zeros((9, 16)), np.zeros(4, dtype=np.int64)
-    solve_leg(m5, f0, v, jac, jac.T.copy(), a, c, np.array([0, 0]), h, force, work, rows)
+    solve_leg(
+        m5, f0, v, jac, jac.T.copy(), a, c, np.array([0, 0]), h, np.zeros(4), force, work, rows
+    )
     w = vz + h * (-9.81)
     expected = (a[1] - c[1] * w) / (1 + h * c[1] / m)
     assert force[1] == pytest.approx(expected)

@@ -36,7 +36,7 @@ def test_out_of_range(tmp_path):
                                 "simulation: {dt_s: -1e-5}\n")  # fmt: skip
     assert probs["locomotion.duty_factor"] == (1.2, "Input should be less than 1")
     assert "greater than 0" in probs["robot.thigh_length_m"][1]
-    assert "greater than 0" in probs["simulation.dt_s"][1]
+    assert "greater than or equal to 0.00000001" in probs["simulation.dt_s"][1]
 
 
 def test_unknown_choice_lists_the_allowed_values(tmp_path):

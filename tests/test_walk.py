@@ -25,7 +25,9 @@ def _leg_contact(res, leg):
 def test_metrics_are_complete(default_walk):
     m = default_walk.metrics
     assert METRIC_KEYS <= set(m)
-    assert m["steps"] == 1_500_000 and m["dt_s"] == 2e-6
+    assert m["dt_s"] == 2e-6 and m["dt_coarse_s"] == pytest.approx(1e-4) and m["simulated_s"] == 3.0
+    # adaptive: fine steps only around contact events, far fewer steps than 3 s / 2e-6 s
+    assert 0 < m["fine_steps"] < m["steps"] < 1_500_000 / 4
     assert m["window_s"] == pytest.approx([1.0, 3.0])  # two whole cycles after the first
     for key in ("torque_peak_Nm", "torque_rms_Nm", "saturated_fraction"):
         assert set(m[key]) == {"hip", "knee", "ankle"}
@@ -101,7 +103,7 @@ def test_two_runs_give_identical_outputs():
     scn = scenario("simulation.duration_s=0.3", "simulation.dt_s=1e-5")
     a, b = simulate(scn), simulate(scn)
     assert np.array_equal(a.data, b.data)
-    drop = {"wall_s", "real_time_factor"}
+    drop = {"wall_s", "real_time_factor", "us_per_step"}
     assert {k: v for k, v in a.metrics.items() if k not in drop} == {
         k: v for k, v in b.metrics.items() if k not in drop
     }

@@ -29,16 +29,19 @@ JOINTS = ("hip", "knee", "ankle")
 
 
 def compute_metrics(
-    scenario, acc: np.ndarray, *, steps: int, wall_s: float, window: tuple[float, float],
-    window_steps: int, body_x: tuple[float, float],
+    scenario, acc: np.ndarray, *, steps: int, fine_steps: int, ticks: int, wall_s: float,
+    window: tuple[float, float], window_ticks: int, body_x: tuple[float, float],
 ) -> dict[str, Any]:  # fmt: skip
+    """``ticks``, ``window_ticks``: simulated time in whole base steps ``simulation.dt_s``;
+    ``steps``: physics steps taken (fewer than ticks with a coarse step), ``fine_steps`` of
+    them at ``dt_s``."""
     h = scenario.simulation.dt_s
     n = scenario.robot.legs
-    span = window_steps * h
+    span = window_ticks * h
     distance = body_x[1] - body_x[0]
     motor = [0, 1, 2] if scenario.ankle.mode == "motor" else [0, 1]
     energy = float(acc[:, K.ACC_ENERGY + np.array(motor)].sum())
-    simulated = steps * h
+    simulated = ticks * h
 
     def per_joint(values):
         return {name: float(values[j]) for j, name in enumerate(JOINTS)}
@@ -52,7 +55,10 @@ def compute_metrics(
         "status": "ok",
         "simulated_s": simulated,
         "steps": steps,
+        "fine_steps": fine_steps,
         "dt_s": h,
+        "dt_coarse_s": scenario.coarse_ticks * h,
+        "us_per_step": 1e6 * wall_s / steps if steps else math.nan,
         "wall_s": wall_s,
         "real_time_factor": simulated / wall_s if wall_s > 0 else math.inf,
         "window_s": [window[0], window[0] + span],

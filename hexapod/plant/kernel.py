@@ -10,8 +10,9 @@ One compiled call per physics step does, for every leg (Fig. 5 left to right):
    (no sensor delay); the forces go to ``qfrc_applied`` as J^T F, the torques to ``ctrl``;
 4. observers: metric accumulators and, on sample steps, one timeseries row.
 
-It reads MuJoCo's own kinematics (site positions, joint anchors, the mass matrix, bias and
-passive forces) computed by ``mj_step1``; MuJoCo then integrates in ``mj_step2``.
+It reads MuJoCo's own kinematics (site positions, joint anchors, the sparse mass matrix
+``MjData.M``, bias and passive forces) computed by ``mj_step1``; MuJoCo then integrates in
+``mj_step2``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 from hexapod_controllers.cascade import leg_law
 
 from hexapod.planner.trajectory import plan_legs
-from hexapod.plant.soil import solve_leg
+from hexapod.plant.soil import free_motion, solve_leg
 
 #: Per-leg timeseries columns (SI units; contact flags 0/1; depth = penetration [m]).
 LEG_COLUMNS = (
@@ -40,7 +41,8 @@ IX_DOF = 0  # 5 dofs: body_x, body_z, hip, knee, ankle
 IX_HEEL, IX_TOE = 5, 6  # site ids
 IX_JNT = 7  # 3 hinge joint ids (for xanchor)
 IX_ACT = 10  # 3 actuator ids
-NIX = 13
+IX_MADR = 13  # 5 row addresses of the leg's dofs in MjData.M (MjModel.M_rowadr)
+NIX = 18
 
 # Accumulator layout (one row per leg), integrals over the analysis window.
 ACC_ENERGY = 0  # 3: int |tau_m qdot| dt [J]
@@ -57,14 +59,16 @@ ACC_FALLBACK = 20  # leg-steps where the contact solve used its fallback rule or
 # saturated set of the force loop did not settle in four solves
 NACC = 21
 
-# Contact state per leg and point (heel 0, toe 1): touchdown x0, x0 valid, pushing.
-ST_X0, ST_HAS_X0, ST_PUSH = 0, 1, 2
-NST = 3
+# Contact state per leg and point (heel 0, toe 1): touchdown x0, x0 valid, pushing, and for
+# the step-size rule (hexapod.plant.loop): height z [m] and its rate [m/s] at the step's
+# start, the time [s] of the last change of in-soil or pushing state.
+ST_X0, ST_HAS_X0, ST_PUSH, ST_Z, ST_VZ, ST_T_CHANGE = 0, 1, 2, 3, 4, 5
+NST = 6
 
 
 @nb.njit(cache=True)
 def step(
-    t, h, in_window, qpos, qvel, site_xpos, xanchor, mfull, qfrc_bias, qfrc_passive,
+    t, h, in_window, qpos, qvel, site_xpos, xanchor, mass, qfrc_bias, qfrc_passive,
     ctrl, qfrc_applied, ix, phases, hip_x0, gp, sp, cp,
     contact, plan, meas, force, work, rows, acc, log, log_row,
 ):  # fmt: skip
@@ -98,6 +102,13 @@ def step(
     a = work[11, 5:9]
     c = work[12, 5:9]
     fleg = work[13, 5:9]
+    curv = work[14, 5:9]
+    rot = work[15:18, 10:12]
+    meff = work[23:28, 0:5]  # the leg's mass matrix plus h D of the implicit joint laws
+    law_k = work[23, 5:8]
+    law_d = work[24, 5:8]
+    y0 = work[0:5, 5]  # M_eff^-1 f0 and M_eff^-1 B, left by solve_leg / free_motion
+    ymat = work[0:5, 6:10]
     x_on = rows[4:6]  # heel / toe in the soil (0/1)
     bmat = work[18:23, 0:4]
     f_base = work[18, 5:10]
@@ -113,8 +124,18 @@ def step(
             f_base[r] = qfrc_passive[dr] - qfrc_bias[dr]
             v[r] = qvel[dr]
             for s in range(5):
-                m5[r, s] = mfull[dr, dofs[s]]
-        leg_law(q[i], qd[i], qdes[i], qddes[i], cp, law_a, law_g, limited)
+                # MjData.M: the lower triangle by rows (CSR); a leg's five dofs are one chain,
+                # so row r of the leg holds columns 0..r of the leg (checked at set-up)
+                m5[r, s] = mass[ix[i, IX_MADR + r] + s] if s <= r else mass[ix[i, IX_MADR + s] + r]
+        leg_law(q[i], qd[i], qdes[i], qddes[i], cp, law_a, law_g, law_k, law_d, limited)
+        for j in range(3):  # cos, sin of each joint's turn h qdot within the step
+            phi = h * v[2 + j]
+            if abs(phi) < 0.05:  # Taylor series, exact to < 1e-13 here and no libm call
+                p2 = phi * phi
+                rot[j, 0] = 1.0 - p2 / 2.0 * (1.0 - p2 / 12.0 * (1.0 - p2 / 30.0))
+                rot[j, 1] = phi * (1.0 - p2 / 6.0 * (1.0 - p2 / 20.0 * (1.0 - p2 / 42.0)))
+            else:
+                rot[j, 0], rot[j, 1] = np.cos(phi), np.sin(phi)
         depth_max = 0.0
         for p in range(2):
             sid = ix[i, IX_HEEL + p]
@@ -125,22 +146,54 @@ def step(
                 jid = ix[i, IX_JNT + j]
                 jac[rx, 2 + j] = -(pz - xanchor[jid, 2])
                 jac[rz, 2 + j] = px - xanchor[jid, 0]
+            # Curvature of the point's path within the step (the joints turn by h qdot about
+            # their anchors, distal first): what the straight-line move h J v misses.
+            ex, ez = px, pz
+            for j in range(2, -1, -1):
+                jid = ix[i, IX_JNT + j]
+                ax, az = xanchor[jid, 0], xanchor[jid, 2]
+                cs, sn = rot[j, 0], rot[j, 1]
+                ex, ez = ax + cs * (ex - ax) - sn * (ez - az), az + sn * (ex - ax) + cs * (ez - az)
+            lx, lz = 0.0, 0.0
+            for j in range(3):
+                lx += jac[rx, 2 + j] * v[2 + j]
+                lz += jac[rz, 2 + j] * v[2 + j]
+            curv[rx] = ex - px - h * lx
+            curv[rz] = ez - pz - h * lz
             depth = -pz
             if depth > depth_max:
                 depth_max = depth
             st = contact[i, p]
             x_on[p] = 1 if depth > 0.0 else 0
+            vz = v[0] * jac[rz, 0] + v[1] * jac[rz, 1]
+            for j in range(3):
+                vz += v[2 + j] * jac[rz, 2 + j]
+            if (st[ST_Z] < 0.0) != (pz < 0.0):
+                st[ST_T_CHANGE] = t
+            st[ST_Z] = pz
+            st[ST_VZ] = vz
             if x_on[p] == 0:
                 st[ST_HAS_X0] = 0.0  # above the ground: the next touchdown is a new one
             elif st[ST_HAS_X0] < 0.5:
-                st[ST_X0] = px  # touchdown point (x_iF0, y_iF0 = 0) of eq. (10)
+                # touchdown point (x_iF0, y_iF0 = 0) of eq. (10): where the point crossed
+                # the ground during the last step, back along its velocity (not where the
+                # step happened to end, which would make the anchor depend on the step)
+                vx = v[0] * jac[rx, 0] + v[1] * jac[rx, 1]
+                for j in range(3):
+                    vx += v[2 + j] * jac[rx, 2 + j]
+                back = pz / vz if vz < 0.0 else 0.0  # time since the crossing [s], >= 0
+                back = min(back, h)
+                st[ST_X0] = px - vx * back
                 st[ST_HAS_X0] = 1.0
             x0 = st[ST_X0] if x_on[p] == 1 else px
             a[rx] = -kx * (px - x0)  # eq. (10a) spring
             a[rz] = kz * depth  # eq. (10b) spring
             d = depth if depth > 0.0 else 0.0
-            c[rx] = bx * d**vx_exp + kx * h  # eq. (10a)-(11) damping + backward-Euler spring
-            c[rz] = bz * d**vz_exp + kz * h  # eq. (10b)-(11)
+            c[rx] = kx * h  # eq. (10a)-(11) damping + backward-Euler spring
+            c[rz] = kz * h  # eq. (10b)-(11)
+            if d > 0.0:
+                c[rx] += bx * (d if vx_exp == 1.0 else d**vx_exp)
+                c[rz] += bz * (d if vz_exp == 1.0 else d**vz_exp)
             if log_row >= 0:
                 col = 1 + i * NLEGCOL
                 if p == 0:
@@ -152,30 +205,55 @@ def step(
         # generalized force is fed back at once (B = J^T less g on that joint's row), and
         # a saturated joint applies +-tau_max whatever F is (eq. 7). The saturated set is
         # found by repeating the solve until it no longer changes.
+        # The joint laws are integrated implicitly too (stable PD): with the end-of-step
+        # rate qd+ and angle q + h qd+ against the plan at t + h (q_des + h qd_des),
+        # tau = a - h k (qd - qd_des) - D (qd+ - qd) - g J^T F with
+        # D = d + h k (k, d the law's stiffness and damping), i.e. M + h D on the joint's
+        # diagonal; an unsaturated joint only (a saturated one applies +-tau_max).
         for j in range(3):
             sat[j] = 0
         fb = 0
+        # The implicit law pushes on a point that the step would carry into the soil, so
+        # the solve is skipped only for a leg whose points cannot reach the ground within
+        # this step even at twice their speed plus 1e5 m/s^2 of acceleration.
+        reach = False
+        for p in range(2):
+            st = contact[i, p]
+            if st[ST_Z] <= 2.0 * h * abs(st[ST_VZ]) + 0.5e5 * h * h:
+                reach = True
         for it in range(4):
             for r in range(5):
                 f0[r] = f_base[r]
                 for k in range(4):
                     bmat[r, k] = jac[k, r]
+                for s2 in range(5):
+                    meff[r, s2] = m5[r, s2]
             for j in range(3):
                 if sat[j] != 0:
                     f0[2 + j] += sat[j] * tmax
                 else:
-                    f0[2 + j] += law_a[j]
+                    f0[2 + j] += law_a[j] - h * law_k[j] * (qd[i, j] - qddes[i, j])
+                    meff[2 + j, 2 + j] += h * (law_d[j] + h * law_k[j])
                     for k in range(4):
                         bmat[2 + j, k] -= law_g[j] * jac[k, 2 + j]
-            set_index, fb = solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, fleg, work[0:9],
-                                      rows[0:4])  # fmt: skip
+            if reach:
+                _, fb = solve_leg(meff, f0, v, jac, bmat, a, c, x_on, h, curv, fleg,
+                                  work[0:9], rows[0:4])  # fmt: skip
+            else:  # heel and toe out of reach of the ground within this step: no solve
+                free_motion(meff, f0, work[0:9])
+                for k in range(4):
+                    fleg[k] = 0.0
             changed = False
             for j in range(3):
                 s = 0.0
                 for k in range(4):
                     s += jac[k, 2 + j] * fleg[k]
                 jtf[i, j] = s
-                t_cmd = law_a[j] - law_g[j] * s
+                dv = y0[2 + j]  # (qd+ - qd) / h
+                for k in range(4):
+                    dv += ymat[2 + j, k] * fleg[k]
+                t_cmd = law_a[j] - h * law_k[j] * (qd[i, j] - qddes[i, j]) - law_g[j] * s
+                t_cmd -= (law_d[j] + h * law_k[j]) * h * dv
                 tau_cmd[i, j] = t_cmd
                 want = 0
                 if limited[j] == 1 and t_cmd > tmax:
@@ -203,6 +281,8 @@ def step(
         for p in range(2):
             st = contact[i, p]
             push = fleg[2 * p + 1] > 0.0
+            if push != (st[ST_PUSH] > 0.5):
+                st[ST_T_CHANGE] = t
             st[ST_PUSH] = 1.0 if push else 0.0
             force[i, 2 * p] = fleg[2 * p]
             force[i, 2 * p + 1] = fleg[2 * p + 1]
@@ -268,13 +348,14 @@ def step(
 
 def new_buffers(n_legs: int, nv: int):
     """Scratch and state arrays for :func:`step` (allocated once per run)."""
+    contact = np.zeros((n_legs, 2, NST))
+    contact[:, :, ST_T_CHANGE] = -np.inf
     return {
-        "contact": np.zeros((n_legs, 2, NST)),
+        "contact": contact,
         "plan": np.zeros((n_legs, 16)),
         "meas": np.zeros((n_legs, 21)),
         "force": np.zeros((n_legs, 4)),
-        "work": np.zeros((23, 16)),
+        "work": np.zeros((28, 16)),
         "rows": np.zeros(12, dtype=np.int64),
         "acc": np.zeros((n_legs, NACC)),
-        "mfull": np.zeros((nv, nv)),
     }

@@ -165,7 +165,23 @@ def _solve_set(set_index, x_on, a, c, w, g, h, sys, rhs, rows, force):
 
 
 @nb.njit(cache=True)
-def solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, force, work, rows):
+def free_motion(m5, f0, work):
+    """No soil force: y0 = M^-1 f0 into work[:5, 5] and M^-1 B = 0 into work[:5, 6:10]
+    (where :func:`solve_leg` leaves them), so that v+ = v + h (y0 + Y F) holds either way."""
+    lo = work[:5, :5]
+    y0 = work[:5, 5]
+    for i in range(5):
+        y0[i] = f0[i]
+        for k in range(5):
+            lo[i, k] = m5[i, k]
+        for k in range(4):
+            work[i, 6 + k] = 0.0
+    _cholesky(lo, 5)
+    _chol_solve(lo, y0, 5)
+
+
+@nb.njit(cache=True)
+def solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, curv, force, work, rows):
     """Implicit complementarity contact solve for one leg (module docstring).
 
     m5 (5x5) the leg's mass-matrix block [kg, kg m, kg m^2]; f0 (5) the generalized forces
@@ -173,7 +189,9 @@ def solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, force, work, rows):
     bmat (5x4) the generalized force of the soil forces F: J^T, or J^T less the part the
     force loop of the controller feeds back at once (B F is added to f0);
     a (4), c (4) the affine force law F = a - c * (J v+); x_on (2) whether heel / toe is
-    in the soil (its horizontal force of eq. 10a acts); h the timestep [s].
+    in the soil (its horizontal force of eq. 10a acts); h the timestep [s]; curv (4) the
+    curvature of each point's path over the step: p(q + h v) - p(q) - h J v [m], added to
+    the straight-line move h J v+ so that the law sees where the point really ends.
     The vertical forces are complementary: f_z >= 0 where it acts, and where it does not,
     the law would pull. Writes force (4) and returns (set index 0..3 of the points whose
     vertical force acts: both/heel/toe/none, 1 if no set was consistent and the fallback
@@ -203,7 +221,7 @@ def solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, force, work, rows):
         s = 0.0
         for i in range(5):
             s += jac[r, i] * (v[i] + h * y0[i])
-        w[r] = s
+        w[r] = s + curv[r] / h
         for q in range(4):
             s = 0.0
             for i in range(5):

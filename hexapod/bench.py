@@ -1,0 +1,390 @@
+"""Speed, memory and accuracy benchmark (``hexapod bench``, ``scripts/bench.py``).
+
+Measured in one process, side by side, on the default scenario (sections of the report):
+
+1. **per step at the same timestep** (``simulation.dt_s``, fixed): (1) the floor, MuJoCo's
+   own ``mj_step`` on the same compiled model in a compiled loop with nothing else computed;
+   (2) the full simulation with recordings off; (3) with recordings on (Rerun + MCAP + CSV).
+   CPU time (``time.process_time``: all threads, so the recorders' background threads count
+   and other load on a shared machine does not), median over interleaved repeats.
+2. **real-time factor** of the default settings (the adaptive step) for both paper cases.
+3. **scaling**: per-step cost and floor for n = 4, 6, 8, 12 legs.
+4. **memory**: peak resident memory of a 10 s and a 60 s run in a fresh process, against the
+   size of the logged samples (the rest must not grow with simulated time).
+5. **accuracy against speed**: every scheme tried (fixed steps and adaptive settings) for
+   both paper cases, each index's relative error against a 1e-6 s fixed-step reference and
+   the CPU seconds it took. Tolerances: E_av, power, hip z error and torque RMS 1 %; maximum
+   penetration and hip x error 3 % (the walking-core requirement).
+
+Writes ``bench.json``, ``bench.md`` and ``accuracy_speed.png`` to the output folder. The
+quick mode (CI) runs every section on tiny sizes so the code cannot rot; its numbers mean
+nothing and nothing is asserted on timings.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+REFERENCE_DT = 1e-6
+CASES = {"motor ankle": [], "passive ankle": ["ankle.mode=passive"]}
+#: (label, settings): fixed steps, then adaptive settings (dt_s is the fine step).
+SCHEMES = (
+    ("fixed 2e-5", ["simulation.dt_s=2e-5"]),
+    ("fixed 1e-5", ["simulation.dt_s=1e-5"]),
+    ("fixed 5e-6", ["simulation.dt_s=5e-6"]),
+    ("fixed 2e-6", ["simulation.dt_s=2e-6"]),
+    ("adaptive 1e-5/2e-4, 3 ms", ["simulation.dt_s=1e-5", "simulation.dt_coarse_s=2e-4",
+                                  "simulation.contact_settle_s=0.003"]),
+    ("adaptive 5e-6/1e-4, 3 ms", ["simulation.dt_s=5e-6", "simulation.dt_coarse_s=1e-4",
+                                  "simulation.contact_settle_s=0.003"]),
+    ("adaptive 2e-6/2e-4, 3 ms", ["simulation.dt_s=2e-6", "simulation.dt_coarse_s=2e-4",
+                                  "simulation.contact_settle_s=0.003"]),
+    ("adaptive 2e-6/1e-4, 3 ms", ["simulation.dt_s=2e-6", "simulation.dt_coarse_s=1e-4",
+                                  "simulation.contact_settle_s=0.003"]),
+    ("adaptive 2e-6/1e-4, 10 ms", ["simulation.dt_s=2e-6", "simulation.dt_coarse_s=1e-4",
+                                   "simulation.contact_settle_s=0.01"]),
+)  # fmt: skip
+INDICES = (  # (label, getter, tolerance)
+    ("E_av", lambda m: m["energy_per_distance_J_m"], 0.01),
+    ("power", lambda m: m["mean_abs_power_W"], 0.01),
+    ("hip z err", lambda m: m["hip_error_rms_z_m"], 0.01),
+    ("hip torque RMS", lambda m: m["torque_rms_Nm"]["hip"], 0.01),
+    ("knee torque RMS", lambda m: m["torque_rms_Nm"]["knee"], 0.01),
+    ("ankle torque RMS", lambda m: m["torque_rms_Nm"]["ankle"], 0.01),
+    ("max penetration", lambda m: m["max_penetration_m"], 0.03),
+    ("hip x err", lambda m: m["hip_error_rms_x_m"], 0.03),
+)
+LEGS = (4, 6, 8, 12)
+
+
+def _scenario(overrides):
+    from hexapod.scenario import scenario_from_dict
+
+    return scenario_from_dict({}, list(overrides))
+
+
+def floor_cpu_s(scenario, steps: int) -> float:
+    """CPU seconds of ``steps`` raw ``mj_step`` calls (compiled loop) on the scenario's model
+    at ``simulation.dt_s``, from its initial planned state."""
+    from hexapod.plant.loop import raw_steps
+    from hexapod.sim import Simulation
+
+    sim = Simulation(scenario)
+    m, d = sim.model, sim.data
+    m.opt.timestep = scenario.simulation.dt_s
+    raw_steps(m._address, d._address, 1)  # load the compiled loop
+    c0 = time.process_time()
+    raw_steps(m._address, d._address, steps)
+    return time.process_time() - c0
+
+
+def full_cpu_s(scenario, record: bool, workdir: Path) -> tuple[float, int]:
+    """CPU seconds and physics steps of a whole run: no observers, or every output on."""
+    from hexapod.runner import run_to_dir
+    from hexapod.sim import Simulation
+
+    if record:
+        c0 = time.process_time()
+        outcome = run_to_dir(scenario, workdir, record=True)
+        return time.process_time() - c0, outcome.metrics["steps"]
+    sim = Simulation(scenario)
+    c0 = time.process_time()
+    res = sim.run()
+    return time.process_time() - c0, res.metrics["steps"]
+
+
+def per_step_section(duration: float, repeats: int, workdir: Path) -> dict[str, Any]:
+    fixed = _scenario([f"simulation.duration_s={duration}", "simulation.dt_coarse_s=null"])
+    recorded = _scenario([f"simulation.duration_s={duration}", "simulation.dt_coarse_s=null",
+                          "output.rerun=true", "output.mcap=true"])  # fmt: skip
+    full_cpu_s(_scenario(["simulation.duration_s=0.002"]), False, workdir)  # warm-up
+    steps = fixed.steps
+    floor, off, on = [], [], []
+    for rep in range(repeats):
+        floor.append(1e6 * floor_cpu_s(fixed, steps) / steps)
+        cpu, n = full_cpu_s(fixed, False, workdir)
+        off.append(1e6 * cpu / n)
+        cpu, n = full_cpu_s(recorded, True, workdir / f"rec-{rep}")
+        on.append(1e6 * cpu / n)
+    f, a, b = statistics.median(floor), statistics.median(off), statistics.median(on)
+    return {
+        "dt_s": fixed.simulation.dt_s, "duration_s": duration, "steps": steps,
+        "repeats": repeats, "statistic": "median over interleaved repeats, CPU time",
+        "floor_us_per_step": f, "full_us_per_step": a, "recorded_us_per_step": b,
+        "ratio_full_floor": a / f, "ratio_recorded_full": b / a,
+        "samples_us": {"floor": floor, "full": off, "recorded": on},
+    }  # fmt: skip
+
+
+def realtime_section(duration: float) -> dict[str, Any]:
+    from hexapod.sim import Simulation
+
+    out = {}
+    for case, extra in CASES.items():
+        scn = _scenario([f"simulation.duration_s={duration}", *extra])
+        sim = Simulation(scn)
+        c0, w0 = time.process_time(), time.perf_counter()
+        m = sim.run().metrics
+        cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+        out[case] = {
+            "duration_s": duration, "dt_s": scn.simulation.dt_s,
+            "dt_coarse_s": scn.simulation.dt_coarse_s, "steps": m["steps"],
+            "fine_steps": m["fine_steps"], "cpu_s": cpu, "wall_s": wall,
+            "cpu_s_per_simulated_s": cpu / duration, "wall_s_per_simulated_s": wall / duration,
+            "real_time_factor_cpu": duration / cpu, "real_time_factor_wall": duration / wall,
+            "us_per_step_cpu": 1e6 * cpu / m["steps"],
+        }  # fmt: skip
+    return out
+
+
+def legs_section(duration: float) -> dict[str, Any]:
+    out = {}
+    for n in LEGS:
+        extra = [f"robot.legs={n}", f"simulation.duration_s={duration}",
+                 "simulation.dt_coarse_s=null"]  # fmt: skip
+        if n == 4:  # the shipped quadruped's settings, so the plan stays in reach
+            extra += ["locomotion.duty_factor=0.75", "locomotion.body_height_m=0.85"]
+        scn = _scenario(extra)
+        full_cpu_s(_scenario([*extra[:1], "simulation.duration_s=0.001",
+                              *extra[3:]]), False, Path("."))  # fmt: skip
+        cpu, steps = full_cpu_s(scn, False, Path("."))
+        floor = floor_cpu_s(scn, steps)
+        out[str(n)] = {"legs": n, "steps": steps, "full_us_per_step": 1e6 * cpu / steps,
+                       "floor_us_per_step": 1e6 * floor / steps,
+                       "ratio_full_floor": cpu / floor}  # fmt: skip
+    return out
+
+
+_MEMORY_CHILD = """
+import json, resource, sys
+from hexapod.scenario import scenario_from_dict
+from hexapod.sim import simulate
+res = simulate(scenario_from_dict({}, sys.argv[1:]))
+print(json.dumps({"peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+                  "samples_bytes": res.data.nbytes, "samples": res.data.shape[0],
+                  "steps": res.metrics["steps"]}))
+"""
+
+
+def memory_section(durations: tuple[float, ...]) -> dict[str, Any]:
+    out = {}
+    for duration in durations:
+        proc = subprocess.run(
+            [sys.executable, "-c", _MEMORY_CHILD, f"simulation.duration_s={duration}"],
+            capture_output=True, text=True, check=True,
+        )  # fmt: skip
+        row = json.loads(proc.stdout.strip().splitlines()[-1])
+        row["rss_less_samples_bytes"] = row["peak_rss_bytes"] - row["samples_bytes"]
+        out[f"{duration:g}"] = {"duration_s": duration, **row}
+    return out
+
+
+def _accuracy_job(job):
+    case, label, settings, duration = job
+    from hexapod.sim import Simulation
+
+    sim = Simulation(_scenario([*CASES[case], *settings, f"simulation.duration_s={duration}"]))
+    c0 = time.process_time()
+    m = sim.run().metrics
+    return case, label, m, time.process_time() - c0
+
+
+def accuracy_section(duration: float, workers: int, schemes=SCHEMES) -> dict[str, Any]:
+    ref_label = f"fixed {REFERENCE_DT:g} (reference)"
+    jobs = [(c, ref_label, [f"simulation.dt_s={REFERENCE_DT}"], duration) for c in CASES]
+    jobs += [(c, label, s, duration) for c in CASES for label, s in schemes]
+    results: dict[str, dict[str, Any]] = {c: {} for c in CASES}
+    with ProcessPoolExecutor(workers) as pool:
+        for case, label, m, cpu in pool.map(_accuracy_job, jobs):
+            results[case][label] = (m, cpu)
+            print(f"  {case}, {label}: E_av {m['energy_per_distance_J_m']:.2f} J/m, "
+                  f"{cpu:.1f} s CPU", file=sys.stderr, flush=True)  # fmt: skip
+    out = {}
+    for case in CASES:
+        ref, _ = results[case][ref_label]
+        rows = []
+        for label, (m, cpu) in results[case].items():
+            errs = {lbl: get(m) / get(ref) - 1.0 for lbl, get, _ in INDICES}
+            ok = all(abs(errs[lbl]) <= tol for lbl, _, tol in INDICES)
+            rows.append({
+                "scheme": label, "reference": label == ref_label, "cpu_s": cpu,
+                "real_time_factor_cpu": duration / cpu, "steps": m["steps"],
+                "fine_steps": m["fine_steps"], "relative_error": errs,
+                "within_tolerance": ok, "touchdowns": m["touchdowns"],
+            })  # fmt: skip
+        out[case] = {
+            "duration_s": duration,
+            "reference": {lbl: get(ref) for lbl, get, _ in INDICES},
+            "rows": rows,
+        }
+    return out
+
+
+def plot_accuracy(acc: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(acc), figsize=(11, 4), sharey=True)
+    for ax, (case, sec) in zip(axes, acc.items(), strict=True):
+        for row in sec["rows"]:
+            if row["reference"]:
+                continue
+            worst = max(abs(row["relative_error"][lbl]) / tol for lbl, _, tol in INDICES)
+            marker = "o" if row["scheme"].startswith("fixed") else "s"
+            color = "tab:green" if row["within_tolerance"] else "tab:red"
+            ax.scatter(row["cpu_s"], worst, marker=marker, color=color)
+            ax.annotate(row["scheme"], (row["cpu_s"], worst), fontsize=7,
+                        xytext=(3, 3), textcoords="offset points")  # fmt: skip
+        ax.axhline(1.0, color="k", lw=0.8, ls="--")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(f"{case}, {sec['duration_s']:g} s walk")
+        ax.set_xlabel("CPU time [s]")
+    axes[0].set_ylabel("worst |error| / tolerance  (< 1: converged)")
+    fig.suptitle("Accuracy against cost (circles: fixed step, squares: adaptive)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def machine() -> dict[str, Any]:
+    import mujoco
+    import numba
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"date": time.strftime("%Y-%m-%d"), "cpu": cpu, "cores": os.cpu_count(),
+            "python": platform.python_version(), "mujoco": mujoco.__version__,
+            "numba": numba.__version__, "platform": platform.platform()}  # fmt: skip
+
+
+def markdown(report: dict[str, Any]) -> str:
+    mc, ps = report["machine"], report["per_step"]
+    lines = [
+        "# Benchmark: speed, memory and accuracy",
+        "",
+        f"Generated by `{report['command']}` on {mc['date']}: {mc['cpu']}, {mc['cores']} "
+        f"cores (shared VM), Python {mc['python']}, MuJoCo {mc['mujoco']}, numba "
+        f"{mc['numba']}. CPU times (all threads of the process). "
+        + ("**Quick mode: sizes too small for the numbers to mean anything.**"
+           if report["quick"] else ""),
+        "",
+        "## Per step, at the same timestep",
+        "",
+        f"Default scenario at a fixed {ps['dt_s']:g} s step, {ps['duration_s']:g} s "
+        f"simulated ({ps['steps']} steps), {ps['statistic']} ({ps['repeats']}).",
+        "",
+        "| | us / step | ratio |",
+        "|---|---|---|",
+        f"| (1) floor: `mj_step` alone, compiled loop | {ps['floor_us_per_step']:.2f} | 1 |",
+        f"| (2) full simulation, recordings off | {ps['full_us_per_step']:.2f} | "
+        f"{ps['ratio_full_floor']:.2f} x (1) |",
+        f"| (3) full simulation, Rerun + MCAP + CSV | {ps['recorded_us_per_step']:.2f} | "
+        f"{ps['ratio_recorded_full']:.3f} x (2) |",
+        "",
+        "## Real time, default settings",
+        "",
+        "| case | dt fine / coarse [s] | steps (fine) | CPU s per simulated s | real-time "
+        "factor (CPU) | us / step |",
+        "|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for case, r in report["realtime"].items():
+        lines.append(
+            f"| {case} | {r['dt_s']:g} / {r['dt_coarse_s'] or r['dt_s']:g} | {r['steps']} "
+            f"({r['fine_steps']}) | {r['cpu_s_per_simulated_s']:.2f} | "
+            f"{r['real_time_factor_cpu']:.2f} | {r['us_per_step_cpu']:.1f} |"
+        )
+    lines += [
+        "",
+        "## Scaling with the number of legs",
+        "",
+        "| legs | us / step (full) | us / step (floor) | ratio |",
+        "|---|---|---|---|",
+    ]
+    for r in report["legs"].values():
+        lines.append(f"| {r['legs']} | {r['full_us_per_step']:.2f} | "
+                     f"{r['floor_us_per_step']:.2f} | {r['ratio_full_floor']:.2f} |")  # fmt: skip
+    lines += ["", "## Memory", "",
+              "| simulated [s] | steps | samples | peak RSS [MB] | logged samples [MB] | "
+              "RSS less samples [MB] |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for r in report["memory"].values():
+        lines.append(f"| {r['duration_s']:g} | {r['steps']} | {r['samples']} | "
+                     f"{r['peak_rss_bytes'] / 1e6:.1f} | {r['samples_bytes'] / 1e6:.1f} | "
+                     f"{r['rss_less_samples_bytes'] / 1e6:.1f} |")  # fmt: skip
+    lines += ["", "## Accuracy against speed", "",
+              "Relative error of each index against the 1e-6 s fixed-step reference; **bold** "
+              "exceeds its tolerance (1 % for E_av, power, hip z error and torque RMS; 3 % for "
+              "maximum penetration and hip x error). Adaptive a/b, c: fine step a, coarse "
+              "step b, fine steps kept c after each contact change. "
+              "![accuracy against CPU time](accuracy_speed.png)", ""]  # fmt: skip
+    for case, sec in report["accuracy"].items():
+        head = ["scheme", "CPU [s]", "RTF", "steps", *[lbl for lbl, _, _ in INDICES], "ok"]
+        lines += [f"### {case} ({sec['duration_s']:g} s walk)", "",
+                  "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]  # fmt: skip
+        for row in sec["rows"]:
+            cells = []
+            for lbl, _, tol in INDICES:
+                e = row["relative_error"][lbl]
+                cells.append(
+                    "ref"
+                    if row["reference"]
+                    else (f"{100 * e:+.2f} %" if abs(e) <= tol else f"**{100 * e:+.2f} %**")
+                )
+            lines.append(
+                f"| {row['scheme']} | {row['cpu_s']:.1f} | "
+                f"{row['real_time_factor_cpu']:.2f} | {row['steps']} | "
+                + " | ".join(cells)
+                + f" | {'yes' if row['within_tolerance'] else 'no'} |"
+            )
+        ref = ", ".join(f"{k} = {v:.6g}" for k, v in sec["reference"].items())
+        lines += ["", f"Reference values (SI): {ref}", ""]
+    return "\n".join(lines) + "\n"
+
+
+def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
+        command: str = "hexapod bench") -> dict[str, Any]:  # fmt: skip
+    """Run every section and write bench.json, bench.md, accuracy_speed.png into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="hexapod-bench-"))
+    say = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    if quick:
+        sizes = {"per_step": 0.004, "realtime": 0.05, "legs": 0.002, "memory": (0.05, 0.1),
+                 "accuracy": 0.02, "repeats": 1}  # fmt: skip
+        schemes = (SCHEMES[3], SCHEMES[-2])
+    else:
+        sizes = {"per_step": 0.2, "realtime": 4.0, "legs": 0.05, "memory": (10.0, 60.0),
+                 "accuracy": 4.0, "repeats": repeats}  # fmt: skip
+        schemes = SCHEMES
+    report: dict[str, Any] = {"command": command, "quick": quick, "machine": machine()}
+    say("per step: floor, full, recorded ...")
+    report["per_step"] = per_step_section(sizes["per_step"], sizes["repeats"], work)
+    say("real time, default settings ...")
+    report["realtime"] = realtime_section(sizes["realtime"])
+    say("legs ...")
+    report["legs"] = legs_section(sizes["legs"])
+    say("memory ...")
+    report["memory"] = memory_section(sizes["memory"])
+    say("accuracy against speed ...")
+    report["accuracy"] = accuracy_section(sizes["accuracy"], workers, schemes)
+    (out / "bench.json").write_text(json.dumps(report, indent=2) + "\n")
+    plot_accuracy(report["accuracy"], out / "accuracy_speed.png")
+    (out / "bench.md").write_text(markdown(report))
+    return report

@@ -1,0 +1,95 @@
+"""MuJoCo's C API called from compiled (numba) code, so the whole step loop runs compiled.
+
+``mj_step1``, ``mj_step2`` and ``mj_step`` are declared by name in the
+generated LLVM IR and resolved against ``libmujoco.so`` of the installed ``mujoco`` package,
+which is loaded into the process's symbol table once (``llvmlite.binding.
+load_library_permanently``). Because the code refers to the symbols by name and takes the
+``mjModel*`` / ``mjData*`` pointers as plain integers (``MjModel._address``), numba's
+on-disk cache stays valid across processes: nothing process-specific is baked in.
+
+The pointers must outlive the call: keep the Python ``MjModel`` / ``MjData`` alive.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+
+import llvmlite.binding as llvm
+import mujoco
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+
+def _library() -> str:
+    found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")))
+    if not found:  # pragma: no cover - the wheel always ships it on Linux
+        raise ImportError(f"libmujoco.so not found next to {mujoco.__file__}")
+    return found[0]
+
+
+llvm.load_library_permanently(_library())
+
+_PTR = ir.IntType(8).as_pointer()
+
+
+def _codegen(name: str, nargs: int):
+    def codegen(context, builder, signature, llargs):
+        fn = builder.module.globals.get(name)
+        if fn is None:
+            fn = ir.Function(builder.module, ir.FunctionType(ir.VoidType(), [_PTR] * nargs), name)
+        builder.call(fn, [builder.inttoptr(a, _PTR) for a in llargs])
+        return context.get_dummy_value()
+
+    return codegen
+
+
+def _c_function2(name: str):
+    """A numba intrinsic calling ``void name(void*, void*)``, pointers passed as integers."""
+
+    @intrinsic
+    def call(typingctx, a, b):
+        if not all(isinstance(x, types.Integer) for x in (a, b)):
+            return None
+        return types.void(a, b), _codegen(name, 2)
+
+    return call
+
+
+#: mj_step1(const mjModel* m, mjData* d)
+mj_step1 = _c_function2("mj_step1")
+#: mj_step2(const mjModel* m, mjData* d)
+mj_step2 = _c_function2("mj_step2")
+#: mj_step(const mjModel* m, mjData* d)
+mj_step = _c_function2("mj_step")
+
+_TIMESTEP_OFFSET: list[int] = []
+
+
+def timestep_view(model: mujoco.MjModel) -> np.ndarray:
+    """A writable float64 view of ``model.opt.timestep`` (1 element) for compiled code.
+
+    The mjModel field's byte offset is found once per process by writing two sentinel
+    values through the bindings and locating them in the struct's memory.
+    """
+    if not _TIMESTEP_OFFSET:
+        saved = model.opt.timestep
+        hits = None
+        for value in (1.2345678912345e-7, 7.6543210987654e-5):
+            model.opt.timestep = value
+            words = np.ctypeslib.as_array((ctypes.c_double * 512).from_address(model._address))
+            found = set(np.flatnonzero(words == value).tolist())
+            hits = found if hits is None else hits & found
+        model.opt.timestep = saved
+        if not hits or len(hits) != 1:  # pragma: no cover - layout guard
+            raise RuntimeError("could not locate mjModel.opt.timestep in memory")
+        _TIMESTEP_OFFSET.append(8 * hits.pop())
+    view = np.ctypeslib.as_array(
+        (ctypes.c_double * 1).from_address(model._address + _TIMESTEP_OFFSET[0])
+    )
+    if view[0] != model.opt.timestep:  # pragma: no cover - layout guard
+        raise RuntimeError("mjModel.opt.timestep view does not match the bindings")
+    return view

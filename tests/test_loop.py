@@ -1,0 +1,151 @@
+"""The compiled step loop: same result as MuJoCo driven from Python, exact sample instants,
+the adaptive step rule, the curvature term of the soil law and MuJoCo's timestep view."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from hexapod.plant import kernel as K
+from hexapod.plant import loop, mjc
+from hexapod.sim import Simulation, simulate, timeseries_columns
+from tests.conftest import scenario
+
+
+def test_timestep_view_is_mujocos_field():
+    sim = Simulation(scenario())
+    view = mjc.timestep_view(sim.model)
+    assert view[0] == sim.model.opt.timestep
+    view[0] = 3.25e-5
+    assert sim.model.opt.timestep == 3.25e-5
+    sim.model.opt.timestep = 1e-4
+    assert view[0] == 1e-4
+
+
+def test_warning_indices_match_mujoco():
+    assert loop._BADQACC == int(mujoco.mjtWarning.mjWARN_BADQACC)
+    assert loop._BADCTRL == int(mujoco.mjtWarning.mjWARN_BADCTRL)
+    d = mujoco.MjData(mujoco.MjModel.from_xml_string("<mujoco/>"))
+    assert d.warning.number.base is not None  # a view: the compiled loop sees updates
+
+
+def _python_loop(scn):
+    """The same model stepped from Python: mj_step1, kernel.step, mj_step2."""
+    sim = Simulation(scn)
+    m, d = sim.model, sim.data
+    n, h = scn.robot.legs, scn.simulation.dt_s
+    buf = K.new_buffers(n, m.nv)
+    rows = np.zeros((scn.steps // scn.steps_per_sample, len(timeseries_columns(n))))
+    for k in range(scn.steps):
+        mujoco.mj_step1(m, d)
+        log_row = k // scn.steps_per_sample if k % scn.steps_per_sample == 0 else -1
+        K.step(k * h, h, True, d.qpos, d.qvel, d.site_xpos, d.xanchor, d.M,
+               d.qfrc_bias, d.qfrc_passive, d.ctrl, d.qfrc_applied, sim.ix, sim.plan.phases,
+               sim.hip_x0, sim.plan.gait_params, sim.soil, sim.control, buf["contact"],
+               buf["plan"], buf["meas"], buf["force"], buf["work"], buf["rows"], buf["acc"],
+               rows, log_row)  # fmt: skip
+        mujoco.mj_step2(m, d)
+    return rows, d.qpos.copy()
+
+
+def test_compiled_loop_equals_mujoco_stepped_from_python():
+    scn = scenario("simulation.duration_s=0.05", "simulation.dt_s=2e-5",
+                   "simulation.dt_coarse_s=null", "simulation.skip_cycles=0")  # fmt: skip
+    rows, qpos = _python_loop(scn)
+    sim = Simulation(scn)
+    res = sim.run()
+    assert res.data.shape == rows.shape == (50, len(res.columns))
+    np.testing.assert_array_equal(res.data, rows)  # bit for bit
+    np.testing.assert_array_equal(sim.data.qpos, qpos)
+
+
+def test_adaptive_steps_hit_every_sample_instant_and_window_end():
+    scn = scenario("simulation.duration_s=1.3", "simulation.dt_s=2e-6",
+                   "simulation.dt_coarse_s=1e-4", "output.rate_hz=1000")  # fmt: skip
+    res = simulate(scn)
+    m = res.metrics
+    # exact instants k / 1000 s: every step is a whole number of 2e-6 s ticks
+    np.testing.assert_array_equal(res.t, (np.arange(1300) * 500) * 2e-6)
+    assert m["simulated_s"] == pytest.approx(1.3, abs=1e-12)
+    assert m["window_s"] == [0.0, 1.0]  # one whole cycle (too short to skip one), exactly
+    assert 0 < m["fine_steps"] < m["steps"] < 1.3 / 2e-6 / 3  # most of the time coarse
+    # the coarse step: at most (1e-4 / 2e-6) ticks, so at least 1.3 s / 1e-4 s steps
+    assert m["steps"] - m["fine_steps"] <= 1.3 / 1e-4 + 1
+
+
+def test_adaptive_is_within_the_convergence_tolerances_of_the_fixed_fine_step():
+    base = ("simulation.duration_s=2.0", "simulation.dt_s=2e-6")  # window [1, 2] s
+    fixed = simulate(scenario(*base, "simulation.dt_coarse_s=null")).metrics
+    adapt = simulate(scenario(*base, "simulation.dt_coarse_s=1e-4",
+                              "simulation.contact_settle_s=0.003")).metrics  # fmt: skip
+    assert adapt["steps"] < fixed["steps"] / 4
+    for key, tol in (("energy_per_distance_J_m", 0.01), ("mean_abs_power_W", 0.01),
+                     ("hip_error_rms_z_m", 0.01), ("max_penetration_m", 0.03),
+                     ("hip_error_rms_x_m", 0.03)):  # fmt: skip
+        assert adapt[key] == pytest.approx(fixed[key], rel=tol), key
+    for joint in ("hip", "knee", "ankle"):
+        a, f = adapt["torque_rms_Nm"][joint], fixed["torque_rms_Nm"][joint]
+        assert a == pytest.approx(f, rel=0.01), joint
+
+
+def _contact(z, vz, push, t_change=-math.inf):
+    c = np.zeros((1, 2, K.NST))
+    c[0, :, K.ST_Z] = z
+    c[0, :, K.ST_VZ] = vz
+    c[0, :, K.ST_PUSH] = push
+    c[0, :, K.ST_T_CHANGE] = t_change
+    return c
+
+
+@pytest.mark.parametrize(
+    ("z", "vz", "push", "t_change", "fine"),
+    [
+        (0.05, -0.1, 0, -math.inf, False),  # in the air, far: coarse
+        (1e-4, -0.1, 0, -math.inf, True),  # lands within the 2 ms lead
+        (1e-4, +0.1, 0, -math.inf, False),  # just lifted off, rising, long ago
+        (-2e-5, 0.0, 1, -math.inf, False),  # standing, pushing: coarse
+        (-2e-5, 0.0, 0, -math.inf, True),  # in the soil but not pushing
+        (-2e-5, 0.0, 1, 0.995, True),  # pushing since 5 ms: still settling
+        (-2e-5, 0.0, 1, 0.98, False),  # pushing since 20 ms
+    ],
+)
+def test_fine_step_rule(z, vz, push, t_change, fine):
+    c = _contact(z, vz, push, t_change)
+    assert loop.fine_needed(1.0, c, 0.002, 0.01) is fine
+
+
+def test_curvature_term_is_the_path_beyond_the_straight_line_move():
+    """work[14, 5:9] of the last leg: p(q + h qdot) - p(q) - h J qdot at heel and toe."""
+    scn = scenario("simulation.dt_s=1e-4")
+    sim = Simulation(scn)
+    m, d = sim.model, sim.data
+    rng = np.random.default_rng(3)
+    d.qvel[:] = rng.normal(0.0, 3.0, m.nv)  # fast joint motion: a visible curvature
+    mujoco.mj_step1(m, d)
+    buf = K.new_buffers(scn.robot.legs, m.nv)
+    h = 1e-4
+    K.step(0.0, h, False, d.qpos, d.qvel, d.site_xpos, d.xanchor, d.M, d.qfrc_bias,
+           d.qfrc_passive, d.ctrl, d.qfrc_applied, sim.ix, sim.plan.phases, sim.hip_x0,
+           sim.plan.gait_params, sim.soil, sim.control, buf["contact"], buf["plan"],
+           buf["meas"], buf["force"], buf["work"], buf["rows"], buf["acc"],
+           np.zeros((1, 200)), -1)  # fmt: skip
+    curv = buf["work"][14, 5:9].copy()
+    leg = sim.ix[-1]
+    sites = (leg[K.IX_HEEL], leg[K.IX_TOE])
+    p0 = np.array([d.site_xpos[s, [0, 2]] for s in sites]).ravel()
+    jac = np.zeros((3, m.nv))
+    lin = []
+    for s in sites:
+        mujoco.mj_jacSite(m, d, jac, None, s)
+        lin += [h * jac[0] @ d.qvel, h * jac[2] @ d.qvel]
+    q1 = d.qpos.copy()
+    mujoco.mj_integratePos(m, q1, d.qvel, h)
+    d.qpos[:] = q1
+    mujoco.mj_kinematics(m, d)
+    p1 = np.array([d.site_xpos[s, [0, 2]] for s in sites]).ravel()
+    expected = p1 - p0 - np.array(lin)
+    assert np.abs(expected).max() > 1e-9  # the test has something to see
+    np.testing.assert_allclose(curv, expected, rtol=1e-6, atol=1e-13)
