@@ -40,7 +40,7 @@ def _numba_cache_dir() -> str:
     digest = hashlib.sha256()
     for src in sources:
         text = src.read_bytes()
-        if b"njit" in text:  # only the compiled kernels' sources key the cache
+        if b"njit" in text or b"intrinsic" in text:  # the compiled code's sources key it
             digest.update(text)
     key = f"numba-{digest.hexdigest()[:16]}"
     base = here / "__pycache__"
@@ -51,7 +51,8 @@ def _numba_cache_dir() -> str:
 
 
 os.environ.setdefault("NUMBA_CACHE_DIR", _numba_cache_dir())
-__all__ = ["Scenario", "ScenarioError", "SimResult", "compare", "load_scenario", "simulate"]
+__all__ = ["Scenario", "ScenarioError", "SimResult", "compare", "load_scenario", "load_sweep",
+           "run_sweep", "simulate"]  # fmt: skip
 
 
 def __getattr__(name):
@@ -67,4 +68,8 @@ def __getattr__(name):
         from hexapod import sim
 
         return getattr(sim, name)
+    if name in ("load_sweep", "run_sweep", "LocalBackend", "RayBackend"):
+        from hexapod import sweep
+
+        return getattr(sweep, name)
     raise AttributeError(f"module 'hexapod' has no attribute {name!r}")

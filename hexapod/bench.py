@@ -39,10 +39,10 @@ REFERENCE_DT = 1e-6
 CASES = {"motor ankle": [], "passive ankle": ["ankle.mode=passive"]}
 #: (label, settings): fixed steps, then adaptive settings (dt_s is the fine step).
 SCHEMES = (
-    ("fixed 2e-5", ["simulation.dt_s=2e-5"]),
-    ("fixed 1e-5", ["simulation.dt_s=1e-5"]),
-    ("fixed 5e-6", ["simulation.dt_s=5e-6"]),
-    ("fixed 2e-6", ["simulation.dt_s=2e-6"]),
+    ("fixed 2e-5", ["simulation.dt_s=2e-5", "simulation.dt_coarse_s=null"]),
+    ("fixed 1e-5", ["simulation.dt_s=1e-5", "simulation.dt_coarse_s=null"]),
+    ("fixed 5e-6", ["simulation.dt_s=5e-6", "simulation.dt_coarse_s=null"]),
+    ("fixed 2e-6", ["simulation.dt_s=2e-6", "simulation.dt_coarse_s=null"]),
     ("adaptive 1e-5/2e-4, 3 ms", ["simulation.dt_s=1e-5", "simulation.dt_coarse_s=2e-4",
                                   "simulation.contact_settle_s=0.003"]),
     ("adaptive 5e-6/1e-4, 3 ms", ["simulation.dt_s=5e-6", "simulation.dt_coarse_s=1e-4",
@@ -201,7 +201,8 @@ def _accuracy_job(job):
 
 def accuracy_section(duration: float, workers: int, schemes=SCHEMES) -> dict[str, Any]:
     ref_label = f"fixed {REFERENCE_DT:g} (reference)"
-    jobs = [(c, ref_label, [f"simulation.dt_s={REFERENCE_DT}"], duration) for c in CASES]
+    fixed_ref = [f"simulation.dt_s={REFERENCE_DT}", "simulation.dt_coarse_s=null"]
+    jobs = [(c, ref_label, fixed_ref, duration) for c in CASES]
     jobs += [(c, label, s, duration) for c in CASES for label, s in schemes]
     results: dict[str, dict[str, Any]] = {c: {} for c in CASES}
     with ProcessPoolExecutor(workers) as pool:
@@ -232,6 +233,7 @@ def accuracy_section(duration: float, workers: int, schemes=SCHEMES) -> dict[str
 
 def plot_accuracy(acc: dict[str, Any], path: Path) -> None:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -250,6 +252,7 @@ def plot_accuracy(acc: dict[str, Any], path: Path) -> None:
         ax.axhline(1.0, color="k", lw=0.8, ls="--")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_title(f"{case}, {sec['duration_s']:g} s walk")
         ax.set_xlabel("CPU time [s]")
     axes[0].set_ylabel("worst |error| / tolerance  (< 1: converged)")

@@ -66,6 +66,20 @@ def _parser() -> argparse.ArgumentParser:
     sch = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sch.add_argument("--out", type=Path, help="write it to this file instead")
 
+    sw = sub.add_parser("sweep", help="run a parameter sweep (resumable) and tabulate it")
+    sw.add_argument("sweep", type=Path, help="sweep YAML (see sweeps/)")
+    sw.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="local process pool (default) or Ray")  # fmt: skip
+    sw.add_argument("--workers", type=int, help="parallel runs (default: all cores)")
+    sw.add_argument("--address", help="Ray cluster to join ('auto' or ray://host:port); "
+                    "default: start a local Ray")  # fmt: skip
+    sw.add_argument("--out", type=Path, help="output folder (default runs/sweeps/<name>/); "
+                    "the same folder resumes")  # fmt: skip
+    sw.add_argument("--keep-runs", action="store_true", help="keep each run's output folder")
+    sw.add_argument("--retry-failed", action="store_true", help="run failed runs again")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--list", action="store_true", help="print the runs and exit")
+
     bench = sub.add_parser(
         "bench", help="measure speed, memory and accuracy (writes bench.json/.md and a plot)"
     )
@@ -292,6 +306,39 @@ def cmd_model(args) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args) -> int:
+    from hexapod import sweep as sw
+
+    if args.workers is not None and args.workers < 1:
+        _error(f"--workers must be >= 1, got {args.workers}")
+        return EXIT_USAGE
+    spec = sw.load_sweep(args.sweep)
+    if args.list:
+        for r in spec.runs:
+            print(f"{r.index:4d}  {r.key}  " + "  ".join(f"{k}={v}" for k, v in r.params.items()))
+        return EXIT_OK
+    try:
+        backend = sw.make_backend(args.backend, args.workers, args.address)
+    except (RuntimeError, ValueError) as err:
+        _error(str(err))
+        return EXIT_USAGE
+    out = args.out or Path("runs") / "sweeps" / spec.name
+    print(f"hexapod sweep: {spec.name}: {len(spec.runs)} runs ({', '.join(spec.parameters)}) "
+          f"on {args.backend} -> {out}/", file=sys.stderr)  # fmt: skip
+    res = sw.run_sweep(spec, out, backend, keep_runs=args.keep_runs,
+                       retry_failed=args.retry_failed, progress=not args.quiet)  # fmt: skip
+    print(f"{spec.name}: {len(res.rows)} of {len(spec.runs)} runs in the table "
+          f"({res.computed} computed now, {res.skipped} already done), "
+          f"{len(res.failed)} failed -> {out / 'results.csv'}, results.parquet, plots")  # fmt: skip
+    for r in res.failed:
+        params = ", ".join(f"{k}={r[k]}" for k in spec.parameters)
+        print(f"  run {r['index']} ({params}): {r['status']}: {r['error']}")
+    if res.interrupted:
+        _error("interrupted; finished runs are kept, run the same command again to resume")
+        return EXIT_INTERRUPTED
+    return EXIT_REGRESSION if res.failed else EXIT_OK  # 1: some runs failed
+
+
 def cmd_bench(args) -> int:
     if args.workers < 1 or args.repeats < 1:
         _error(f"--workers and --repeats must be >= 1, got {args.workers}, {args.repeats}")
@@ -333,6 +380,7 @@ def main(argv: list[str] | None = None) -> int:
         "view": cmd_view,
         "model": cmd_model,
         "bench": cmd_bench,
+        "sweep": cmd_sweep,
     }
     try:
         return commands[args.command](args)

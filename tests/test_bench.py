@@ -38,5 +38,9 @@ def test_quick_benchmark_writes_every_section(tmp_path):
     for case, sec in report["accuracy"].items():
         ref = [r for r in sec["rows"] if r["reference"]]
         assert len(ref) == 1 and all(e == 0.0 for e in ref[0]["relative_error"].values()), case
+        fixed = next(r for r in sec["rows"] if r["scheme"] == "fixed 2e-6")
+        # fixed steps are fixed: every step 1e-6 s (reference) or 2e-6 s
+        assert ref[0]["steps"] == ref[0]["fine_steps"] == round(sec["duration_s"] / 1e-6)
+        assert fixed["steps"] == fixed["fine_steps"] == round(sec["duration_s"] / 2e-6)
         assert {r["scheme"] for r in sec["rows"] if not r["reference"]} == {
             "fixed 2e-6", "adaptive 2e-6/1e-4, 3 ms"}  # fmt: skip

@@ -27,7 +27,9 @@ def _cli(*args, cwd=None):
 
 def test_help_lists_the_commands():
     out = _cli("--help")
-    assert out.returncode == 0 and "run" in out.stdout and "model" in out.stdout
+    assert out.returncode == 0
+    for command in ("run", "compare", "validate", "schema", "model", "view", "sweep", "bench"):
+        assert command in out.stdout
 
 
 def test_run_writes_scenario_metrics_and_timeseries(tmp_path):

@@ -127,11 +127,13 @@ def test_standing_penetration_equals_the_static_value():
 
 
 def test_short_convergence_against_a_fine_reference():
-    """First touchdowns of the default walk: the default step against 1e-6 s."""
+    """First touchdowns of the default walk: the default (adaptive) step against a fixed
+    1e-6 s step."""
     base = ["simulation.duration_s=0.6"]
-    ref = simulate(scenario(*base, "simulation.dt_s=1e-6")).metrics
+    ref = simulate(scenario(*base, "simulation.dt_s=1e-6", "simulation.dt_coarse_s=null"))
+    ref = ref.metrics
     run = simulate(scenario(*base)).metrics
-    assert run["dt_s"] == 2e-6
+    assert ref["steps"] == 600_000 and run["dt_s"] == 2e-6 and run["steps"] < 100_000
     for key, tol in (("energy_per_distance_J_m", 0.01), ("mean_abs_power_W", 0.01),
                      ("hip_error_rms_z_m", 0.01), ("max_penetration_m", 0.03),
                      ("hip_error_rms_x_m", 0.03)):  # fmt: skip

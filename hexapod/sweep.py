@@ -1,0 +1,724 @@
+"""Parameter sweeps: a sweep file -> runs -> results table, locally or on a Ray cluster.
+
+A sweep YAML names a base scenario and the values to vary by dotted path (list elements
+as ``control.kp[0]``)::
+
+    name: passive_ankle_k3_b3
+    base: ../scenarios/paper_passive_ankle.yaml   # relative to this file; default: the paper
+    set:                                          # fixed changes to the base
+      simulation.duration_s: 4
+    grid:                                         # every combination (cartesian product)
+      ankle.stiffness_Nm_rad: [0, 0.1, 1, 1000]
+      ankle.damping_Nms_rad: {geomspace: [0.5, 10, 3]}
+    zip:                                          # varied together (equal lengths)
+      locomotion.speed_m_s: [0.5, 1.0]
+      locomotion.step_length_m: [0.5, 1.0]
+    random:                                       # draws with a seed
+      samples: 8
+      seed: 0
+      parameters:
+        control.kp[0]: {uniform: [6000, 10000]}
+
+Value specs: a list; ``{linspace: [start, stop, num]}``; ``{geomspace: [start, stop, num]}``
+(log-spaced); for ``random``: ``{uniform: [lo, hi]}``, ``{loguniform: [lo, hi]}``,
+``{choice: [...]}``. The runs are grid x zip x random samples (each section optional).
+
+Each run is keyed by a hash of its fully resolved scenario: results already in the output
+folder's ``results.jsonl`` (appended as runs finish) are not computed again, so running the
+same command after an interruption resumes. ``results.csv`` and ``results.parquet`` (one row
+per run: index, key, the varied values, status, error, attempts, wall time, every metric)
+and the plots are written at the end, and after an interruption from the rows so far.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+import re
+import signal
+import time
+import traceback
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from hexapod.scenario import Scenario, ScenarioError, read_scenario_tree, scenario_from_dict
+
+#: Row fields before the varied values and the metrics.
+RUN_FIELDS = ("index", "key", "status", "error", "attempts", "wall_s")
+#: Metrics plotted against each varied parameter.
+PLOTTED = (
+    ("energy_per_distance_J_m", "E_av [J/m]"),
+    ("mean_abs_power_W", "mean power [W]"),
+    ("hip_error_rms_x_m", "hip error RMS x [m]"),
+    ("hip_error_rms_z_m", "hip error RMS z [m]"),
+    ("torque_rms_Nm.hip", "hip torque RMS [Nm]"),
+    ("torque_rms_Nm.knee", "knee torque RMS [Nm]"),
+    ("torque_peak_Nm.hip", "hip torque peak [Nm]"),
+    ("max_penetration_m", "max penetration [m]"),
+)
+#: Metrics that depend on the machine: not part of the comparison between backends.
+MACHINE_DEPENDENT = {"wall_s", "real_time_factor", "us_per_step"}
+_SECTIONS = {"name", "base", "set", "grid", "zip", "random", "description"}
+_INDEXED = re.compile(r"^(?P<path>[A-Za-z_][\w.]*)\[(?P<i>\d+)\]$")
+
+
+class SweepError(ScenarioError):
+    """A sweep file problem: ``problems`` = [(path, value, what is allowed)]."""
+
+    def __init__(self, problems: list[tuple[str, Any, str]], source: str | None = None):
+        super().__init__(problems, source)
+        lines = [f"  {path}: {msg} (got {value!r})" for path, value, msg in problems]
+        self.args = (f"invalid sweep{f' {source}' if source else ''}:\n" + "\n".join(lines),)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a sweep: its varied values and its resolved scenario."""
+
+    index: int
+    params: dict[str, Any]
+    scenario: Scenario
+    key: str
+
+
+@dataclass
+class Sweep:
+    name: str
+    base: Path | None
+    fixed: dict[str, Any]
+    grid: dict[str, list]
+    zipped: dict[str, list]
+    random: dict[str, Any] | None
+    source: str = "(sweep)"
+    runs: list[Run] = field(default_factory=list)
+
+    @property
+    def parameters(self) -> list[str]:
+        rnd = list((self.random or {}).get("parameters", {}))
+        return [*self.grid, *self.zipped, *rnd]
+
+
+def _number(value, path, problems, integer=False):
+    """A YAML value as a number: PyYAML 1.1 reads 1e-3 as a string."""
+    try:
+        if isinstance(value, bool):
+            raise ValueError
+        x = float(value)
+        if not math.isfinite(x):
+            raise ValueError
+        if integer:
+            if x != int(x):
+                raise ValueError
+            return int(x)
+        return x
+    except (TypeError, ValueError):
+        kind = "a whole number" if integer else "a finite number"
+        problems.append((path, value, f"must be {kind}"))
+        return None
+
+
+def _axis_values(spec, path, problems, random_ok=False):
+    """A value spec of the module docstring -> list of values (or a distribution)."""
+    if isinstance(spec, list):
+        if not spec:
+            problems.append((path, spec, "an empty list varies nothing"))
+        return list(spec)
+    if isinstance(spec, dict) and len(spec) == 1:
+        ((kind, args),) = spec.items()
+        if kind in ("linspace", "geomspace"):
+            if not (isinstance(args, list) and len(args) == 3):
+                problems.append((path, spec, f"{kind} takes [start, stop, num]"))
+                return []
+            a = _number(args[0], f"{path}.{kind}[0]", problems)
+            b = _number(args[1], f"{path}.{kind}[1]", problems)
+            n = _number(args[2], f"{path}.{kind}[2]", problems, integer=True)
+            if None in (a, b, n):
+                return []
+            if n < 1:
+                problems.append((f"{path}.{kind}[2]", n, "num must be >= 1"))
+                return []
+            if kind == "geomspace" and (a <= 0 or b <= 0):
+                problems.append((path, spec, "geomspace needs start and stop > 0"))
+                return []
+            fn = np.linspace if kind == "linspace" else np.geomspace
+            return [float(x) for x in fn(a, b, n)]
+        if random_ok and kind in ("uniform", "loguniform"):
+            if not (isinstance(args, list) and len(args) == 2):
+                problems.append((path, spec, f"{kind} takes [low, high]"))
+                return None
+            lo = _number(args[0], f"{path}.{kind}[0]", problems)
+            hi = _number(args[1], f"{path}.{kind}[1]", problems)
+            if None in (lo, hi):
+                return None
+            if not lo < hi or (kind == "loguniform" and lo <= 0):
+                problems.append((path, spec, f"{kind} needs low < high" +
+                                 (" and low > 0" if kind == "loguniform" else "")))  # fmt: skip
+                return None
+            return (kind, lo, hi)
+        if random_ok and kind == "choice":
+            if not (isinstance(args, list) and args):
+                problems.append((path, spec, "choice takes a non-empty list"))
+                return None
+            return ("choice", list(args))
+    allowed = "a list, {linspace: [start, stop, num]} or {geomspace: [start, stop, num]}"
+    if random_ok:
+        allowed = "{uniform: [lo, hi]}, {loguniform: [lo, hi]} or {choice: [...]}"
+    problems.append((path, spec, f"must be {allowed}"))
+    return None if random_ok else []
+
+
+def _set_path(tree: dict, path: str, value: Any) -> None:
+    """Set a dotted path (``a.b`` or ``a.b[i]``) in a fully resolved scenario dict."""
+    m = _INDEXED.match(path)
+    keys = (m["path"] if m else path).split(".")
+    node = tree
+    for k in keys[:-1]:
+        if not isinstance(node, dict) or k not in node:
+            raise KeyError(path)
+        node = node[k]
+    last = keys[-1]
+    if not isinstance(node, dict) or last not in node:
+        raise KeyError(path)
+    if m:
+        seq = node[last]
+        i = int(m["i"])
+        if not isinstance(seq, list) or i >= len(seq):
+            raise KeyError(path)
+        seq = list(seq)
+        seq[i] = value
+        node[last] = seq
+    else:
+        node[last] = value
+
+
+def scenario_key(scenario: Scenario) -> str:
+    """Hash of the resolved scenario (name aside): the same physics, the same key."""
+    data = scenario.to_dict()
+    data.pop("name", None)
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and expand a sweep file; every problem is reported at once (SweepError)."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as err:
+        raise SweepError([("file", str(path), f"cannot read: {err.strerror}")]) from None
+    except yaml.YAMLError as err:
+        raise SweepError([("file", str(path), f"not valid YAML: {err}")]) from None
+    return sweep_from_dict(data, path.parent, str(path), default_name=path.stem)
+
+
+def sweep_from_dict(data, folder: Path = Path("."), source: str = "(sweep)",
+                    default_name: str = "sweep") -> Sweep:  # fmt: skip
+    problems: list[tuple[str, Any, str]] = []
+    if not isinstance(data, dict):
+        raise SweepError([("(top level)", data, "a sweep file is a mapping")], source)
+    for key in data:
+        if key not in _SECTIONS:
+            problems.append((key, data[key], f"unknown section; allowed: {sorted(_SECTIONS)}"))
+    name = str(data.get("name", default_name))
+    base = data.get("base")
+    base_path = (folder / base) if base is not None else None
+    fixed = data.get("set") or {}
+    if not isinstance(fixed, dict):
+        problems.append(("set", fixed, "must map dotted paths to values"))
+        fixed = {}
+    grid, zipped = {}, {}
+    for section, target in (("grid", grid), ("zip", zipped)):
+        spec = data.get(section) or {}
+        if not isinstance(spec, dict):
+            problems.append((section, spec, "must map dotted paths to value specs"))
+            continue
+        for p, s in spec.items():
+            target[str(p)] = _axis_values(s, f"{section}.{p}", problems)
+    if zipped:
+        lengths = {p: len(v) for p, v in zipped.items()}
+        if len(set(lengths.values())) > 1:
+            problems.append(("zip", lengths, "zipped axes must have equal lengths"))
+    rnd = data.get("random")
+    random = None
+    if rnd is not None:
+        if not isinstance(rnd, dict) or not isinstance(rnd.get("parameters"), dict):
+            problems.append(("random", rnd, "needs samples, seed and parameters"))
+        else:
+            samples = _number(rnd.get("samples"), "random.samples", problems, integer=True)
+            seed = _number(rnd.get("seed", 0), "random.seed", problems, integer=True)
+            if samples is not None and samples < 1:
+                problems.append(("random.samples", samples, "must be >= 1"))
+            dists = {str(p): _axis_values(s, f"random.parameters.{p}", problems, True)
+                     for p, s in rnd["parameters"].items()}  # fmt: skip
+            random = {"samples": samples, "seed": seed, "parameters": dists}
+    seen = [*grid, *zipped, *((random or {}).get("parameters", {}))]
+    dup = {p for p in seen if seen.count(p) > 1}
+    if dup:
+        problems.append(("parameters", sorted(dup), "a path may be varied in one section only"))
+    if not seen:
+        problems.append(("grid", None, "a sweep varies at least one parameter"))
+    sweep = Sweep(name, base_path, dict(fixed), grid, zipped, random, source)
+    if problems:
+        raise SweepError(problems, source)
+    sweep.runs = expand(sweep)
+    return sweep
+
+
+def _combinations(sweep: Sweep) -> list[dict[str, Any]]:
+    grid = [dict(zip(sweep.grid, values, strict=True))
+            for values in itertools.product(*sweep.grid.values())]  # fmt: skip
+    if sweep.zipped:
+        n = len(next(iter(sweep.zipped.values())))
+        zipped = [{p: v[i] for p, v in sweep.zipped.items()} for i in range(n)]
+    else:
+        zipped = [{}]
+    draws = [{}]
+    if sweep.random:
+        rng = np.random.default_rng(sweep.random["seed"])
+        draws = []
+        for _ in range(sweep.random["samples"]):
+            d = {}
+            for p, dist in sweep.random["parameters"].items():
+                if dist[0] == "uniform":
+                    d[p] = float(rng.uniform(dist[1], dist[2]))
+                elif dist[0] == "loguniform":
+                    d[p] = float(math.exp(rng.uniform(math.log(dist[1]), math.log(dist[2]))))
+                else:
+                    d[p] = dist[1][int(rng.integers(len(dist[1])))]
+            draws.append(d)
+    return [{**g, **z, **r} for g in grid for z in zipped for r in draws]
+
+
+def expand(sweep: Sweep) -> list[Run]:
+    """The sweep's runs, each validated as a scenario (all problems reported at once)."""
+    base_tree = read_scenario_tree(sweep.base) if sweep.base is not None else {}
+    if sweep.base is not None:
+        base_tree.setdefault("name", sweep.base.stem)
+    try:
+        base = scenario_from_dict(base_tree, [], str(sweep.base or "(default)")).to_dict()
+    except ScenarioError as err:
+        raise SweepError(err.problems, sweep.source) from None
+    problems = []
+    for p, v in sweep.fixed.items():
+        try:
+            _set_path(base, str(p), v)
+        except KeyError:
+            problems.append((f"set.{p}", v, "no such scenario field (see `hexapod schema`)"))
+    runs: list[Run] = []
+    for index, params in enumerate(_combinations(sweep)):
+        tree = json.loads(json.dumps(base))
+        tree["name"] = f"{sweep.name}-{index:04d}"
+        bad = False
+        for p, v in params.items():
+            try:
+                _set_path(tree, p, v)
+            except KeyError:
+                problems.append((p, v, "no such scenario field (see `hexapod schema`)"))
+                bad = True
+        if bad:
+            break
+        try:
+            scn = scenario_from_dict(tree, [], f"{sweep.source} run {index}", check_plan=True)
+        except ScenarioError as err:
+            problems += [(f"run {index} {params}: {q}", val, msg) for q, val, msg in err.problems]
+            continue
+        runs.append(Run(index, params, scn, scenario_key(scn)))
+    if problems:
+        raise SweepError(problems[:20], sweep.source)
+    return runs
+
+
+# -- executing one run (in a worker process) ---------------------------------------------
+
+
+def execute(job: dict[str, Any]) -> dict[str, Any]:
+    """Run one job ({key, index, scenario, keep}) -> row dict; never raises."""
+    from hexapod.runner import flatten
+
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"index": job["index"], "key": job["key"], "error": ""}
+    try:
+        scn = Scenario.model_validate(job["scenario"])
+        if job.get("keep"):
+            from hexapod.runner import run_to_dir
+
+            outcome = run_to_dir(scn, Path(job["keep"]), record=True)
+            status, metrics, error = outcome.status, outcome.metrics, outcome.error or ""
+        else:
+            from hexapod.sim import SimulationDiverged, simulate
+
+            try:
+                metrics, status, error = simulate(scn).metrics, "ok", ""
+            except SimulationDiverged as err:
+                metrics, status, error = {}, "diverged", str(err)
+        row.update(status=status, error=error, metrics=flatten(metrics))
+    except Exception as err:
+        row.update(status="error", error=f"{type(err).__name__}: {err}",
+                   traceback=traceback.format_exc(limit=5), metrics={})  # fmt: skip
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+# -- backends -----------------------------------------------------------------------------
+
+
+def _worker_main(conn, execute_fn):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
+    while True:
+        try:
+            job = conn.recv()
+        except EOFError:
+            return
+        if job is None:
+            return
+        conn.send(execute_fn(job))
+
+
+class LocalBackend:
+    """A pool of worker processes (spawned, long-lived). A worker that dies costs only the
+    job it was running: that job is retried once on a new worker, then recorded as failed."""
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None, execute_fn=execute, retries: int = 1):
+        self.workers = workers or os.cpu_count() or 1
+        self.execute_fn = execute_fn
+        self.retries = retries
+
+    def run(self, jobs):
+        import multiprocessing as mp
+        from multiprocessing.connection import wait
+
+        ctx = mp.get_context("spawn")
+        queue = deque((job, 1) for job in jobs)
+        slots: list[dict[str, Any]] = []
+
+        def start():
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker_main, args=(child, self.execute_fn), daemon=True)
+            proc.start()
+            child.close()
+            return {"proc": proc, "conn": parent, "job": None}
+
+        try:
+            for _ in range(min(self.workers, len(queue))):
+                slots.append(start())
+            while queue or any(s["job"] for s in slots):
+                for s in slots:
+                    if s["job"] is None and queue:
+                        s["job"] = queue.popleft()
+                        s["conn"].send(s["job"][0])
+                busy = [s for s in slots if s["job"]]
+                ready = wait([s["conn"] for s in busy] + [s["proc"].sentinel for s in busy])
+                for i, s in enumerate(slots):
+                    if not s["job"] or (s["conn"] not in ready and s["proc"].sentinel not in ready):
+                        continue
+                    job, attempt = s["job"]
+                    try:
+                        row = s["conn"].recv()
+                    except (EOFError, OSError):
+                        row = None
+                    if row is not None:
+                        row["attempts"] = attempt
+                        s["job"] = None
+                        yield row
+                        continue
+                    s["proc"].join(1)
+                    code = s["proc"].exitcode
+                    s["conn"].close()
+                    slots[i] = start()
+                    if attempt <= self.retries:
+                        queue.appendleft((job, attempt + 1))
+                    else:
+                        yield {"index": job["index"], "key": job["key"], "status": "died",
+                               "error": f"worker process died (exit code {code}) on each of "
+                               f"{attempt} attempts", "attempts": attempt, "metrics": {},
+                               "wall_s": math.nan}  # fmt: skip
+        finally:
+            for s in slots:
+                try:
+                    s["conn"].send(None)
+                except (OSError, BrokenPipeError):
+                    pass
+            for s in slots:
+                s["proc"].join(2)
+                if s["proc"].is_alive():
+                    s["proc"].kill()
+                    s["proc"].join()
+
+
+def _call(fn, job):
+    """A Ray task: ``fn(job)`` (fn is shipped by value, so tests can pass their own)."""
+    return fn(job)
+
+
+class RayBackend:
+    """The same jobs as Ray tasks: on an existing cluster (``address``: "auto" or a URL) or on
+    a local Ray started here with ``workers`` CPUs and no dashboard. A task whose worker
+    dies is retried once by Ray, then recorded as failed."""
+
+    name = "ray"
+
+    def __init__(self, workers: int | None = None, address: str | None = None,
+                 execute_fn=execute, retries: int = 1):  # fmt: skip
+        try:
+            import ray
+        except ImportError:
+            raise RuntimeError(
+                "the ray backend needs Ray: pip install 'hexapod[ray]' (or pip install ray)"
+            ) from None
+        self.ray = ray
+        self.workers = workers
+        self.address = address
+        self.execute_fn = execute_fn
+        self.retries = retries
+
+    def run(self, jobs):
+        ray = self.ray
+        started = False
+        if not ray.is_initialized():
+            kwargs: dict[str, Any] = {"log_to_driver": False, "configure_logging": False}
+            if self.address:
+                kwargs["address"] = self.address
+            else:
+                kwargs.update(num_cpus=self.workers or os.cpu_count() or 1,
+                              include_dashboard=False)  # fmt: skip
+            ray.init(**kwargs)
+            started = True
+        try:
+            task = ray.remote(num_cpus=1, max_retries=self.retries)(_call)
+            pending = {task.remote(self.execute_fn, job): job for job in jobs}
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                ref = done[0]
+                job = pending.pop(ref)
+                try:
+                    row = ray.get(ref)
+                    row["attempts"] = row.get("attempts", 1)
+                except (ray.exceptions.WorkerCrashedError, ray.exceptions.RayTaskError,
+                        ray.exceptions.RaySystemError) as err:  # fmt: skip
+                    row = {"index": job["index"], "key": job["key"], "status": "died",
+                           "error": f"Ray task failed ({self.retries + 1} attempts): "
+                           f"{type(err).__name__}: {str(err).strip().splitlines()[0][:300]}",
+                           "attempts": self.retries + 1,
+                           "metrics": {}, "wall_s": math.nan}  # fmt: skip
+                yield row
+        finally:
+            if started:
+                ray.shutdown()
+
+
+# -- the sweep ----------------------------------------------------------------------------
+
+
+@dataclass
+class SweepResult:
+    out: Path
+    rows: list[dict[str, Any]]
+    computed: int
+    skipped: int
+    interrupted: bool = False
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        return [r for r in self.rows if r["status"] != "ok"]
+
+
+def read_log(path: Path) -> dict[str, dict[str, Any]]:
+    """Rows of results.jsonl by key (the last line of a key wins); a torn last line from
+    a hard kill is ignored."""
+    rows: dict[str, dict[str, Any]] = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            rows[row["key"]] = row
+    return rows
+
+
+def _drop_torn_tail(path: Path) -> None:
+    """Cut a partial last line (a process killed mid-write) so that appends start clean."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with path.open("r+b") as f:
+            f.truncate(data.rfind(b"\n") + 1)
+
+
+def run_sweep(sweep: Sweep, out: Path, backend, keep_runs: bool = False,
+              retry_failed: bool = False, progress: bool = True) -> SweepResult:  # fmt: skip
+    """Run the sweep's missing runs on ``backend`` and write the tables and plots."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sweep.json").write_text(json.dumps({
+        "name": sweep.name, "source": sweep.source, "parameters": sweep.parameters,
+        "runs": [{"index": r.index, "key": r.key, "params": r.params} for r in sweep.runs],
+    }, indent=2) + "\n")  # fmt: skip
+    log_path = out / "results.jsonl"
+    _drop_torn_tail(log_path)
+    done = read_log(log_path)
+    todo = [r for r in sweep.runs
+            if r.key not in done or (retry_failed and done[r.key]["status"] != "ok")]  # fmt: skip
+    skipped = len(sweep.runs) - len(todo)
+    jobs = [{"index": r.index, "key": r.key, "scenario": r.scenario.to_dict(),
+             "keep": str(out / "runs" / f"{r.index:04d}-{r.key}") if keep_runs else None}
+            for r in todo]  # fmt: skip
+    by_key = {r.key: r for r in sweep.runs}
+    bar = None
+    if progress and jobs:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), unit="run", desc=f"{sweep.name} ({backend.name})",
+                   dynamic_ncols=True)  # fmt: skip
+    computed, failed, interrupted = 0, 0, False
+    try:
+        with log_path.open("a") as log:
+            for row in backend.run(jobs):
+                row["params"] = by_key[row["key"]].params
+                log.write(json.dumps(row) + "\n")
+                log.flush()
+                os.fsync(log.fileno())
+                computed += 1
+                failed += row["status"] != "ok"
+                if bar is not None:
+                    bar.set_postfix(failed=failed)
+                    bar.update()
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if bar is not None:
+            bar.close()
+    logged = read_log(log_path)
+    rows = [_table_row(r, logged[r.key], sweep) for r in sweep.runs if r.key in logged]
+    write_tables(rows, out, sweep)
+    return SweepResult(out, rows, computed, skipped, interrupted)
+
+
+def _table_row(run: Run, logged: dict[str, Any], sweep: Sweep) -> dict[str, Any]:
+    row = {"index": run.index, "key": run.key, "status": logged["status"],
+           "error": logged.get("error", ""), "attempts": logged.get("attempts", 1),
+           "wall_s": logged.get("wall_s", math.nan)}  # fmt: skip
+    for p in sweep.parameters:
+        v = run.params[p]
+        row[p] = json.dumps(v) if isinstance(v, list | dict) else v
+    for k, v in logged.get("metrics", {}).items():
+        if k not in MACHINE_DEPENDENT:
+            row[k] = v
+    return row
+
+
+def write_tables(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> None:
+    """results.csv, results.parquet and the plots."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    columns: list[str] = [*RUN_FIELDS, *sweep.parameters]
+    for r in rows:
+        columns += [k for k in r if k not in columns]
+    data = {c: [r.get(c) for r in rows] for c in columns}
+    table = pa.table({c: pa.array(v, from_pandas=True) for c, v in data.items()})
+    pacsv.write_csv(table, out / "results.csv")
+    pq.write_table(table, out / "results.parquet")
+    ok = [r for r in rows if r["status"] == "ok"]
+    if ok:
+        plot_results(ok, out, sweep)
+
+
+def plot_results(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> list[Path]:
+    """One PNG per varied parameter (each plotted metric against it, one line per value of a
+    second grid axis), and a heatmap figure for a two-axis grid."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    metrics = [(k, label) for k, label in PLOTTED if any(k in r for r in rows)]
+    numeric = [p for p in sweep.parameters
+               if all(isinstance(r[p], int | float) for r in rows)]  # fmt: skip
+    cols = 4
+    nrows = math.ceil(len(metrics) / cols)
+    for p in numeric:
+        fig, axes = plt.subplots(nrows, cols, figsize=(3.2 * cols, 2.6 * nrows), squeeze=False)
+        others = [q for q in sweep.grid if q != p and q in numeric]
+        group = others[0] if len(sweep.grid) == 2 and p in sweep.grid and others else None
+        values = sorted({r[group] for r in rows}) if group else [None]
+        positive = all(r[p] > 0 for r in rows)
+        spread = max(r[p] for r in rows) / min(r[p] for r in rows) if positive else 0
+        for ax, (k, label) in zip(axes.flat, metrics, strict=False):
+            for g in values:
+                sel = sorted((r for r in rows if group is None or r[group] == g),
+                             key=lambda r: r[p])  # fmt: skip
+                xs = [r[p] for r in sel]
+                ys = [r.get(k, math.nan) for r in sel]
+                kind = "-o" if p in sweep.grid or p in sweep.zipped else "o"
+                ax.plot(xs, ys, kind, ms=3, label=f"{group} = {g:g}" if group else None)
+            ax.set_xlabel(p)
+            ax.set_ylabel(label)
+            if spread > 100:
+                ax.set_xscale("log")
+            ax.grid(alpha=0.3)
+        if group:
+            axes.flat[0].legend(fontsize=7)
+        for ax in list(axes.flat)[len(metrics) :]:
+            ax.axis("off")
+        fig.suptitle(f"{sweep.name}: indices against {p}")
+        fig.tight_layout()
+        path = out / f"plot_{_safe(p)}.png"
+        fig.savefig(path, dpi=70)
+        plt.close(fig)
+        written.append(path)
+    if len(sweep.grid) == 2 and not sweep.zipped and not sweep.random:
+        px, py = list(sweep.grid)
+        xs, ys = sweep.grid[px], sweep.grid[py]
+        fig, axes = plt.subplots(nrows, cols, figsize=(3.4 * cols, 2.8 * nrows), squeeze=False)
+        lookup = {(json.dumps(r[px]), json.dumps(r[py])): r for r in rows}
+        for ax, (k, label) in zip(axes.flat, metrics, strict=False):
+            z = np.full((len(ys), len(xs)), np.nan)
+            for i, yv in enumerate(ys):
+                for j, xv in enumerate(xs):
+                    r = lookup.get((json.dumps(xv), json.dumps(yv)))
+                    if r is not None:
+                        z[i, j] = r.get(k, np.nan)
+            im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], fontsize=6, rotation=45)
+            ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys], fontsize=6)
+            ax.set_xlabel(px, fontsize=7)
+            ax.set_ylabel(py, fontsize=7)
+            ax.set_title(label, fontsize=8)
+            fig.colorbar(im, ax=ax)
+        for ax in list(axes.flat)[len(metrics) :]:
+            ax.axis("off")
+        fig.suptitle(f"{sweep.name}: heatmaps (failed runs blank)")
+        fig.tight_layout()
+        path = out / "heatmap.png"
+        fig.savefig(path, dpi=70)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def _safe(path: str) -> str:
+    return re.sub(r"[^\w.-]+", "_", path)
+
+
+def make_backend(name: str, workers: int | None, address: str | None, execute_fn=execute):
+    if name == "local":
+        if address:
+            raise ValueError("--address is for the ray backend")
+        return LocalBackend(workers, execute_fn)
+    if name == "ray":
+        return RayBackend(workers, address, execute_fn)
+    raise ValueError(f"unknown backend {name!r}; allowed: local, ray")
