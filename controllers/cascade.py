@@ -14,7 +14,8 @@ Outputs: commanded torque tau_C and applied torque tau_m [Nm], both (n, 3).
 - Plain PD mode: tau_C = Gc1 e.
 - Saturation, eq. (7): tau_m = tau_C if |tau_C| <= tau_max, else sgn(tau_C) tau_max.
 - Passive ankle, eq. (8): tau_i3m = K_3 (theta_i3d - theta_i3) + B_3 (thetadot_i3d -
-  thetadot_i3), a mechanical spring-dashpot: no controller, no saturation.
+  thetadot_i3), a mechanical spring-dashpot: no controller, no saturation. With
+  ``ankle.spring_rest_rad`` set, tau_i3m = K_3 (theta_rest - theta_i3) - B_3 thetadot_i3.
 
 References:
     Silva, Machado & Jesus (2006), eq. (7), (8), (12), Section 5.1, Table 2.
@@ -29,6 +30,7 @@ import numpy as np
 CONTROL_PARAMS = (
     "kp1", "kp2", "kp3", "kd1", "kd2", "kd3",
     "force_gain", "torque_max", "cascade", "passive_ankle", "K3", "B3",
+    "fixed_rest", "rest_angle",
 )  # fmt: skip
 
 
@@ -45,6 +47,8 @@ def control_params(scenario) -> np.ndarray:
             1.0 if a.mode == "passive" else 0.0,
             a.stiffness_Nm_rad,
             a.damping_Nms_rad,
+            0.0 if a.spring_rest_rad is None else 1.0,
+            0.0 if a.spring_rest_rad is None else a.spring_rest_rad,
         ]
     )
 
@@ -64,7 +68,10 @@ def leg_law(q, qd, q_des, qd_des, cp, a, g, k, d, limited):
     cascade, passive = cp[8] > 0.5, cp[9] > 0.5
     for j in range(3):
         if j == 2 and passive:  # eq. (8): a mechanical spring-dashpot
-            a[2] = cp[10] * (q_des[2] - q[2]) + cp[11] * (qd_des[2] - qd[2])
+            if cp[12] > 0.5:  # a fixed rest angle: a plain torsion spring-dashpot
+                a[2] = cp[10] * (cp[13] - q[2]) - cp[11] * qd[2]
+            else:
+                a[2] = cp[10] * (q_des[2] - q[2]) + cp[11] * (qd_des[2] - qd[2])
             g[2] = 0.0
             k[2] = cp[10]
             d[2] = cp[11]

@@ -80,6 +80,17 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.add_argument("--list", action="store_true", help="print the runs and exit")
 
+    st = sub.add_parser("study", help="regenerate a study report (paper: docs/study/)")
+    st.add_argument("name", choices=("paper",), help="paper: reproduce Silva et al. (2006)")
+    st.add_argument("--out", type=Path, default=Path("docs") / "study", help="report folder")
+    st.add_argument("--workers", type=int, default=2, help="parallel runs (2)")
+    st.add_argument("--quick", action="store_true", help="short runs, few K_3 (a check only)")
+    st.add_argument(
+        "--render",
+        action="store_true",
+        help="rewrite the report from the saved runs (runs.json), run nothing",
+    )
+
     bench = sub.add_parser(
         "bench", help="measure speed, memory and accuracy (writes bench.json/.md and a plot)"
     )
@@ -339,6 +350,25 @@ def cmd_sweep(args) -> int:
     return EXIT_REGRESSION if res.failed else EXIT_OK  # 1: some runs failed
 
 
+def cmd_study(args) -> int:
+    if args.workers < 1:
+        _error(f"--workers must be >= 1, got {args.workers}")
+        return EXIT_USAGE
+    from hexapod import study
+
+    if args.render:
+        if not (args.out / "runs.json").exists():
+            _error(f"--render: no saved runs in {args.out}/ (run the study first)")
+            return EXIT_USAGE
+        report = study.render_study(args.out)
+    else:
+        report = study.run_study(args.out, workers=args.workers, quick=args.quick)
+    for f in report["findings"]:
+        print(f"{f['verdict']:>16s}  {f['finding']}: {f['numbers']}")
+    print(f"wrote {args.out / 'README.md'} and its figures and tables")
+    return EXIT_OK
+
+
 def cmd_bench(args) -> int:
     if args.workers < 1 or args.repeats < 1:
         _error(f"--workers and --repeats must be >= 1, got {args.workers}, {args.repeats}")
@@ -381,6 +411,7 @@ def main(argv: list[str] | None = None) -> int:
         "model": cmd_model,
         "bench": cmd_bench,
         "sweep": cmd_sweep,
+        "study": cmd_study,
     }
     try:
         return commands[args.command](args)

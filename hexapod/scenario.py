@@ -166,6 +166,14 @@ class Ankle(_Section):
     damping_Nms_rad: float = Field(
         params.TABLE2_PASSIVE["B3_Nms_rad"], ge=0, description="B_3 of eq. (8) [Nms/rad]"
     )
+    spring_rest_rad: float | None = Field(
+        None,
+        ge=-3.2,
+        le=3.2,
+        description="passive ankle: null pulls toward the planned ankle angle theta_i3d(t) "
+        "as eq. (8) is written; a number is a fixed rest angle of the ankle joint [rad] "
+        "(a plain torsion spring, another reading of the paper)",
+    )
 
 
 class Simulation(_Section):

@@ -106,6 +106,7 @@ def step(
     rot = work[15:18, 10:12]
     meff = work[23:28, 0:5]  # the leg's mass matrix plus h D of the implicit joint laws
     law_k = work[23, 5:8]
+    vtarget = work[25, 5:8]
     law_d = work[24, 5:8]
     y0 = work[0:5, 5]  # M_eff^-1 f0 and M_eff^-1 B, left by solve_leg / free_motion
     ymat = work[0:5, 6:10]
@@ -128,6 +129,10 @@ def step(
                 # so row r of the leg holds columns 0..r of the leg (checked at set-up)
                 m5[r, s] = mass[ix[i, IX_MADR + r] + s] if s <= r else mass[ix[i, IX_MADR + s] + r]
         leg_law(q[i], qd[i], qdes[i], qddes[i], cp, law_a, law_g, law_k, law_d, limited)
+        for j in range(3):  # the rate each law tracks (a fixed-rest passive ankle: none)
+            vtarget[j] = qddes[i, j]
+        if cp[9] > 0.5 and cp[12] > 0.5:
+            vtarget[2] = 0.0
         for j in range(3):  # cos, sin of each joint's turn h qdot within the step
             phi = h * v[2 + j]
             if abs(phi) < 0.05:  # Taylor series, exact to < 1e-13 here and no libm call
@@ -232,7 +237,7 @@ def step(
                 if sat[j] != 0:
                     f0[2 + j] += sat[j] * tmax
                 else:
-                    f0[2 + j] += law_a[j] - h * law_k[j] * (qd[i, j] - qddes[i, j])
+                    f0[2 + j] += law_a[j] - h * law_k[j] * (qd[i, j] - vtarget[j])
                     meff[2 + j, 2 + j] += h * (law_d[j] + h * law_k[j])
                     for k in range(4):
                         bmat[2 + j, k] -= law_g[j] * jac[k, 2 + j]
@@ -252,7 +257,7 @@ def step(
                 dv = y0[2 + j]  # (qd+ - qd) / h
                 for k in range(4):
                     dv += ymat[2 + j, k] * fleg[k]
-                t_cmd = law_a[j] - h * law_k[j] * (qd[i, j] - qddes[i, j]) - law_g[j] * s
+                t_cmd = law_a[j] - h * law_k[j] * (qd[i, j] - vtarget[j]) - law_g[j] * s
                 t_cmd -= (law_d[j] + h * law_k[j]) * h * dv
                 tau_cmd[i, j] = t_cmd
                 want = 0

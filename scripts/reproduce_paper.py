@@ -1,0 +1,13 @@
+"""Reproduce the paper's study: writes docs/study/ (report, figures, tables).
+
+    python scripts/reproduce_paper.py [--quick] [--workers 2] [--out docs/study]
+
+The same as ``hexapod study paper``; see :mod:`hexapod.study`. About 10 minutes on 2 cores.
+"""
+
+import sys
+
+from hexapod.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main(["study", "paper", *sys.argv[1:]]))
