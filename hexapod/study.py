@@ -677,6 +677,23 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
                     f"{r['within_tolerance']}; largest error {worst[0]} "
                     f"{100 * worst[1]:+.2f} %."
                 )
+    md += [
+        "",
+        "## Choices (none tuned to match the paper)",
+        "",
+        "- Fixed rest angle (the second reading of eq. 8): the planned ankle angle at leg 1's "
+        "first planned touchdown, for each foot angle.",
+        "- Toe-tip walking: foot angle -0.3 rad (`scenarios/toe_tip_walking.yaml`).",
+        "- A bounce is any loss of contact of both heel and toe between the first touchdown "
+        "and the planned lift-off; 'first' is the first 1 ms sample with contact.",
+        "- Verdict thresholds (the paper gives words, not numbers): 'jumps' = more bounces "
+        "per touchdown at K_3 = 0 than at K_3 = 3 and more than 0.5; 'no oscillation' = "
+        "fewer than 0.5 bounces per touchdown; 'little dependence on B_3' = bounces per "
+        "touchdown change by at most 0.5 over B_3 (partly: 1.0); gaits = each walks with "
+        "the mean ground force within 2 % of the weight.",
+        "- The paper's own case decides a verdict: flat foot (theta_i3hd = 0) and eq. (8) as "
+        "written; a finding that holds only under another reading is 'partly'.",
+    ]
     (out / "README.md").write_text("\n".join(md) + "\n")
     return {
         "findings": [{"finding": f, "verdict": v.strip("*"), "numbers": n} for f, v, n in findings],
