@@ -54,8 +54,9 @@ def control_params(scenario) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def leg_law(q, qd, q_des, qd_des, cp, a, g, k, d, limited):
-    """The control law of one leg as tau_C = a - g * (J_F^T F_RF), per joint (arrays of 3).
+def leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, limited):
+    """The control law of leg i as tau_C = a - g * (J_F^T F_RF), per joint (arrays of 3;
+    q, qd, q_des, qd_des are (n, 3), rows per leg, so no per-leg views are made).
 
     Cascade, motor joint: a = Gc2 Gc1 e, g = Gc2. Plain PD: a = Gc1 e, g = 0. Passive ankle,
     eq. (8): a = K_3 e + B_3 edot, g = 0. ``limited[j]`` is 1 where the actuator saturates
@@ -69,15 +70,15 @@ def leg_law(q, qd, q_des, qd_des, cp, a, g, k, d, limited):
     for j in range(3):
         if j == 2 and passive:  # eq. (8): a mechanical spring-dashpot
             if cp[12] > 0.5:  # a fixed rest angle: a plain torsion spring-dashpot
-                a[2] = cp[10] * (cp[13] - q[2]) - cp[11] * qd[2]
+                a[2] = cp[10] * (cp[13] - q[i, 2]) - cp[11] * qd[i, 2]
             else:
-                a[2] = cp[10] * (q_des[2] - q[2]) + cp[11] * (qd_des[2] - qd[2])
+                a[2] = cp[10] * (q_des[i, 2] - q[i, 2]) + cp[11] * (qd_des[i, 2] - qd[i, 2])
             g[2] = 0.0
             k[2] = cp[10]
             d[2] = cp[11]
             limited[2] = 0
             continue
-        pd = cp[j] * (q_des[j] - q[j]) + cp[3 + j] * (qd_des[j] - qd[j])  # eq. (12)
+        pd = cp[j] * (q_des[i, j] - q[i, j]) + cp[3 + j] * (qd_des[i, j] - qd[i, j])  # eq. (12)
         a[j] = gc2 * pd if cascade else pd
         g[j] = gc2 if cascade else 0.0
         k[j] = gc2 * cp[j] if cascade else cp[j]
@@ -92,7 +93,7 @@ def joint_torques(q, qd, q_des, qd_des, jtf, cp, tau_cmd, tau):
     a, g, k, d = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     limited = np.empty(3, dtype=np.int64)
     for i in range(q.shape[0]):
-        leg_law(q[i], qd[i], q_des[i], qd_des[i], cp, a, g, k, d, limited)
+        leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, limited)
         for j in range(3):
             t = a[j] - g[j] * jtf[i, j]
             tau_cmd[i, j] = t

@@ -22,7 +22,7 @@ import numpy as np
 from hexapod_controllers.cascade import leg_law
 
 from hexapod.planner.trajectory import plan_legs
-from hexapod.plant.soil import free_motion, solve_leg
+from hexapod.plant.soil import free_motion_views, solve_leg_views
 
 #: Per-leg timeseries columns (SI units; contact flags 0/1; depth = penetration [m]).
 LEG_COLUMNS = (
@@ -110,6 +110,10 @@ def step(
     law_d = work[24, 5:8]
     y0 = work[0:5, 5]  # M_eff^-1 f0 and M_eff^-1 B, left by solve_leg / free_motion
     ymat = work[0:5, 6:10]
+    # the contact solve's scratch (views made once per step, not per leg)
+    s_lo, s_col = work[0:5, 0:5], work[0:5, 10]
+    s_g, s_sys, s_w, s_rhs = work[5:9, 0:4], work[5:9, 4:8], work[5:9, 8], work[5:9, 9]
+    s_rows = rows[0:4]
     x_on = rows[4:6]  # heel / toe in the soil (0/1)
     bmat = work[18:23, 0:4]
     f_base = work[18, 5:10]
@@ -128,7 +132,7 @@ def step(
                 # MjData.M: the lower triangle by rows (CSR); a leg's five dofs are one chain,
                 # so row r of the leg holds columns 0..r of the leg (checked at set-up)
                 m5[r, s] = mass[ix[i, IX_MADR + r] + s] if s <= r else mass[ix[i, IX_MADR + s] + r]
-        leg_law(q[i], qd[i], qdes[i], qddes[i], cp, law_a, law_g, law_k, law_d, limited)
+        leg_law(q, qd, qdes, qddes, i, cp, law_a, law_g, law_k, law_d, limited)
         for j in range(3):  # the rate each law tracks (a fixed-rest passive ankle: none)
             vtarget[j] = qddes[i, j]
         if cp[9] > 0.5 and cp[12] > 0.5:
@@ -168,18 +172,17 @@ def step(
             depth = -pz
             if depth > depth_max:
                 depth_max = depth
-            st = contact[i, p]
             x_on[p] = 1 if depth > 0.0 else 0
             vz = v[0] * jac[rz, 0] + v[1] * jac[rz, 1]
             for j in range(3):
                 vz += v[2 + j] * jac[rz, 2 + j]
-            if (st[ST_Z] < 0.0) != (pz < 0.0):
-                st[ST_T_CHANGE] = t
-            st[ST_Z] = pz
-            st[ST_VZ] = vz
+            if (contact[i, p, ST_Z] < 0.0) != (pz < 0.0):
+                contact[i, p, ST_T_CHANGE] = t
+            contact[i, p, ST_Z] = pz
+            contact[i, p, ST_VZ] = vz
             if x_on[p] == 0:
-                st[ST_HAS_X0] = 0.0  # above the ground: the next touchdown is a new one
-            elif st[ST_HAS_X0] < 0.5:
+                contact[i, p, ST_HAS_X0] = 0.0  # above the ground: the next touchdown is a new one
+            elif contact[i, p, ST_HAS_X0] < 0.5:
                 # touchdown point (x_iF0, y_iF0 = 0) of eq. (10): where the point crossed
                 # the ground during the last step, back along its velocity (not where the
                 # step happened to end, which would make the anchor depend on the step)
@@ -188,9 +191,9 @@ def step(
                     vx += v[2 + j] * jac[rx, 2 + j]
                 back = pz / vz if vz < 0.0 else 0.0  # time since the crossing [s], >= 0
                 back = min(back, h)
-                st[ST_X0] = px - vx * back
-                st[ST_HAS_X0] = 1.0
-            x0 = st[ST_X0] if x_on[p] == 1 else px
+                contact[i, p, ST_X0] = px - vx * back
+                contact[i, p, ST_HAS_X0] = 1.0
+            x0 = contact[i, p, ST_X0] if x_on[p] == 1 else px
             a[rx] = -kx * (px - x0)  # eq. (10a) spring
             a[rz] = kz * depth  # eq. (10b) spring
             d = depth if depth > 0.0 else 0.0
@@ -223,8 +226,7 @@ def step(
         # this step even at twice their speed plus 1e5 m/s^2 of acceleration.
         reach = False
         for p in range(2):
-            st = contact[i, p]
-            if st[ST_Z] <= 2.0 * h * abs(st[ST_VZ]) + 0.5e5 * h * h:
+            if contact[i, p, ST_Z] <= 2.0 * h * abs(contact[i, p, ST_VZ]) + 0.5e5 * h * h:
                 reach = True
         for it in range(4):
             for r in range(5):
@@ -242,10 +244,12 @@ def step(
                     for k in range(4):
                         bmat[2 + j, k] -= law_g[j] * jac[k, 2 + j]
             if reach:
-                _, fb = solve_leg(meff, f0, v, jac, bmat, a, c, x_on, h, curv, fleg,
-                                  work[0:9], rows[0:4])  # fmt: skip
+                _, fb = solve_leg_views(
+                    meff, f0, v, jac, bmat, a, c, x_on, h, curv, fleg,
+                    s_lo, y0, ymat, s_col, s_g, s_sys, s_w, s_rhs, s_rows,
+                )  # fmt: skip
             else:  # heel and toe out of reach of the ground within this step: no solve
-                free_motion(meff, f0, work[0:9])
+                free_motion_views(meff, f0, s_lo, y0, ymat)
                 for k in range(4):
                     fleg[k] = 0.0
             changed = False
@@ -284,11 +288,10 @@ def step(
             ctrl[ix[i, IX_ACT + j]] = tau[i, j]
         pushing_before = contact[i, 0, ST_PUSH] > 0.5 or contact[i, 1, ST_PUSH] > 0.5
         for p in range(2):
-            st = contact[i, p]
             push = fleg[2 * p + 1] > 0.0
-            if push != (st[ST_PUSH] > 0.5):
-                st[ST_T_CHANGE] = t
-            st[ST_PUSH] = 1.0 if push else 0.0
+            if push != (contact[i, p, ST_PUSH] > 0.5):
+                contact[i, p, ST_T_CHANGE] = t
+            contact[i, p, ST_PUSH] = 1.0 if push else 0.0
             force[i, 2 * p] = fleg[2 * p]
             force[i, 2 * p + 1] = fleg[2 * p + 1]
         for r in range(5):
@@ -302,29 +305,28 @@ def step(
             leg_power += abs(tau[i, j] * qd[i, j])
         power += leg_power
         if in_window:
-            row = acc[i]
             for j in range(3):
-                row[ACC_ENERGY + j] += abs(tau[i, j] * qd[i, j]) * h
-                row[ACC_TAU2 + j] += tau[i, j] * tau[i, j] * h
-                if abs(tau[i, j]) > row[ACC_TAUPK + j]:
-                    row[ACC_TAUPK + j] = abs(tau[i, j])
+                acc[i, ACC_ENERGY + j] += abs(tau[i, j] * qd[i, j]) * h
+                acc[i, ACC_TAU2 + j] += tau[i, j] * tau[i, j] * h
+                if abs(tau[i, j]) > acc[i, ACC_TAUPK + j]:
+                    acc[i, ACC_TAUPK + j] = abs(tau[i, j])
                 if abs(tau_cmd[i, j]) > tmax and not (j == 2 and cp[9] > 0.5):
-                    row[ACC_SAT + j] += h
+                    acc[i, ACC_SAT + j] += h
             if pushing:
-                row[ACC_CONTACT_T] += h
+                acc[i, ACC_CONTACT_T] += h
                 if not pushing_before:
-                    row[ACC_TOUCHDOWNS] += 1.0
+                    acc[i, ACC_TOUCHDOWNS] += 1.0
             hx = hip_x0[i] + qpos[dofs[0]]
             hz = qpos[dofs[1]]
-            row[ACC_HIP_EX2] += (hx - plan[i, 0]) ** 2 * h
-            row[ACC_HIP_EZ2] += (hz - plan[i, 1]) ** 2 * h
+            acc[i, ACC_HIP_EX2] += (hx - plan[i, 0]) ** 2 * h
+            acc[i, ACC_HIP_EZ2] += (hz - plan[i, 1]) ** 2 * h
             tid = ix[i, IX_TOE]
-            row[ACC_TOE_EX2] += (site_xpos[tid, 0] - plan[i, 4]) ** 2 * h
-            row[ACC_TOE_EZ2] += (site_xpos[tid, 2] - plan[i, 5]) ** 2 * h
-            row[ACC_FZ] += (fleg[1] + fleg[3]) * h
-            if depth_max > row[ACC_DEPTH]:
-                row[ACC_DEPTH] = depth_max
-            row[ACC_FALLBACK] += fb
+            acc[i, ACC_TOE_EX2] += (site_xpos[tid, 0] - plan[i, 4]) ** 2 * h
+            acc[i, ACC_TOE_EZ2] += (site_xpos[tid, 2] - plan[i, 5]) ** 2 * h
+            acc[i, ACC_FZ] += (fleg[1] + fleg[3]) * h
+            if depth_max > acc[i, ACC_DEPTH]:
+                acc[i, ACC_DEPTH] = depth_max
+            acc[i, ACC_FALLBACK] += fb
         if log_row >= 0:
             col = 1 + i * NLEGCOL
             out = log[log_row]

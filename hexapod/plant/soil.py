@@ -168,14 +168,18 @@ def _solve_set(set_index, x_on, a, c, w, g, h, sys, rhs, rows, force):
 def free_motion(m5, f0, work):
     """No soil force: y0 = M^-1 f0 into work[:5, 5] and M^-1 B = 0 into work[:5, 6:10]
     (where :func:`solve_leg` leaves them), so that v+ = v + h (y0 + Y F) holds either way."""
-    lo = work[:5, :5]
-    y0 = work[:5, 5]
+    free_motion_views(m5, f0, work[:5, :5], work[:5, 5], work[:5, 6:10])
+
+
+@nb.njit(cache=True)
+def free_motion_views(m5, f0, lo, y0, ymat):
+    """:func:`free_motion` on scratch views made once by the caller (the per-step kernel)."""
     for i in range(5):
         y0[i] = f0[i]
         for k in range(5):
             lo[i, k] = m5[i, k]
         for k in range(4):
-            work[i, 6 + k] = 0.0
+            ymat[i, k] = 0.0
     _cholesky(lo, 5)
     _chol_solve(lo, y0, 5)
 
@@ -197,14 +201,16 @@ def solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, curv, force, work, rows):
     vertical force acts: both/heel/toe/none, 1 if no set was consistent and the fallback
     rule chose). Scratch: work (9, 16) float, rows (4) int.
     """
-    lo = work[:5, :5]
-    y0 = work[:5, 5]
-    ymat = work[:5, 6:10]
-    col = work[:5, 10]
-    g = work[5:9, 0:4]
-    sys = work[5:9, 4:8]
-    w = work[5:9, 8]
-    rhs = work[5:9, 9]
+    return solve_leg_views(m5, f0, v, jac, bmat, a, c, x_on, h, curv, force, work[:5, :5],
+                           work[:5, 5], work[:5, 6:10], work[:5, 10], work[5:9, 0:4],
+                           work[5:9, 4:8], work[5:9, 8], work[5:9, 9], rows)  # fmt: skip
+
+
+@nb.njit(cache=True)
+def solve_leg_views(m5, f0, v, jac, bmat, a, c, x_on, h, curv, force, lo, y0, ymat, col, g,
+                    sys, w, rhs, rows):  # fmt: skip
+    """:func:`solve_leg` on scratch views made once by the caller (the per-step kernel):
+    lo (5x5), y0 (5), ymat (5x4), col (5), g (4x4), sys (4x4), w (4), rhs (4), rows (4)."""
     for i in range(5):
         y0[i] = f0[i]
         for k in range(5):
