@@ -54,7 +54,7 @@ def control_params(scenario) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, limited):
+def leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, vt, limited):
     """The control law of leg i as tau_C = a - g * (J_F^T F_RF), per joint (arrays of 3;
     q, qd, q_des, qd_des are (n, 3), rows per leg, so no per-leg views are made).
 
@@ -63,7 +63,8 @@ def leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, limited):
     at tau_max (eq. 7), 0 for the passive ankle. Written this way, the simulation can solve
     the ground force and the force-loop torque of the same instant together.
     ``k``, ``d``: the law's stiffness d tau/d(-q) and damping d tau/d(-qd) (Gc2 Kp, Gc2 Kd;
-    Kp, Kd; K_3, B_3), with which the simulation integrates the law implicitly.
+    Kp, Kd; K_3, B_3), with which the simulation integrates the law implicitly, and ``vt``
+    the rate the law tracks (qd_des; 0 for a fixed-rest passive ankle).
     """
     gc2 = cp[6]
     cascade, passive = cp[8] > 0.5, cp[9] > 0.5
@@ -71,8 +72,10 @@ def leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, limited):
         if j == 2 and passive:  # eq. (8): a mechanical spring-dashpot
             if cp[12] > 0.5:  # a fixed rest angle: a plain torsion spring-dashpot
                 a[2] = cp[10] * (cp[13] - q[i, 2]) - cp[11] * qd[i, 2]
+                vt[2] = 0.0
             else:
                 a[2] = cp[10] * (q_des[i, 2] - q[i, 2]) + cp[11] * (qd_des[i, 2] - qd[i, 2])
+                vt[2] = qd_des[i, 2]
             g[2] = 0.0
             k[2] = cp[10]
             d[2] = cp[11]
@@ -83,6 +86,7 @@ def leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, limited):
         g[j] = gc2 if cascade else 0.0
         k[j] = gc2 * cp[j] if cascade else cp[j]
         d[j] = gc2 * cp[3 + j] if cascade else cp[3 + j]
+        vt[j] = qd_des[i, j]
         limited[j] = 1
 
 
@@ -90,10 +94,10 @@ def leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, limited):
 def joint_torques(q, qd, q_des, qd_des, jtf, cp, tau_cmd, tau):
     """Fill tau_cmd (tau_C) and tau (tau_m) [Nm] for every leg given J_F^T F_RF (``jtf``)."""
     tmax = cp[7]
-    a, g, k, d = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    a, g, k, d, vt = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     limited = np.empty(3, dtype=np.int64)
     for i in range(q.shape[0]):
-        leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, limited)
+        leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, vt, limited)
         for j in range(3):
             t = a[j] - g[j] * jtf[i, j]
             tau_cmd[i, j] = t

@@ -88,7 +88,7 @@ def floor_cpu_s(scenario, steps: int) -> float:
     return time.process_time() - c0
 
 
-def full_cpu_s(scenario, record: bool, workdir: Path) -> tuple[float, int]:
+def full_cpu_s(scenario, record: bool, workdir: Path | None = None) -> tuple[float, int]:
     """CPU seconds and physics steps of a whole run: no observers, or every output on."""
     from hexapod.runner import run_to_dir
     from hexapod.sim import Simulation
@@ -154,10 +154,9 @@ def legs_section(duration: float) -> dict[str, Any]:
                  "simulation.dt_coarse_s=null"]  # fmt: skip
         if n == 4:  # the shipped quadruped's settings, so the plan stays in reach
             extra += ["locomotion.duty_factor=0.75", "locomotion.body_height_m=0.85"]
+        full_cpu_s(_scenario([*extra, "simulation.duration_s=0.001"]), False)  # warm-up
         scn = _scenario(extra)
-        full_cpu_s(_scenario([*extra[:1], "simulation.duration_s=0.001",
-                              *extra[3:]]), False, Path("."))  # fmt: skip
-        cpu, steps = full_cpu_s(scn, False, Path("."))
+        cpu, steps = full_cpu_s(scn, False)
         floor = floor_cpu_s(scn, steps)
         out[str(n)] = {"legs": n, "steps": steps, "full_us_per_step": 1e6 * cpu / steps,
                        "floor_us_per_step": 1e6 * floor / steps,

@@ -223,7 +223,6 @@ class Simulation:
         self._flush(chunk, int(clock[loop.CK_ROW]), samples, sinks)
         data = np.concatenate(samples) if samples else np.zeros((0, len(columns)))
         result = SimResult(scn, columns, data)
-        self.clock = clock
         if error is None:
             if progress is not None:
                 progress(1.0, scn.steps * dt)

@@ -54,3 +54,13 @@ def test_passive_ankle_is_the_spring_dashpot_of_eq8_unsaturated():
     z = np.zeros((1, 3))
     cmd, tau = _torques(scn, q, qd, qdes, z, np.array([[0.0, 0.0, 77.0]]))
     assert tau[0, 2] == pytest.approx(1000 * 0.5 + 3 * 2.0)  # no force loop, no limit
+
+
+def test_passive_ankle_with_a_fixed_rest_angle_ignores_the_plan():
+    scn = scenario("ankle.mode=passive", "ankle.stiffness_Nm_rad=1000",
+                   "ankle.damping_Nms_rad=3", "ankle.spring_rest_rad=0.25")  # fmt: skip
+    q = np.array([[0.0, 0.0, 0.1]])
+    qd = np.array([[0.0, 0.0, -2.0]])
+    plan = np.array([[0.0, 0.0, 0.6]])  # planned angle and rate: not what the spring sees
+    cmd, tau = _torques(scn, q, qd, plan, plan, np.zeros((1, 3)))
+    assert tau[0, 2] == pytest.approx(1000 * (0.25 - 0.1) + 3 * 2.0)

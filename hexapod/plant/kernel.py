@@ -22,7 +22,7 @@ import numpy as np
 from hexapod_controllers.cascade import leg_law
 
 from hexapod.planner.trajectory import plan_legs
-from hexapod.plant.soil import free_motion_views, solve_leg_views
+from hexapod.plant.soil import free_motion, solve_leg_views
 
 #: Per-leg timeseries columns (SI units; contact flags 0/1; depth = penetration [m]).
 LEG_COLUMNS = (
@@ -132,11 +132,7 @@ def step(
                 # MjData.M: the lower triangle by rows (CSR); a leg's five dofs are one chain,
                 # so row r of the leg holds columns 0..r of the leg (checked at set-up)
                 m5[r, s] = mass[ix[i, IX_MADR + r] + s] if s <= r else mass[ix[i, IX_MADR + s] + r]
-        leg_law(q, qd, qdes, qddes, i, cp, law_a, law_g, law_k, law_d, limited)
-        for j in range(3):  # the rate each law tracks (a fixed-rest passive ankle: none)
-            vtarget[j] = qddes[i, j]
-        if cp[9] > 0.5 and cp[12] > 0.5:
-            vtarget[2] = 0.0
+        leg_law(q, qd, qdes, qddes, i, cp, law_a, law_g, law_k, law_d, vtarget, limited)
         for j in range(3):  # cos, sin of each joint's turn h qdot within the step
             phi = h * v[2 + j]
             if abs(phi) < 0.05:  # Taylor series, exact to < 1e-13 here and no libm call
@@ -249,7 +245,7 @@ def step(
                     s_lo, y0, ymat, s_col, s_g, s_sys, s_w, s_rhs, s_rows,
                 )  # fmt: skip
             else:  # heel and toe out of reach of the ground within this step: no solve
-                free_motion_views(meff, f0, s_lo, y0, ymat)
+                free_motion(meff, f0, s_lo, y0, ymat)
                 for k in range(4):
                     fleg[k] = 0.0
             changed = False

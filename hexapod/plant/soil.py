@@ -165,15 +165,9 @@ def _solve_set(set_index, x_on, a, c, w, g, h, sys, rhs, rows, force):
 
 
 @nb.njit(cache=True)
-def free_motion(m5, f0, work):
-    """No soil force: y0 = M^-1 f0 into work[:5, 5] and M^-1 B = 0 into work[:5, 6:10]
-    (where :func:`solve_leg` leaves them), so that v+ = v + h (y0 + Y F) holds either way."""
-    free_motion_views(m5, f0, work[:5, :5], work[:5, 5], work[:5, 6:10])
-
-
-@nb.njit(cache=True)
-def free_motion_views(m5, f0, lo, y0, ymat):
-    """:func:`free_motion` on scratch views made once by the caller (the per-step kernel)."""
+def free_motion(m5, f0, lo, y0, ymat):
+    """No soil force: y0 = M^-1 f0 and M^-1 B = 0 (ymat), where :func:`solve_leg_views`
+    leaves them, so that v+ = v + h (y0 + Y F) holds either way; lo (5x5) scratch."""
     for i in range(5):
         y0[i] = f0[i]
         for k in range(5):
