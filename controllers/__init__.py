@@ -5,6 +5,6 @@ installed under the distinctive name ``hexapod_controllers`` so that it cannot c
 another project's ``controllers`` module in site-packages.
 """
 
-from hexapod_controllers.cascade import CONTROL_PARAMS, control_params, joint_torques
+from hexapod_controllers.cascade import CONTROL_PARAMS, control_params, paper_control, saturate
 
-__all__ = ["CONTROL_PARAMS", "control_params", "joint_torques"]
+__all__ = ["CONTROL_PARAMS", "control_params", "paper_control", "saturate"]

@@ -8,10 +8,9 @@ Outputs: commanded torque tau_C and applied torque tau_m [Nm], both (n, 3).
 - Gc1, eq. (12): PD, Gc1 e = Kp_j e + Kd_j edot with e = q_des - q.
 - Cascade (Fig. 5, MODEL-NOTES): tau_C = Gc2 (Gc1 e - J_F^T F_RF), Gc2 = 0.9. The force loop
   feeds the torque that the ground load puts on each joint forward, so the PD loop does
-  not have to build an error to carry the body. :func:`leg_law` states the law as
-  tau_C = a - g J_F^T F_RF so that the simulation can solve F_RF and tau of the same
-  instant together, F_RF being the sensed force below; :func:`joint_torques` applies it for a
-  given sensed J_F^T F_RF.
+  not have to build an error to carry the body. :func:`paper_control` states the law in
+  the affine form of :mod:`hexapod.laws`, tau_C = a - g J_F^T F_RF, so that the simulation
+  can solve F_RF and tau of the same instant together, F_RF being the sensed force below.
 - Foot-force sensor (``control.force_sensor``): the F_RF fed to Gc2 is what a sensor
   reports, a first-order low-pass of the true heel and toe forces,
   T_s dF_s/dt = F_RF - F_s, one sensor per foot feeding all of that leg's motor joints
@@ -24,7 +23,7 @@ Outputs: commanded torque tau_C and applied torque tau_m [Nm], both (n, 3).
   solve with weight w and the dt -> 0 limit is the continuous filter (no one-step delay).
   Holding F constant over the step instead (w = 1 - alpha) is first order in h / T_s and
   was the largest error at coarse steps (docs/model.md).
-- Plain PD mode: tau_C = Gc1 e.
+- Plain PD (``control.law: pd``): tau_C = Gc1 e.
 - Saturation, eq. (7): tau_m = tau_C if |tau_C| <= tau_max, else sgn(tau_C) tau_max.
 - Passive ankle, eq. (8): tau_i3m = K_3 (theta_i3d - theta_i3) + B_3 (thetadot_i3d -
   thetadot_i3), a mechanical spring-dashpot: no controller, no saturation. With
@@ -39,12 +38,33 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-#: Layout of the control-parameter vector.
+from hexapod.laws import (
+    CI_H,
+    CI_Q,
+    CI_QD,
+    CI_QDREF,
+    CI_QREF,
+    CO_A,
+    CO_D,
+    CO_G,
+    CO_K,
+    CO_LIMITED,
+    CO_VT,
+    control_law,
+)  # fmt: skip
+
+#: Layout of the control-parameter vector (the built-in laws' ``p``).
 CONTROL_PARAMS = (
     "kp1", "kp2", "kp3", "kd1", "kd2", "kd3",
     "force_gain", "torque_max", "cascade", "passive_ankle", "K3", "B3",
     "fixed_rest", "rest_angle", "force_sensor_s",
 )  # fmt: skip
+CP_KP, CP_KD = CONTROL_PARAMS.index("kp1"), CONTROL_PARAMS.index("kd1")  # 3 each
+CP_GC2, CP_TMAX = CONTROL_PARAMS.index("force_gain"), CONTROL_PARAMS.index("torque_max")
+CP_CASCADE, CP_PASSIVE = CONTROL_PARAMS.index("cascade"), CONTROL_PARAMS.index("passive_ankle")
+CP_K3, CP_B3 = CONTROL_PARAMS.index("K3"), CONTROL_PARAMS.index("B3")
+CP_FIXED_REST, CP_REST = CONTROL_PARAMS.index("fixed_rest"), CONTROL_PARAMS.index("rest_angle")
+CP_SENSOR = CONTROL_PARAMS.index("force_sensor_s")
 
 
 def control_params(scenario) -> np.ndarray:
@@ -56,7 +76,7 @@ def control_params(scenario) -> np.ndarray:
             *c.kd,
             c.force_gain,
             c.torque_max_Nm,
-            1.0 if c.mode == "cascade" else 0.0,
+            1.0 if c.law == "cascade" else 0.0,
             1.0 if a.mode == "passive" else 0.0,
             a.stiffness_Nm_rad,
             a.damping_Nms_rad,
@@ -76,27 +96,6 @@ def sensor_decay(h, time_constant_s):
     return np.exp(-h / time_constant_s)
 
 
-@nb.njit(cache=True, inline="always")
-def joint_law(j, q, qd, q_des, qd_des, cp):
-    """The control law of joint j (0 hip, 1 knee, 2 ankle) of one leg from its angle q,
-    rate qd [rad, rad/s] and plan q_des, qd_des: (a, g, k, d, vt, limited) of
-    :func:`leg_law`, as scalars (no arrays to pass, so the per-step kernel makes no views).
-    """
-    if j == 2 and cp[9] > 0.5:  # passive ankle, eq. (8): a mechanical spring-dashpot
-        if cp[12] > 0.5:  # a fixed rest angle: a plain torsion spring-dashpot
-            a = cp[10] * (cp[13] - q) - cp[11] * qd
-            vt = 0.0
-        else:
-            a = cp[10] * (q_des - q) + cp[11] * (qd_des - qd)
-            vt = qd_des
-        return a, 0.0, cp[10], cp[11], vt, 0
-    gc2 = cp[6]
-    pd = cp[j] * (q_des - q) + cp[3 + j] * (qd_des - qd)  # eq. (12)
-    if cp[8] > 0.5:  # cascade
-        return gc2 * pd, gc2, gc2 * cp[j], gc2 * cp[3 + j], qd_des, 1
-    return pd, 0.0, cp[j], cp[3 + j], qd_des, 1
-
-
 @nb.njit(cache=True)
 def sensor_ramp_weight(h, time_constant_s):
     """w = 1 - (T_s / h)(1 - exp(-h / T_s)): the weight of the step's end value of an input
@@ -109,35 +108,61 @@ def sensor_ramp_weight(h, time_constant_s):
     return 1.0 + np.expm1(-x) / x
 
 
-@nb.njit(cache=True)
-def leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, vt, limited):
-    """The control law of leg i as tau_C = a - g * (J_F^T F_RF), per joint (arrays of 3;
-    q, qd, q_des, qd_des are (n, 3), rows per leg, so no per-leg views are made).
+@nb.njit(cache=True, inline="always")
+def paper_control_terms(joint, h, q, qd, q_ref, qd_ref, p):
+    """The paper's joint law of ``joint`` as the scalars (a, g, k, d, vt, limited) of
+    :func:`paper_control` (what the compiled kernel calls: no arrays to pass)."""
+    q_des = q_ref - h * qd_ref
+    qd_des = qd_ref
+    if joint == 2 and p[CP_PASSIVE] > 0.5:  # passive ankle, eq. (8): a mechanical spring-dashpot
+        if p[CP_FIXED_REST] > 0.5:  # a fixed rest angle: a plain torsion spring-dashpot
+            a = p[CP_K3] * (p[CP_REST] - q) - p[CP_B3] * qd
+            vt = 0.0
+        else:
+            a = p[CP_K3] * (q_des - q) + p[CP_B3] * (qd_des - qd)
+            vt = qd_des
+        return a, 0.0, p[CP_K3], p[CP_B3], vt, 0.0
+    gc2 = p[CP_GC2]
+    kp, kd = p[CP_KP + joint], p[CP_KD + joint]
+    pd = kp * (q_des - q) + kd * (qd_des - qd)  # eq. (12)
+    if p[CP_CASCADE] > 0.5:  # cascade: Gc2 (Gc1 e - J_F^T F_RF)
+        return gc2 * pd, gc2, gc2 * kp, gc2 * kd, qd_des, 1.0
+    return pd, 0.0, kp, kd, qd_des, 1.0
 
-    Cascade, motor joint: a = Gc2 Gc1 e, g = Gc2. Plain PD: a = Gc1 e, g = 0. Passive ankle,
-    eq. (8): a = K_3 e + B_3 edot, g = 0. ``limited[j]`` is 1 where the actuator saturates
-    at tau_max (eq. 7), 0 for the passive ankle. Written this way, the simulation can solve
-    the ground force and the force-loop torque of the same instant together.
-    ``k``, ``d``: the law's stiffness d tau/d(-q) and damping d tau/d(-qd) (Gc2 Kp, Gc2 Kd;
-    Kp, Kd; K_3, B_3), with which the simulation integrates the law implicitly, and ``vt``
-    the rate the law tracks (qd_des; 0 for a fixed-rest passive ankle). Per joint:
-    :func:`joint_law`.
+
+@nb.njit(cache=True)
+@control_law(*CONTROL_PARAMS)
+def paper_control(leg, joint, x, p, out):
+    """The paper's joint laws in the contract form of :mod:`hexapod.laws` (``p`` the
+    CONTROL_PARAMS vector): the cascade (``p[cascade]`` = 1) or plain PD, eq. (12), on the
+    motor joints; the passive ankle's spring-dashpot, eq. (8), on joint 2 when
+    ``p[passive_ankle]`` = 1.
+
+    Cascade, motor joint: a = Gc2 Gc1 e, g = Gc2, k = Gc2 Kp, d = Gc2 Kd. Plain PD: a = Gc1 e,
+    g = 0, k = Kp, d = Kd. Passive ankle: a = K_3 e + B_3 edot, g = 0, k = K_3, d = B_3, not
+    limited (a spring, no actuator); with a fixed rest angle a = K_3 (theta_rest - q) - B_3 qd
+    and vt = 0. The PD error is taken against q_ref - h qd_ref, the plan at t + h carried
+    back along its rate, so that the implicit step (angle q + h qd+) tracks q_ref exactly.
     """
-    for j in range(3):
-        a[j], g[j], k[j], d[j], vt[j], limited[j] = joint_law(
-            j, q[i, j], qd[i, j], q_des[i, j], qd_des[i, j], cp
-        )
+    a, g, k, d, vt, lim = paper_control_terms(
+        joint, x[CI_H], x[CI_Q], x[CI_QD], x[CI_QREF], x[CI_QDREF], p
+    )
+    out[CO_A], out[CO_G], out[CO_K], out[CO_D], out[CO_VT], out[CO_LIMITED] = a, g, k, d, vt, lim
 
 
-@nb.njit(cache=True)
-def joint_torques(q, qd, q_des, qd_des, jtf, cp, tau_cmd, tau):
-    """Fill tau_cmd (tau_C) and tau (tau_m) [Nm] for every leg given J_F^T F_RF (``jtf``)."""
-    tmax = cp[7]
-    a, g, k, d, vt = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    limited = np.empty(3, dtype=np.int64)
-    for i in range(q.shape[0]):
-        leg_law(q, qd, q_des, qd_des, i, cp, a, g, k, d, vt, limited)
-        for j in range(3):
-            t = a[j] - g[j] * jtf[i, j]
-            tau_cmd[i, j] = t
-            tau[i, j] = min(tmax, max(-tmax, t)) if limited[j] else t  # eq. (7)
+@nb.njit(cache=True, inline="always")
+def saturation_side(tau_cmd, limited, tau_max):
+    """Eq. (7): +1 / -1 where a limited actuator saturates high / low, else 0."""
+    if limited and tau_cmd > tau_max:
+        return 1
+    if limited and tau_cmd < -tau_max:
+        return -1
+    return 0
+
+
+@nb.njit(cache=True, inline="always")
+def saturate(tau_cmd, limited, tau_max):
+    """Eq. (7): tau_m = tau_C if |tau_C| <= tau_max, else sgn(tau_C) tau_max (limited joints)."""
+    if limited:
+        return min(tau_max, max(-tau_max, tau_cmd))
+    return tau_cmd

@@ -269,7 +269,7 @@ def cmd_validate(args) -> int:
             continue
         print(
             f"{f}: ok ({scn.name}: {scn.robot.legs} legs, {scn.locomotion.gait}, "
-            f"ankle {scn.ankle.mode}, control {scn.control.mode}, "
+            f"ankle {scn.ankle.mode}, control {scn.control.law}, "
             f"{scn.simulation.duration_s:g} s)"
         )
     return EXIT_USAGE if bad else EXIT_OK

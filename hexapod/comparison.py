@@ -226,7 +226,7 @@ def _write_markdown(cmp: Comparison, scns) -> None:
         extra = (f", metrics over t = [{m['window_s'][0]:g}, {m['window_s'][1]:g}] s"
                  if o.status == "ok" else "")  # fmt: skip
         lines.append(f"- `{n}`: {s.simulation.duration_s:g} s, dt {s.simulation.dt_s:g} s, "
-                     f"ankle {s.ankle.mode}, control {s.control.mode}, gait "
+                     f"ankle {s.ankle.mode}, control {s.control.law}, gait "
                      f"{s.locomotion.gait} ({status}{extra}); outputs in `{n}/`")  # fmt: skip
     lines += ["", "| index | unit | " + " | ".join(names) + " | "
               + " | ".join(f"ratio {n} / {names[0]}" for n in names[1:]) + " |",

@@ -137,6 +137,18 @@ class Ground(_Section):
         "standing robot, weight / (2 n K_yF)",
     )
 
+    law: str = Field(
+        "paper",
+        min_length=1,
+        description="the contact law: 'paper' (eq. 10-11 with the fields above), or a user "
+        "law 'module:function' or 'path/to/file.py:function' (relative to the scenario "
+        "file) with the contract of hexapod.laws",
+    )
+    law_params: dict[str, float] = Field(
+        default_factory=dict,
+        description="a user contact law's parameters, by the names it declares",
+    )
+
     def value(self, name: str) -> float:
         own = getattr(self, name)
         return float(own if own is not None else params.SOIL_PRESETS[self.preset][name])
@@ -158,7 +170,17 @@ class ForceSensor(_Section):
 class Control(_Section):
     """Joint control: cascade Gc2 (Gc1 e - J_F^T F_RF) or plain PD Gc1 e (Table 2, eq. 12)."""
 
-    mode: Literal["cascade", "pd"] = Field("cascade", description="cascade or plain PD")
+    law: str = Field(
+        "cascade",
+        min_length=1,
+        description="the joint control law: 'cascade' (Gc2 (Gc1 e - J_F^T F_RF), Fig. 5), 'pd' "
+        "(Gc1 e only), or a user law 'module:function' or 'path/to/file.py:function' "
+        "(relative to the scenario file) with the contract of hexapod.laws",
+    )
+    law_params: dict[str, float] = Field(
+        default_factory=dict,
+        description="a user control law's parameters, by the names it declares",
+    )
     kp: tuple[float, float, float] = Field(
         params.TABLE2_ACTIVE["kp"], description="Kp_j hip, knee, ankle [Nm/rad]"
     )
@@ -243,6 +265,11 @@ class Simulation(_Section):
         1, ge=0, description="gait cycles left out of the metrics (start transient)"
     )
     seed: int = Field(0, ge=0, description="random seed (the model is deterministic)")
+    loop: Literal["compiled", "python"] = Field(
+        "compiled",
+        description="the step loop: 'compiled' (numba, user laws compiled as C callbacks) or "
+        "'python' (the same loop and laws as plain Python: slow, for prototyping laws)",
+    )
 
 
 class Output(_Section):
@@ -294,6 +321,7 @@ class Scenario(_Section):
         if sim.duration_s < sim.dt_s:
             problems.append(("simulation.duration_s", sim.duration_s,
                              f"must be at least one timestep ({sim.dt_s:g} s)"))  # fmt: skip
+        problems += _law_problems(self)
         if problems:
             raise _Inconsistent(problems)
         return self
@@ -327,6 +355,44 @@ class Scenario(_Section):
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+def _law_problems(scn: Scenario) -> list[tuple[str, Any, str]]:
+    """A user law that cannot be imported, breaks the contract or gets the wrong parameters;
+    parameters given to a built-in law."""
+    from hexapod import laws
+
+    out = []
+    for section, kind, builtins in (("control", "control", laws.BUILTIN_CONTROL),
+                                    ("ground", "contact", laws.BUILTIN_CONTACT)):  # fmt: skip
+        sec = getattr(scn, section)
+        if sec.law in builtins:
+            if sec.law_params:
+                out.append((f"{section}.law_params", sec.law_params,
+                            f"the built-in law {sec.law!r} takes its parameters from the "
+                            "section's own fields; law_params is for user laws"))  # fmt: skip
+            continue
+        try:
+            law = laws.resolve(sec.law, kind)
+            laws.law_vector(law, sec.law_params)
+        except laws.LawError as err:
+            allowed = ", ".join(repr(b) for b in builtins)
+            where = "law_params" if "parameters" in str(err) else "law"
+            msg = str(err) if where == "law_params" else f"{err} (built-ins: {allowed})"
+            out.append((f"{section}.{where}", sec.law if where == "law" else sec.law_params, msg))
+    return out
+
+
+def _anchor_laws(data: dict[str, Any], folder: Path) -> None:
+    """Make a relative ``file.py:function`` law reference absolute, relative to ``folder``
+    (the scenario file that names it), so that it resolves from any working directory."""
+    for section in ("control", "ground"):
+        sec = data.get(section)
+        ref = sec.get("law") if isinstance(sec, dict) else None
+        if isinstance(ref, str) and ":" in ref:
+            file, _, attr = ref.rpartition(":")
+            if file.endswith(".py") and not Path(file).is_absolute():
+                sec["law"] = f"{(folder / file).resolve()}:{attr}"
 
 
 def _problems(err: ValidationError) -> list[tuple[str, Any, str]]:
@@ -441,6 +507,7 @@ def read_scenario_tree(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[s
         raise ScenarioError([("file", str(path), f"not valid YAML: {err}")]) from None
     if not isinstance(data, dict):
         raise ScenarioError([("file", str(path), "a scenario must be a mapping of sections")])
+    _anchor_laws(data, path.parent)
     base = data.pop("base", None)
     if base is None:
         return data

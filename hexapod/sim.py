@@ -122,6 +122,7 @@ class Simulation:
         self.plan.check_reach()
         self.soil = soil_params(scenario)
         self.control = control_params(scenario)
+        self.laws = _user_laws(scenario)
         self.initial_qpos, self.initial_qvel = self.planned_state(0.0)
         self.data.qpos[:] = self.initial_qpos
         self.data.qvel[:] = self.initial_qvel
@@ -152,7 +153,7 @@ class Simulation:
         n = scn.robot.legs
         sim = scn.simulation
         columns = timeseries_columns(n)
-        buf = kernel.new_buffers(n, m.nv)
+        st = kernel.new_state(n)
         chunk = np.zeros((CHUNK_SAMPLES, len(columns)))
         samples: list[np.ndarray] = []
         for s in sinks:
@@ -178,11 +179,10 @@ class Simulation:
         marks = np.full(2, np.nan)
         timestep = mjc.timestep_view(m)
         warning = d.warning.number
-        args = (m._address, d._address, timestep, warning, d.qpos, d.qvel, d.site_xpos,
-                d.xanchor, d.M, d.qfrc_bias, d.qfrc_passive, d.ctrl, d.qfrc_applied,
-                self.ix, self.plan.phases, self.hip_x0, self.plan.gait_params, self.soil,
-                self.control, buf["contact"], buf["plan"], buf["meas"], buf["force"],
-                buf["work"], buf["rows"], buf["acc"], chunk, clock, sched, rule, marks)  # fmt: skip
+        legs = kernel.Legs(self.ix, self.plan.phases, self.hip_x0)
+        par, run_steps = self._params_and_loop()
+        args = (m._address, d._address, timestep, warning, kernel.mj_arrays(d), legs, par, st,
+                chunk, clock, sched, rule, marks)  # fmt: skip
         # Ctrl-C / SIGTERM stop the run between calls, never inside an observer's write
         stop: list[int] = []
         handlers = {}
@@ -199,7 +199,7 @@ class Simulation:
             while clock[loop.CK_TICK] < scn.steps:
                 row0 = int(clock[loop.CK_ROW])
                 upto = min(CHUNK_SAMPLES, row0 + SAMPLES_PER_CALL)
-                loop.run_steps(*args, upto)
+                run_steps(*args, upto)
                 row = int(clock[loop.CK_ROW])
                 done_samples += row - row0
                 if clock[loop.CK_STATUS] != loop.OK:
@@ -230,7 +230,7 @@ class Simulation:
             if progress is not None:
                 progress(1.0, scn.steps * dt)
             result.metrics = compute_metrics(
-                scn, buf["acc"], steps=int(clock[loop.CK_STEPS]),
+                scn, st.acc, steps=int(clock[loop.CK_STEPS]),
                 fine_steps=int(clock[loop.CK_FINE]), impact_steps=int(clock[loop.CK_IMPACT]),
                 ticks=scn.steps, wall_s=wall,
                 window=(t0_win, t1_win), window_ticks=int(clock[loop.CK_WIN_TICKS]),
@@ -244,6 +244,29 @@ class Simulation:
                 error.steps_done = int(clock[loop.CK_STEPS])
             raise error
         return result
+
+    def _params_and_loop(self):
+        """The kernel's Params block and the step loop (compiled or Python) with the
+        scenario's laws: built-in (id 0), or the user law's compiled callback address
+        (compiled loop) or registry id (Python loop)."""
+        ids = {"control": None, "contact": None}
+        vectors = {"control": np.zeros(1), "contact": np.zeros(1)}
+        python = self.scenario.simulation.loop == "python"
+        registry = {}
+        for k, (kind, law) in enumerate(self.laws.items(), start=1):
+            vectors[kind] = law.vector
+            if python:
+                ids[kind] = k
+                registry[k] = law.law.function
+            else:
+                ids[kind] = int(law.law.compiled().address)
+        par = kernel.Params(self.plan.gait_params, self.soil, self.control, ids["control"],
+                            ids["contact"], vectors["control"], vectors["contact"])  # fmt: skip
+        if python:
+            from hexapod.plant.pyloop import python_run_steps
+
+            return par, python_run_steps(self.model, self.data, registry)
+        return par, loop.run_steps
 
     @staticmethod
     def _flush(chunk, rows, samples, sinks):
@@ -271,6 +294,27 @@ class Simulation:
             raise SimulationDiverged(
                 t, f"a foot is {depths.max():.3f} m deep in the soil (limit {MAX_DEPTH_M} m): "
                 "the soil cannot carry the robot; check ground parameters and dt")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _BoundLaw:
+    law: Any  # hexapod.laws.Law
+    vector: np.ndarray  # its parameters p
+
+
+def _user_laws(scenario: Scenario) -> dict[int, _BoundLaw]:
+    """The scenario's user laws by kind ("control", "contact")."""
+    from hexapod import laws
+
+    out = {}
+    for sec, kind, builtins in (
+        (scenario.control, "control", laws.BUILTIN_CONTROL),
+        (scenario.ground, "contact", laws.BUILTIN_CONTACT),
+    ):
+        if sec.law not in builtins:
+            law = laws.resolve(sec.law, kind)
+            out[kind] = _BoundLaw(law, laws.law_vector(law, sec.law_params))
+    return out
 
 
 def simulate(scenario: Scenario | None = None, sinks: list[Sink] = (), progress=None) -> SimResult:

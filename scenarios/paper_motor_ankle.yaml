@@ -13,7 +13,7 @@ locomotion:
 ground:
   preset: compact_clay
 control:
-  mode: cascade
+  law: cascade
   kp: [8000.0, 500.0, 100.0]
   kd: [60.0, 40.0, 2.5]
   force_gain: 0.9

@@ -3,7 +3,7 @@
 # paper_motor_ankle.yaml.
 name: paper_passive_ankle
 control:
-  mode: cascade
+  law: cascade
   kp: [8000.0, 500.0, 100.0]   # Kp_3 unused with a passive ankle
   kd: [60.0, 40.0, 2.5]
 ankle:

@@ -2,4 +2,4 @@
 base: paper_motor_ankle.yaml
 name: plain_pd
 control:
-  mode: pd
+  law: pd

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hexapod_controllers import control_params, joint_torques
+from hexapod_controllers import control_params, paper_control, saturate
 from hexapod_controllers.cascade import sensor_decay, sensor_ramp_weight
 from hypothesis import given
 from hypothesis import strategies as st
@@ -15,8 +15,18 @@ from tests.conftest import scenario
 
 
 def _torques(scn, q, qd, qdes, qddes, jtf):
+    """tau_C = a - g jtf of the law the kernel runs (at h = 0: q_ref = q_des), then eq. (7)
+    as the kernel applies it."""
+    cp = control_params(scn)
     cmd, tau = np.zeros_like(q), np.zeros_like(q)
-    joint_torques(q, qd, qdes, qddes, jtf, control_params(scn), cmd, tau)
+    out = np.zeros(6)
+    for i in range(q.shape[0]):
+        for j in range(3):
+            x = np.array([0.0, 0.0, q[i, j], qd[i, j], qdes[i, j], qddes[i, j], 0.0, 1.0])
+            paper_control(i, j, x, cp, out)
+            a, g, limited = out[0], out[1], out[5] > 0.5
+            cmd[i, j] = a - g * jtf[i, j]
+            tau[i, j] = saturate(cmd[i, j], limited, cp[7])
     return cmd, tau
 
 
@@ -37,7 +47,7 @@ def test_cascade_is_gc2_times_pd_minus_ground_torque_then_saturated():
 
 
 def test_plain_pd_mode_ignores_the_force_loop():
-    scn = scenario("control.mode=pd")
+    scn = scenario("control.law=pd")
     z = np.zeros((1, 3))
     cmd, tau = _torques(scn, z, z, np.array([[0.01, 0.0, 0.0]]), z, np.array([[1e3, 1e3, 1e3]]))
     np.testing.assert_allclose(cmd, [[80.0, 0.0, 0.0]])

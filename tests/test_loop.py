@@ -1,4 +1,4 @@
-"""The compiled step loop: same result as MuJoCo driven from Python, exact sample instants,
+"""The compiled step loop: same result as the Python loop, exact sample instants,
 the adaptive step rule, the curvature term of the soil law and MuJoCo's timestep view."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 
 from hexapod.plant import kernel as K
 from hexapod.plant import loop, mjc
-from hexapod.sim import Simulation, simulate, timeseries_columns
+from hexapod.sim import Simulation, simulate
 from tests.conftest import scenario
 
 
@@ -32,34 +32,20 @@ def test_warning_indices_match_mujoco():
     assert d.warning.number.base is not None  # a view: the compiled loop sees updates
 
 
-def _python_loop(scn):
-    """The same model stepped from Python: mj_step1, kernel.step, mj_step2."""
-    sim = Simulation(scn)
-    m, d = sim.model, sim.data
-    n, h = scn.robot.legs, scn.simulation.dt_s
-    buf = K.new_buffers(n, m.nv)
-    rows = np.zeros((scn.steps // scn.steps_per_sample, len(timeseries_columns(n))))
-    for k in range(scn.steps):
-        mujoco.mj_step1(m, d)
-        log_row = k // scn.steps_per_sample if k % scn.steps_per_sample == 0 else -1
-        K.step(k * h, h, True, d.qpos, d.qvel, d.site_xpos, d.xanchor, d.M,
-               d.qfrc_bias, d.qfrc_passive, d.ctrl, d.qfrc_applied, sim.ix, sim.plan.phases,
-               sim.hip_x0, sim.plan.gait_params, sim.soil, sim.control, buf["contact"],
-               buf["plan"], buf["meas"], buf["force"], buf["work"], buf["rows"], buf["acc"],
-               rows, log_row)  # fmt: skip
-        mujoco.mj_step2(m, d)
-    return rows, d.qpos.copy()
-
-
-def test_compiled_loop_equals_mujoco_stepped_from_python():
-    scn = scenario("simulation.duration_s=0.05", "simulation.dt_s=2e-5",
-                   "simulation.dt_coarse_s=null", "simulation.skip_cycles=0")  # fmt: skip
-    rows, qpos = _python_loop(scn)
-    sim = Simulation(scn)
-    res = sim.run()
-    assert res.data.shape == rows.shape == (50, len(res.columns))
-    np.testing.assert_array_equal(res.data, rows)  # bit for bit
-    np.testing.assert_array_equal(sim.data.qpos, qpos)
+def test_compiled_loop_equals_the_python_loop_driving_mujoco_from_python():
+    """The same loop as Python source (hexapod.plant.pyloop: MuJoCo's Python bindings, the
+    laws as Python functions): the compiled loop gives the same samples, bit for bit."""
+    base = ("simulation.duration_s=0.012", "simulation.skip_cycles=0")
+    res = simulate(scenario(*base))
+    py = simulate(scenario(*base, "simulation.loop=python"))
+    assert res.data.shape == py.data.shape == (12, len(res.columns))
+    assert res.metrics["steps"] == py.metrics["steps"] > 20
+    np.testing.assert_array_equal(res.data, py.data)
+    timing = ("wall_s", "us_per_step", "real_time_factor")
+    assert {k: v for k, v in res.metrics.items() if k not in timing} == {
+        k: v for k, v in py.metrics.items() if k not in timing
+    }  # every accumulator too (an inlining bug once lost one, with the samples intact)
+    assert res.metrics["max_penetration_m"] > 0
 
 
 def test_adaptive_steps_hit_every_sample_instant_and_window_end():
@@ -126,14 +112,12 @@ def test_curvature_term_is_the_path_beyond_the_straight_line_move():
     rng = np.random.default_rng(3)
     d.qvel[:] = rng.normal(0.0, 3.0, m.nv)  # fast joint motion: a visible curvature
     mujoco.mj_step1(m, d)
-    buf = K.new_buffers(scn.robot.legs, m.nv)
+    st = K.new_state(scn.robot.legs)
     h = 1e-4
-    K.step(0.0, h, False, d.qpos, d.qvel, d.site_xpos, d.xanchor, d.M, d.qfrc_bias,
-           d.qfrc_passive, d.ctrl, d.qfrc_applied, sim.ix, sim.plan.phases, sim.hip_x0,
-           sim.plan.gait_params, sim.soil, sim.control, buf["contact"], buf["plan"],
-           buf["meas"], buf["force"], buf["work"], buf["rows"], buf["acc"],
-           np.zeros((1, 200)), -1)  # fmt: skip
-    curv = buf["work"][14, 5:9].copy()
+    par, _ = sim._params_and_loop()
+    legs = K.Legs(sim.ix, sim.plan.phases, sim.hip_x0)
+    K.step(0.0, h, False, K.mj_arrays(d), legs, par, st, np.zeros((1, 200)), -1)
+    curv = st.work[14, 5:9].copy()
     leg = sim.ix[-1]
     sites = (leg[K.IX_HEEL], leg[K.IX_TOE])
     p0 = np.array([d.site_xpos[s, [0, 2]] for s in sites]).ravel()

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hexapod import params
-from hexapod.plant.soil import nonlinear_damping, point_force, soil_params, solve_leg
+from hexapod.plant.soil import nonlinear_damping, paper_soil, soil_params, solve_leg
 from tests.conftest import scenario
 
 CLAY = params.COMPACT_CLAY
@@ -30,15 +30,36 @@ def test_default_max_penetration_is_the_static_standing_depth():
     assert sp[2] == pytest.approx(2364932.0 / scn.max_penetration_m**1.0)
 
 
+def _paper_soil(x_rel, depth, vx, vz, h, sp):
+    out = np.zeros(4)
+    paper_soil(0, 0, np.array([x_rel, depth, vx, vz, h]), sp, out)
+    return out  # a_x, a_z, c_x, c_z
+
+
 def test_eq10_force_against_hand_computed_values():
+    """The law the kernel runs (F = a - c v+), at h = 0 and v+ = v, is eq. (10) itself."""
     sp = np.array([1.3e6, 1.7e6, 5e10, 2e10, 1.0, 0.9])
     depth, x_rel, vx, vz = 3e-5, 2e-6, 0.01, -0.002
-    fx, fz = point_force(x_rel, -depth, vx, vz, sp)
+    ax, az, cx, cz = _paper_soil(x_rel, depth, vx, vz, 0.0, sp)
+    fx, fz = ax - cx * vx, az - cz * vz
     # by hand: fz = Kz d - B'z d^0.9 vz ; fx = -Kx x_rel - B'x d vx
     assert fz == pytest.approx(1.7e6 * 3e-5 + 2e10 * (3e-5) ** 0.9 * 0.002)
     assert fx == pytest.approx(-1.3e6 * 2e-6 - 5e10 * 3e-5 * 0.01)
-    assert point_force(0.0, 1e-4, 0.0, -1.0, sp) == (0.0, 0.0)  # above ground
-    assert point_force(0.0, -1e-6, 0.0, 10.0, sp) == (0.0, 0.0)  # fast lift: no pull
+
+
+def test_eq10_implicit_form_is_backward_euler_on_the_spring():
+    """With a step h the spring acts at the step's end: a - c v+ = K (delta - h v+) - B' v+."""
+    sp = np.array([1.3e6, 1.7e6, 5e10, 2e10, 1.0, 0.9])
+    depth, h, vz_end = 3e-5, 1e-4, -0.01
+    ax, az, cx, cz = _paper_soil(0.0, depth, 0.0, -0.02, h, sp)
+    assert az - cz * vz_end == pytest.approx(
+        1.7e6 * (depth - h * vz_end) - 2e10 * depth**0.9 * vz_end
+    )
+    # above the ground only the spring of the end-of-step depth: it pushes only if the step
+    # carries the point into the soil (the solve keeps f_z >= 0)
+    ax, az, cx, cz = _paper_soil(0.0, -1e-6, 0.0, -0.02, h, sp)
+    assert (az, cz) == (1.7e6 * -1e-6, 1.7e6 * h)
+    assert az - cz * -0.005 == pytest.approx(1.7e6 * (-1e-6 + h * 0.005))  # ends 4e-7 m deep
 
 
 def _leg_problem(seed):

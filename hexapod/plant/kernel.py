@@ -1,34 +1,64 @@
-"""The per-step kernel: plan -> control -> soil, between ``mj_step1`` and ``mj_step2``.
+"""The per-step kernel: the paper's Fig. 5 between ``mj_step1`` and ``mj_step2``.
 
-One compiled call per physics step does, for every leg (Fig. 5 left to right):
-1. planner: hip, toe and joint plan at t (logs, metrics) and at t + h (the control law's
-   target) (:func:`hexapod.planner.trajectory.plan_legs`; the plan at t is the previous
-   step's plan at its end);
-2. controller: the control law of each joint as tau_C = a - g J_F^T F_RF
-   (:func:`hexapod_controllers.cascade.leg_law`);
-3. soil: the implicit complementarity solve of eq. (10)-(11) at heel and toe
-   (:func:`hexapod.plant.soil.solve_leg`), solved together with the force loop and the
-   saturation of eq. (7): the torque fed back is that of the foot-force sensor's output at
-   the end of the step, alpha F_s + (1 - alpha - w) F_0 + w F, the filter's exact response
-   to the force ramping from the last step's F_0 to this step's own F
-   (:func:`hexapod_controllers.cascade.sensor_decay`, ``sensor_ramp_weight``; alpha = 0
-   and w = 1 for the ideal sensor);
-   the forces go to ``qfrc_applied`` as J^T F, the torques to ``ctrl``;
-4. observers: metric accumulators and, on sample steps, one timeseries row.
+:func:`step` reads as the block diagram, for every leg (Fig. 5 left to right):
+
+1. :func:`plan_step` -- planner: hip, toe and joint plan at t (logs, metrics) and at t + h
+   (the control law's target) (:func:`hexapod.planner.trajectory.plan_legs`; the plan at t
+   is the previous step's plan at its end);
+2. :func:`sense_leg` -- the leg's measured state: angles, rates, its block of MuJoCo's mass
+   matrix, the generalized forces other than soil;
+3. :func:`control_leg` -- controller: each joint's law in the affine form
+   tau_C = a - g J_F^T F_s (``control.law``, :mod:`hexapod.laws`; built-in
+   :func:`hexapod_controllers.cascade.paper_control`);
+4. :func:`contact_leg` -- soil: heel and toe Jacobians, path curvature, touchdown points and
+   each point's affine force law (``ground.law``; built-in
+   :func:`hexapod.plant.soil.paper_soil`, eq. 10-11);
+5. :func:`solve_leg_step` -- the implicit complementarity solve of the soil forces together
+   with the force loop, the implicit joint laws and the saturated set of eq. (7)
+   (:func:`hexapod.plant.soil.solve_leg_work`); the torque fed back is that of the
+   foot-force sensor's output at the end of the step, alpha F_s + (1 - alpha - w) F_0 + w F,
+   the filter's exact response to the force ramping from the last step's F_0 to this step's
+   own F (:func:`hexapod_controllers.cascade.sensor_decay`, ``sensor_ramp_weight``;
+   alpha = 0 and w = 1 for the ideal sensor);
+6. :func:`actuate_leg` -- saturation, eq. (7) (:func:`hexapod_controllers.cascade.saturate`,
+   the only place it is applied), torques to ``ctrl``, soil forces to ``qfrc_applied`` as
+   J^T F, the sensor's state advanced: the sensed force goes back to step 3 next step;
+7. observers: :func:`accumulate_leg` (metric integrals) and, on sample steps,
+   :func:`log_leg` (one timeseries row, columns by name from :data:`LEG_COLUMNS`).
 
 It reads MuJoCo's own kinematics (site positions, joint anchors, the sparse mass matrix
 ``MjData.M``, bias and passive forces) computed by ``mj_step1``; MuJoCo then integrates in
 ``mj_step2``.
+
+Named blocks (namedtuples; numba resolves the field names at compile time, so the cached
+kernel indexes them as fast as positional arguments): :class:`MjArrays` (views of MjData),
+:class:`Legs` (per-leg model indices and plan constants), :class:`Params` (parameter vectors
+and the selected laws) and :class:`State` (state and scratch of the step).
 """
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numba as nb
 import numpy as np
-from hexapod_controllers.cascade import joint_law, sensor_decay, sensor_ramp_weight
+from hexapod_controllers.cascade import (
+    CP_PASSIVE,
+    CP_SENSOR,
+    CP_TMAX,
+    paper_control_terms,
+    saturate,
+    saturation_side,
+    sensor_decay,
+    sensor_ramp_weight,
+)
+from numba import types
+from numba.extending import overload
 
-from hexapod.planner.trajectory import plan_legs
+from hexapod import laws as L
+from hexapod.planner.trajectory import PLAN_FIELDS, plan_legs
 from hexapod.plant import soil as S
+from hexapod.plant.mjc import call_law
 
 #: Per-leg timeseries columns (SI units; contact flags 0/1; depth = penetration [m]).
 LEG_COLUMNS = (
@@ -42,6 +72,39 @@ LEG_COLUMNS = (
 )  # fmt: skip
 NLEGCOL = len(LEG_COLUMNS)
 GLOBAL_COLUMNS = ("power_W",)
+
+
+def _run(first: str, names: tuple[str, ...] = ()) -> int:
+    """The column of ``first``, checking that ``names`` follow it in order."""
+    k = LEG_COLUMNS.index(first)
+    for m, name in enumerate(names, start=1):
+        if LEG_COLUMNS[k + m] != name:  # pragma: no cover - layout guard
+            raise AssertionError(f"{name} does not follow {first} in LEG_COLUMNS")
+    return k
+
+
+# Log columns (offsets within a leg's block), derived from the names.
+LC_HIP = _run("hip_x", ("hip_z", "hip_x_des", "hip_z_des"))
+LC_Q = _run("q1", ("q2", "q3"))
+LC_QDES = _run("q1_des", ("q2_des", "q3_des"))
+LC_TAU = _run("tau1", ("tau2", "tau3"))
+LC_TAUCMD = _run("tau1_cmd", ("tau2_cmd", "tau3_cmd"))
+LC_FORCE = _run("heel_fx", ("heel_fz", "toe_fx", "toe_fz"))
+LC_CONTACT = _run("heel_contact", ("toe_contact",))
+LC_TOE = _run("toe_x", ("toe_z", "toe_x_des", "toe_z_des"))
+LC_HEEL = _run("heel_x", ("heel_z",))
+LC_DEPTH = _run("heel_depth", ("toe_depth",))
+LC_SENSED = _run("heel_fx_sensed", ("heel_fz_sensed", "toe_fx_sensed", "toe_fz_sensed"))
+
+# Plan columns (hexapod.planner.trajectory.PLAN_FIELDS).
+PL_HIP_X, PL_HIP_Z = PLAN_FIELDS.index("hip_x"), PLAN_FIELDS.index("hip_z")
+PL_TOE_X, PL_TOE_Z = PLAN_FIELDS.index("toe_x"), PLAN_FIELDS.index("toe_z")
+PL_Q, PL_QD = PLAN_FIELDS.index("q1"), PLAN_FIELDS.index("qd1")  # 3 each
+PL_SUPPORT = PLAN_FIELDS.index("support")
+NPL = len(PLAN_FIELDS)
+# plan (n, 2 NPL + 1): the plan at the step's start t, then at its end t + h (the control
+# law's target), and in [0, PLAN_T] the time [s] of the latter.
+PLAN_T = 2 * NPL
 
 # Index-array layout (one row per leg).
 IX_DOF = 0  # 5 dofs: body_x, body_z, hip, knee, ankle
@@ -75,14 +138,15 @@ ST_X0, ST_HAS_X0, ST_PUSH, ST_Z, ST_VZ, ST_T_CHANGE, ST_T_TOUCH = 0, 1, 2, 3, 4,
 ST_AZ, ST_T_VZ = 7, 8
 NST = 9
 
-
 # ``meas`` columns (one row per leg), per joint hip, knee, ankle: measured angle [rad] and
-# rate [rad/s], planned angle and rate, the sensed J_F^T F_s [Nm], tau_C and tau_m [Nm].
-MS_Q, MS_QD, MS_QDES, MS_QDDES, MS_JTF, MS_TAUCMD, MS_TAU = 0, 3, 6, 9, 12, 15, 18
-# plan (n, 33): columns 0..15 the plan at the step's start t (PLAN_FIELDS), 16..31 at its
-# end t + h (the control law's target), [0, PLAN_T] the time [s] of the latter.
-PLAN_T = 32
+# rate [rad/s], the plan at t + h (angle, rate), the sensed J_F^T F_s at the step's end
+# [Nm], tau_C and tau_m [Nm].
+MS_Q, MS_QD, MS_QREF, MS_QDREF, MS_JTF, MS_TAUCMD, MS_TAU = 0, 3, 6, 9, 12, 15, 18
 NMEAS = 21
+# ``force`` columns (one row per leg): the last applied heel/toe (fx, fz) [N], then the
+# foot-force sensor's state F_s in the same order.
+FC_APPLIED, FC_SENSED = 0, 4
+NFORCE = 8
 
 # The kernel's own rows of ``work`` besides the contact solve's (hexapod.plant.soil.W_*),
 # (row, column) origins indexed directly (no views): vectors along a row.
@@ -96,59 +160,272 @@ R_LIMITED = 6  # 3: 1 where the actuator saturates at tau_max (eq. 7)
 R_SAT = 9  # 3: -1 / 0 / +1, the joint saturated low / not / high
 NROWS = 12
 
+NLAW_IO = max(L.NCI, L.NGI, L.NCO, L.NGO)  # length of State.law_x and State.law_out
 
-@nb.njit(cache=True)
-def step(
-    t, h, in_window, qpos, qvel, site_xpos, xanchor, mass, qfrc_bias, qfrc_passive,
-    ctrl, qfrc_applied, ix, phases, hip_x0, gp, sp, cp,
-    contact, plan, meas, force, work, rows, acc, log, log_row,
-):  # fmt: skip
-    """One step's planner, controller and soil (module docstring). Returns nothing.
+#: Views of MjData the kernel reads and writes (MuJoCo's own arrays, no copies).
+MjArrays = namedtuple(
+    "MjArrays",
+    ("qpos", "qvel", "site_xpos", "xanchor", "mass", "qfrc_bias", "qfrc_passive", "ctrl",
+     "qfrc_applied"),
+)  # fmt: skip
+#: Per-leg model indices (IX_*), gait phases [-] and nominal hip x [m].
+Legs = namedtuple("Legs", ("ix", "phases", "hip_x0"))
+#: Parameter vectors: gait (GAIT_PARAMS), soil (SOIL_PARAMS), control (CONTROL_PARAMS); the
+#: selected laws (None: the built-in; an int: a user law's callback address, or in the
+#: Python loop its registry id) and the user laws' own parameters (``p`` of hexapod.laws).
+Params = namedtuple(
+    "Params", ("gp", "sp", "cp", "control_law", "contact_law", "control_p", "contact_p")
+)
+#: State and scratch of the step (see the layouts above; :func:`new_state`).
+State = namedtuple(
+    "State", ("contact", "plan", "meas", "force", "work", "rows", "acc", "law_x", "law_out")
+)
 
-    ``meas`` (n, 21) scratch: q(3), qd(3), q_des(3), qd_des(3), then the sensed
-    J_F^T F_s, tau_cmd, tau (3 each) (MS_*). ``force`` (n, 8): the last applied heel/toe
-    (fx, fz) [N] in columns 0..3 and the foot-force sensor's state F_s (same order) in
-    4..7. ``work`` (28, 16) and ``rows`` (12) scratch, indexed through the W_* / R_* origins
-    here and in :mod:`hexapod.plant.soil` (no array views are made: each would cost
-    reference counting every step).
-    """
-    n = phases.shape[0]
-    # The plan at t (logs, metrics) is the previous step's plan at its end when the steps
-    # join up (they do, but for the first); the control law tracks the plan at t + h.
+
+@nb.njit(cache=True, inline="always")
+def plan_step(t, h, legs, par, st):
+    """1. Planner: the plan at t (reused from the last step's end when the steps join up,
+    as they do but for the first) and at t + h (the control law's target)."""
+    plan = st.plan
+    n = plan.shape[0]
     # (t is tick * dt while the stored end is t_prev + h: equal to within round-off, 1e-12 s
     # being far below one tick and far above the round-off of t)
     if abs(plan[0, PLAN_T] - t) < 1e-12:
         for i in range(n):
-            for k in range(16):
-                plan[i, k] = plan[i, 16 + k]
+            for k in range(NPL):
+                plan[i, k] = plan[i, NPL + k]
     else:
-        plan_legs(t, phases, hip_x0, gp, plan[:, 0:16])
-    plan_legs(t + h, phases, hip_x0, gp, plan[:, 16:32])
+        plan_legs(t, legs.phases, legs.hip_x0, par.gp, plan[:, 0:NPL])
+    plan_legs(t + h, legs.phases, legs.hip_x0, par.gp, plan[:, NPL : 2 * NPL])
     plan[0, PLAN_T] = t + h
-    for i in range(n):
-        for j in range(3):
-            dof = ix[i, IX_DOF + 2 + j]
-            meas[i, MS_Q + j] = qpos[dof]
-            meas[i, MS_QD + j] = qvel[dof]
-            # the law's target (stable PD, see below): with q_des + h qd_des = q_d(t + h)
-            meas[i, MS_QDES + j] = plan[i, 24 + j] - h * plan[i, 27 + j]
-            meas[i, MS_QDDES + j] = plan[i, 27 + j]
-    kx, kz, bx, bz, vx_exp, vz_exp = sp[0], sp[1], sp[2], sp[3], sp[4], sp[5]
-    tmax = cp[7]
-    alpha = sensor_decay(h, cp[14])  # the sensor's exact step (module docstring)
-    beta = 1.0 - alpha
-    wnew = sensor_ramp_weight(h, cp[14])  # weight of this step's force F (first-order hold)
-    wold = beta - wnew  # weight of the previous step's force F_0
-    # origins of the blocks (row r0, column c0): see W_* here and in hexapod.plant.soil
+
+
+@nb.njit(cache=True, inline="always")
+def sense_leg(i, h, mj, legs, st):
+    """2. The leg's measured angles and rates, plan targets, mass block and the generalized
+    forces other than soil (into ``meas`` and ``work``)."""
+    ix, meas, work, plan = legs.ix, st.meas, st.work, st.plan
+    mass, qpos, qvel, qfrc_passive, qfrc_bias = (
+        mj.mass,
+        mj.qpos,
+        mj.qvel,
+        mj.qfrc_passive,
+        mj.qfrc_bias,
+    )
+    for j in range(3):
+        dof = ix[i, IX_DOF + 2 + j]
+        meas[i, MS_Q + j] = qpos[dof]
+        meas[i, MS_QD + j] = qvel[dof]
+        meas[i, MS_QREF + j] = plan[i, NPL + PL_Q + j]
+        meas[i, MS_QDREF + j] = plan[i, NPL + PL_QD + j]
     m5r, m5c = W_M5
-    mer, mec = S.W_M  # M_eff: the leg's mass matrix plus h D of the implicit joint laws
-    f0r, f0c = S.W_F0
+    fbr, fbc = W_FBASE
+    vr, vc = S.W_V
+    for r in range(5):
+        dr = ix[i, IX_DOF + r]
+        work[fbr, fbc + r] = qfrc_passive[dr] - qfrc_bias[dr]
+        work[vr, vc + r] = qvel[dr]
+        for s in range(5):
+            # MjData.M: the lower triangle by rows (CSR); a leg's five dofs are one chain,
+            # so row r of the leg holds columns 0..r of the leg (checked at set-up)
+            work[m5r + r, m5c + s] = (
+                mass[ix[i, IX_MADR + r] + s] if s <= r else mass[ix[i, IX_MADR + s] + r]
+            )
+    ror, roc = W_ROT
+    for j in range(3):  # cos, sin of each joint's turn h qdot within the step
+        phi = h * work[vr, vc + 2 + j]
+        if abs(phi) < 0.05:  # Taylor series, exact to < 1e-13 here and no libm call
+            p2 = phi * phi
+            work[ror + j, roc] = 1.0 - p2 / 2.0 * (1.0 - p2 / 12.0 * (1.0 - p2 / 30.0))
+            work[ror + j, roc + 1] = phi * (1.0 - p2 / 6.0 * (1.0 - p2 / 20.0 * (1.0 - p2 / 42.0)))
+        else:
+            work[ror + j, roc], work[ror + j, roc + 1] = np.cos(phi), np.sin(phi)
+
+
+def control_law(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, out):
+    """The selected control law of joint j of leg i: (a, g, k, d, vt, limited) of
+    :mod:`hexapod.laws`. ``law`` None: the built-in (parameters ``cp``); an int: the user
+    law's callback at that address (parameters ``up``, its inputs and outputs through the
+    arrays ``x``, ``out``). The passive ankle is always the built-in spring-dashpot of eq. (8).
+    Compiled, the choice is made by ``law``'s type (:func:`_control_law`): the built-in
+    kernel holds no call through a pointer (an opaque call in the loop would cost a quarter
+    of the step) and passes scalars."""
+    if law is None or (j == 2 and cp[CP_PASSIVE] > 0.5):
+        return paper_control_terms(j, h, q, qd, q_ref, qd_ref, cp)
+    x[L.CI_T], x[L.CI_H], x[L.CI_Q], x[L.CI_QD] = t, h, q, qd
+    x[L.CI_QREF], x[L.CI_QDREF], x[L.CI_JTF], x[L.CI_SUPPORT] = q_ref, qd_ref, jtf, support
+    call_law(law, i, j, x, up, out)
+    return out[L.CO_A], out[L.CO_G], out[L.CO_K], out[L.CO_D], out[L.CO_VT], out[L.CO_LIMITED]
+
+
+@overload(control_law, inline="always")
+def _control_law(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, out):
+    if isinstance(law, types.NoneType):
+
+        def builtin(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, out):
+            return paper_control_terms(j, h, q, qd, q_ref, qd_ref, cp)
+
+        return builtin
+    return control_law
+
+
+def sensed_jtf(law, i, j, work, force):
+    """(J_F^T F_s)_j of leg i at the step's start, the user law's input (the built-in
+    laws take the sensed force implicitly, through g): compiled, 0 for the built-in."""
+    jr, jc = S.W_JAC
+    s = 0.0
+    for k in range(4):
+        s += work[jr + k, jc + 2 + j] * force[i, FC_SENSED + k]
+    return s
+
+
+@overload(sensed_jtf, inline="always")
+def _sensed_jtf(law, i, j, work, force):
+    if isinstance(law, types.NoneType):
+        return lambda law, i, j, work, force: 0.0
+    return sensed_jtf
+
+
+@nb.njit(cache=True, inline="always")
+def control_leg(i, t, h, legs, par, st):
+    """3. Controller: each joint's law (a, g, k, d, vt, limited) from the measured state,
+    the plan at t + h and the sensed force at the step's start (J_F^T F_s)."""
+    meas, work, rows, x, out = st.meas, st.work, st.rows, st.law_x, st.law_out
+    force, law, cp, up = st.force, par.control_law, par.cp, par.control_p
+    support = st.plan[i, NPL + PL_SUPPORT]
+    for j in range(3):
+        jtf = sensed_jtf(law, i, j, work, force)
+        a, g, k, d, vt, lim = control_law(
+            law, i, j, t, h, meas[i, MS_Q + j], meas[i, MS_QD + j], meas[i, MS_QREF + j],
+            meas[i, MS_QDREF + j], jtf, support, cp, up, x, out,
+        )  # fmt: skip
+        work[W_LAW_A[0], W_LAW_A[1] + j] = a
+        work[W_LAW_G[0], W_LAW_G[1] + j] = g
+        work[W_LAW_K[0], W_LAW_K[1] + j] = k
+        work[W_LAW_D[0], W_LAW_D[1] + j] = d
+        work[W_VTARGET[0], W_VTARGET[1] + j] = vt
+        rows[R_LIMITED + j] = 1 if lim > 0.5 else 0
+
+
+def contact_law(law, i, p, x_rel, depth, vx, vz, h, sp, up, x, out):
+    """The selected contact law of point p (heel 0, toe 1) of leg i: (a_x, a_z, c_x, c_z)
+    of :mod:`hexapod.laws`. ``law`` None: the built-in (parameters ``sp``); an int: the
+    user law's callback at that address (parameters ``up``; inputs and outputs through
+    ``x``, ``out``); chosen by type when compiled (:func:`_contact_law`)."""
+    if law is None:
+        return S.paper_soil_terms(x_rel, depth, h, sp)
+    x[L.GI_XREL], x[L.GI_DEPTH], x[L.GI_VX], x[L.GI_VZ], x[L.GI_H] = x_rel, depth, vx, vz, h
+    call_law(law, i, p, x, up, out)
+    return out[L.GO_AX], out[L.GO_AZ], out[L.GO_CX], out[L.GO_CZ]
+
+
+@overload(contact_law, inline="always")
+def _contact_law(law, i, p, x_rel, depth, vx, vz, h, sp, up, x, out):
+    if isinstance(law, types.NoneType):
+
+        def builtin(law, i, p, x_rel, depth, vx, vz, h, sp, up, x, out):
+            return S.paper_soil_terms(x_rel, depth, h, sp)
+
+        return builtin
+    return contact_law
+
+
+@nb.njit(cache=True, inline="always")
+def contact_leg(i, t, h, mj, legs, par, st):
+    """4. Soil: heel and toe Jacobians and path curvature over the step, the contact state
+    (touchdown points, heights, rates for the step-size rule) and each point's affine
+    force law. Returns the leg's deepest penetration [m]."""
+    ix, work, rows, contact = legs.ix, st.work, st.rows, st.contact
+    x, out = st.law_x, st.law_out
+    law, sp, up = par.contact_law, par.sp, par.contact_p
+    site_xpos, xanchor = mj.site_xpos, mj.xanchor
     vr, vc = S.W_V
     jr, jc = S.W_JAC
     ar, ac = S.W_A
     cr, cc = S.W_C
-    fr, fc = S.W_F  # the leg's soil forces F (heel x, heel z, toe x, toe z) [N]
     kr, kc = S.W_CURV
+    ror, roc = W_ROT
+    xon = S.I_XON  # rows[xon + p]: heel / toe in the soil (0/1)
+    deepest = 0.0
+    for p in range(2):
+        sid = ix[i, IX_HEEL + p]
+        px, pz = site_xpos[sid, 0], site_xpos[sid, 2]
+        rx, rz = 2 * p, 2 * p + 1
+        work[jr + rx, jc], work[jr + rx, jc + 1] = 1.0, 0.0
+        work[jr + rz, jc], work[jr + rz, jc + 1] = 0.0, 1.0
+        for j in range(3):
+            jid = ix[i, IX_JNT + j]
+            work[jr + rx, jc + 2 + j] = -(pz - xanchor[jid, 2])
+            work[jr + rz, jc + 2 + j] = px - xanchor[jid, 0]
+        # Curvature of the point's path within the step (the joints turn by h qdot about
+        # their anchors, distal first): what the straight-line move h J v misses.
+        ex, ez = px, pz
+        for j in range(2, -1, -1):
+            jid = ix[i, IX_JNT + j]
+            ax, az = xanchor[jid, 0], xanchor[jid, 2]
+            cs, sn = work[ror + j, roc], work[ror + j, roc + 1]
+            ex, ez = ax + cs * (ex - ax) - sn * (ez - az), az + sn * (ex - ax) + cs * (ez - az)
+        lx, lz = 0.0, 0.0
+        for j in range(3):
+            lx += work[jr + rx, jc + 2 + j] * work[vr, vc + 2 + j]
+            lz += work[jr + rz, jc + 2 + j] * work[vr, vc + 2 + j]
+        work[kr, kc + rx] = ex - px - h * lx
+        work[kr, kc + rz] = ez - pz - h * lz
+        depth = -pz
+        if depth > deepest:
+            deepest = depth
+        rows[xon + p] = 1 if depth > 0.0 else 0
+        vx = work[vr, vc] * work[jr + rx, jc] + work[vr, vc + 1] * work[jr + rx, jc + 1]
+        vz = work[vr, vc] * work[jr + rz, jc] + work[vr, vc + 1] * work[jr + rz, jc + 1]
+        for j in range(3):
+            vx += work[vr, vc + 2 + j] * work[jr + rx, jc + 2 + j]
+            vz += work[vr, vc + 2 + j] * work[jr + rz, jc + 2 + j]
+        if (contact[i, p, ST_Z] < 0.0) != (pz < 0.0):
+            contact[i, p, ST_T_CHANGE] = t
+        contact[i, p, ST_Z] = pz
+        if t > contact[i, p, ST_T_VZ]:
+            contact[i, p, ST_AZ] = (vz - contact[i, p, ST_VZ]) / (t - contact[i, p, ST_T_VZ])
+        contact[i, p, ST_VZ] = vz
+        contact[i, p, ST_T_VZ] = t
+        if rows[xon + p] == 0:
+            contact[i, p, ST_HAS_X0] = 0.0  # above the ground: the next touchdown is a new one
+        elif contact[i, p, ST_HAS_X0] < 0.5:
+            # touchdown point (x_iF0, y_iF0 = 0) of eq. (10): where the point crossed the
+            # ground during the last step, back along its velocity (not where the step
+            # happened to end, which would make the anchor depend on the step)
+            back = pz / vz if vz < 0.0 else 0.0  # time since the crossing [s], >= 0
+            back = min(back, h)
+            contact[i, p, ST_X0] = px - vx * back
+            contact[i, p, ST_HAS_X0] = 1.0
+            contact[i, p, ST_T_TOUCH] = t
+        x0 = contact[i, p, ST_X0] if rows[xon + p] == 1 else px
+        a_x, a_z, c_x, c_z = contact_law(law, i, p, px - x0, depth, vx, vz, h, sp, up, x, out)
+        work[ar, ac + rx], work[ar, ac + rz] = a_x, a_z
+        work[cr, cc + rx], work[cr, cc + rz] = c_x, c_z
+    return deepest
+
+
+@nb.njit(cache=True, inline="always")
+def solve_leg_step(i, h, alpha, wold, wnew, par, st):
+    """5. The soil forces F and the joint torques of this instant, solved together.
+
+    A motor joint under the cascade applies tau = a - g (J^T F_s)_j, so its share of the
+    soil's generalized force is fed back at once (B = J^T less g w on that joint's row), and
+    a saturated joint applies +-tau_max whatever F is (eq. 7); the saturated set is found by
+    repeating the solve until it no longer changes. The joint laws are integrated
+    implicitly (stable PD): with the end-of-step rate qd+ and angle q + h qd+ against the
+    plan at t + h, tau = a - h k (qd - vt) - D (qd+ - qd) - g J^T F_s with D = d + h k,
+    i.e. M + h D on the joint's diagonal; an unsaturated joint only.
+    Writes F (W_F), tau_C (``meas``) and the saturated set (R_SAT); returns 1 if the
+    contact solve needed its fallback or the set did not settle, else 0.
+    """
+    meas, work, rows, contact, force = st.meas, st.work, st.rows, st.contact, st.force
+    tmax = par.cp[CP_TMAX]
+    m5r, m5c = W_M5
+    mer, mec = S.W_M  # M_eff: the leg's mass matrix plus h D of the implicit joint laws
+    f0r, f0c = S.W_F0
+    jr, jc = S.W_JAC
+    fr, fc = S.W_F
     br, bc = S.W_B
     y0r, y0c = S.W_Y0  # M_eff^-1 f0 and M_eff^-1 B, left by the contact solve
     ymr, ymc = S.W_YM
@@ -159,283 +436,239 @@ def step(
     ldr, ldc = W_LAW_D
     vtr, vtc = W_VTARGET
     jsr, jsc = W_JS_OLD
-    ror, roc = W_ROT
-    xon = S.I_XON  # rows[xon + p]: heel / toe in the soil (0/1)
-    power = 0.0
-    for i in range(n):
+    for j in range(3):
+        rows[R_SAT + j] = 0
+        s = 0.0
+        for k in range(4):
+            s += work[jr + k, jc + 2 + j] * (
+                alpha * force[i, FC_SENSED + k] + wold * force[i, FC_APPLIED + k]
+            )
+        work[jsr, jsc + j] = s
+    fb = 0
+    # The implicit law pushes on a point that the step would carry into the soil, so the
+    # solve is skipped only for a leg whose points cannot reach the ground within this step
+    # even at twice their speed plus 1e5 m/s^2 of acceleration.
+    reach = False
+    for p in range(2):
+        if contact[i, p, ST_Z] <= 2.0 * h * abs(contact[i, p, ST_VZ]) + 0.5e5 * h * h:
+            reach = True
+    for it in range(4):
         for r in range(5):
-            dr = ix[i, IX_DOF + r]
-            work[fbr, fbc + r] = qfrc_passive[dr] - qfrc_bias[dr]
-            work[vr, vc + r] = qvel[dr]
-            for s in range(5):
-                # MjData.M: the lower triangle by rows (CSR); a leg's five dofs are one chain,
-                # so row r of the leg holds columns 0..r of the leg (checked at set-up)
-                work[m5r + r, m5c + s] = (
-                    mass[ix[i, IX_MADR + r] + s] if s <= r else mass[ix[i, IX_MADR + s] + r]
-                )
-        for j in range(3):
-            la, lg, lk, ld, lvt, lim = joint_law(
-                j, meas[i, MS_Q + j], meas[i, MS_QD + j], meas[i, MS_QDES + j],
-                meas[i, MS_QDDES + j], cp,
-            )  # fmt: skip
-            work[lar, lac + j], work[lgr, lgc + j] = la, lg
-            work[lkr, lkc + j], work[ldr, ldc + j] = lk, ld
-            work[vtr, vtc + j] = lvt
-            rows[R_LIMITED + j] = lim
-        for j in range(3):  # cos, sin of each joint's turn h qdot within the step
-            phi = h * work[vr, vc + 2 + j]
-            if abs(phi) < 0.05:  # Taylor series, exact to < 1e-13 here and no libm call
-                p2 = phi * phi
-                work[ror + j, roc] = 1.0 - p2 / 2.0 * (1.0 - p2 / 12.0 * (1.0 - p2 / 30.0))
-                work[ror + j, roc + 1] = phi * (
-                    1.0 - p2 / 6.0 * (1.0 - p2 / 20.0 * (1.0 - p2 / 42.0))
-                )
-            else:
-                work[ror + j, roc], work[ror + j, roc + 1] = np.cos(phi), np.sin(phi)
-        depth_max = 0.0
-        for p in range(2):
-            sid = ix[i, IX_HEEL + p]
-            px, pz = site_xpos[sid, 0], site_xpos[sid, 2]
-            rx, rz = 2 * p, 2 * p + 1
-            work[jr + rx, jc], work[jr + rx, jc + 1] = 1.0, 0.0
-            work[jr + rz, jc], work[jr + rz, jc + 1] = 0.0, 1.0
-            for j in range(3):
-                jid = ix[i, IX_JNT + j]
-                work[jr + rx, jc + 2 + j] = -(pz - xanchor[jid, 2])
-                work[jr + rz, jc + 2 + j] = px - xanchor[jid, 0]
-            # Curvature of the point's path within the step (the joints turn by h qdot about
-            # their anchors, distal first): what the straight-line move h J v misses.
-            ex, ez = px, pz
-            for j in range(2, -1, -1):
-                jid = ix[i, IX_JNT + j]
-                ax, az = xanchor[jid, 0], xanchor[jid, 2]
-                cs, sn = work[ror + j, roc], work[ror + j, roc + 1]
-                ex, ez = ax + cs * (ex - ax) - sn * (ez - az), az + sn * (ex - ax) + cs * (ez - az)
-            lx, lz = 0.0, 0.0
-            for j in range(3):
-                lx += work[jr + rx, jc + 2 + j] * work[vr, vc + 2 + j]
-                lz += work[jr + rz, jc + 2 + j] * work[vr, vc + 2 + j]
-            work[kr, kc + rx] = ex - px - h * lx
-            work[kr, kc + rz] = ez - pz - h * lz
-            depth = -pz
-            if depth > depth_max:
-                depth_max = depth
-            rows[xon + p] = 1 if depth > 0.0 else 0
-            vz = work[vr, vc] * work[jr + rz, jc] + work[vr, vc + 1] * work[jr + rz, jc + 1]
-            for j in range(3):
-                vz += work[vr, vc + 2 + j] * work[jr + rz, jc + 2 + j]
-            if (contact[i, p, ST_Z] < 0.0) != (pz < 0.0):
-                contact[i, p, ST_T_CHANGE] = t
-            contact[i, p, ST_Z] = pz
-            if t > contact[i, p, ST_T_VZ]:
-                contact[i, p, ST_AZ] = (vz - contact[i, p, ST_VZ]) / (t - contact[i, p, ST_T_VZ])
-            contact[i, p, ST_VZ] = vz
-            contact[i, p, ST_T_VZ] = t
-            if rows[xon + p] == 0:
-                contact[i, p, ST_HAS_X0] = 0.0  # above the ground: the next touchdown is a new one
-            elif contact[i, p, ST_HAS_X0] < 0.5:
-                # touchdown point (x_iF0, y_iF0 = 0) of eq. (10): where the point crossed
-                # the ground during the last step, back along its velocity (not where the
-                # step happened to end, which would make the anchor depend on the step)
-                vx = work[vr, vc] * work[jr + rx, jc] + work[vr, vc + 1] * work[jr + rx, jc + 1]
-                for j in range(3):
-                    vx += work[vr, vc + 2 + j] * work[jr + rx, jc + 2 + j]
-                back = pz / vz if vz < 0.0 else 0.0  # time since the crossing [s], >= 0
-                back = min(back, h)
-                contact[i, p, ST_X0] = px - vx * back
-                contact[i, p, ST_HAS_X0] = 1.0
-                contact[i, p, ST_T_TOUCH] = t
-            x0 = contact[i, p, ST_X0] if rows[xon + p] == 1 else px
-            work[ar, ac + rx] = -kx * (px - x0)  # eq. (10a) spring
-            work[ar, ac + rz] = kz * depth  # eq. (10b) spring
-            d = depth if depth > 0.0 else 0.0
-            work[cr, cc + rx] = kx * h  # eq. (10a)-(11) damping + backward-Euler spring
-            work[cr, cc + rz] = kz * h  # eq. (10b)-(11)
-            if d > 0.0:
-                work[cr, cc + rx] += bx * (d if vx_exp == 1.0 else d**vx_exp)
-                work[cr, cc + rz] += bz * (d if vz_exp == 1.0 else d**vz_exp)
-            if log_row >= 0:
-                col = 1 + i * NLEGCOL
-                if p == 0:
-                    log[log_row, col + 26] = px  # heel_x
-                    log[log_row, col + 27] = pz  # heel_z
-                log[log_row, col + 28 + p] = depth  # heel_depth, toe_depth
-        # Solve the soil forces F and the joint torques of this instant together: a motor
-        # joint under the cascade applies tau = a - g (J^T F)_j, so its share of the soil's
-        # generalized force is fed back at once (B = J^T less g on that joint's row), and
-        # a saturated joint applies +-tau_max whatever F is (eq. 7). The saturated set is
-        # found by repeating the solve until it no longer changes.
-        # The joint laws are integrated implicitly too (stable PD): with the end-of-step
-        # rate qd+ and angle q + h qd+ against the plan at t + h (q_des + h qd_des),
-        # tau = a - h k (qd - qd_des) - D (qd+ - qd) - g J^T F with
-        # D = d + h k (k, d the law's stiffness and damping), i.e. M + h D on the joint's
-        # diagonal; an unsaturated joint only (a saturated one applies +-tau_max).
-        for j in range(3):
-            rows[R_SAT + j] = 0
-            s = 0.0
+            work[f0r, f0c + r] = work[fbr, fbc + r]
             for k in range(4):
-                s += work[jr + k, jc + 2 + j] * (alpha * force[i, 4 + k] + wold * force[i, k])
-            work[jsr, jsc + j] = s
-        fb = 0
-        # The implicit law pushes on a point that the step would carry into the soil, so
-        # the solve is skipped only for a leg whose points cannot reach the ground within
-        # this step even at twice their speed plus 1e5 m/s^2 of acceleration.
-        reach = False
-        for p in range(2):
-            if contact[i, p, ST_Z] <= 2.0 * h * abs(contact[i, p, ST_VZ]) + 0.5e5 * h * h:
-                reach = True
-        for it in range(4):
-            for r in range(5):
-                work[f0r, f0c + r] = work[fbr, fbc + r]
-                for k in range(4):
-                    work[br + r, bc + k] = work[jr + k, jc + r]
-                for s2 in range(5):
-                    work[mer + r, mec + s2] = work[m5r + r, m5c + s2]
-            for j in range(3):
-                satj = rows[R_SAT + j]
-                if satj != 0:
-                    work[f0r, f0c + 2 + j] += satj * tmax
-                else:
-                    lg = work[lgr, lgc + j]
-                    lk = work[lkr, lkc + j]
-                    work[f0r, f0c + 2 + j] += work[lar, lac + j] - h * lk * (
-                        meas[i, MS_QD + j] - work[vtr, vtc + j]
-                    )
-                    work[f0r, f0c + 2 + j] -= lg * work[jsr, jsc + j]
-                    work[mer + 2 + j, mec + 2 + j] += h * (work[ldr, ldc + j] + h * lk)
-                    for k in range(4):
-                        work[br + 2 + j, bc + k] -= lg * wnew * work[jr + k, jc + 2 + j]
-            if reach:
-                _, fb = S.solve_leg_work(work, rows, h)
-            else:  # heel and toe out of reach of the ground within this step: no solve
-                S.free_motion_work(work)
-                for k in range(4):
-                    work[fr, fc + k] = 0.0
-            changed = False
-            for j in range(3):
-                s = 0.0
-                for k in range(4):
-                    s += work[jr + k, jc + 2 + j] * work[fr, fc + k]
-                s = work[jsr, jsc + j] + wnew * s  # the sensed J_F^T F_s at the step's end
-                meas[i, MS_JTF + j] = s
-                dv = work[y0r + 2 + j, y0c]  # (qd+ - qd) / h
-                for k in range(4):
-                    dv += work[ymr + 2 + j, ymc + k] * work[fr, fc + k]
-                lk = work[lkr, lkc + j]
-                t_cmd = (
-                    work[lar, lac + j]
-                    - h * lk * (meas[i, MS_QD + j] - work[vtr, vtc + j])
-                    - work[lgr, lgc + j] * s
-                )
-                t_cmd -= (work[ldr, ldc + j] + h * lk) * h * dv
-                meas[i, MS_TAUCMD + j] = t_cmd
-                want = 0
-                if rows[R_LIMITED + j] == 1 and t_cmd > tmax:
-                    want = 1
-                elif rows[R_LIMITED + j] == 1 and t_cmd < -tmax:
-                    want = -1
-                if want != rows[R_SAT + j]:
-                    if it < 3:
-                        rows[R_SAT + j] = want
-                        changed = True
-                    else:  # the last pass keeps the set it solved with: count it
-                        fb = 1
-            if not changed:
-                break
+                work[br + r, bc + k] = work[jr + k, jc + r]
+            for s2 in range(5):
+                work[mer + r, mec + s2] = work[m5r + r, m5c + s2]
         for j in range(3):
-            t_cmd = meas[i, MS_TAUCMD + j]
             satj = rows[R_SAT + j]
             if satj != 0:
-                tau = satj * tmax
-            elif rows[R_LIMITED + j] == 1:
-                tau = min(tmax, max(-tmax, t_cmd))  # eq. (7), never beyond the limit
+                work[f0r, f0c + 2 + j] += satj * tmax
             else:
-                tau = t_cmd
-            meas[i, MS_TAU + j] = tau
-            ctrl[ix[i, IX_ACT + j]] = tau
-        pushing_before = contact[i, 0, ST_PUSH] > 0.5 or contact[i, 1, ST_PUSH] > 0.5
-        for k in range(4):  # the sensor's exact step (before the applied force is replaced)
-            force[i, 4 + k] = alpha * force[i, 4 + k] + wold * force[i, k] + wnew * work[fr, fc + k]
-        for p in range(2):
-            push = work[fr, fc + 2 * p + 1] > 0.0
-            if push != (contact[i, p, ST_PUSH] > 0.5):
-                contact[i, p, ST_T_CHANGE] = t
-            contact[i, p, ST_PUSH] = 1.0 if push else 0.0
-            force[i, 2 * p] = work[fr, fc + 2 * p]
-            force[i, 2 * p + 1] = work[fr, fc + 2 * p + 1]
-        for r in range(5):
+                lg = work[lgr, lgc + j]
+                lk = work[lkr, lkc + j]
+                work[f0r, f0c + 2 + j] += work[lar, lac + j] - h * lk * (
+                    meas[i, MS_QD + j] - work[vtr, vtc + j]
+                )
+                work[f0r, f0c + 2 + j] -= lg * work[jsr, jsc + j]
+                work[mer + 2 + j, mec + 2 + j] += h * (work[ldr, ldc + j] + h * lk)
+                for k in range(4):
+                    work[br + 2 + j, bc + k] -= lg * wnew * work[jr + k, jc + 2 + j]
+        if reach:
+            _, fb = S.solve_leg_work(work, rows, h)
+        else:  # heel and toe out of reach of the ground within this step: no solve
+            S.free_motion_work(work)
+            for k in range(4):
+                work[fr, fc + k] = 0.0
+        changed = False
+        for j in range(3):
             s = 0.0
             for k in range(4):
-                s += work[jr + k, jc + r] * work[fr, fc + k]
-            qfrc_applied[ix[i, IX_DOF + r]] = s
-        pushing = contact[i, 0, ST_PUSH] > 0.5 or contact[i, 1, ST_PUSH] > 0.5
-        leg_power = 0.0
-        for j in range(3):
-            leg_power += abs(meas[i, MS_TAU + j] * meas[i, MS_QD + j])
-        power += leg_power
+                s += work[jr + k, jc + 2 + j] * work[fr, fc + k]
+            s = work[jsr, jsc + j] + wnew * s  # the sensed J_F^T F_s at the step's end
+            meas[i, MS_JTF + j] = s
+            dv = work[y0r + 2 + j, y0c]  # (qd+ - qd) / h
+            for k in range(4):
+                dv += work[ymr + 2 + j, ymc + k] * work[fr, fc + k]
+            lk = work[lkr, lkc + j]
+            t_cmd = (
+                work[lar, lac + j]
+                - h * lk * (meas[i, MS_QD + j] - work[vtr, vtc + j])
+                - work[lgr, lgc + j] * s
+            )
+            t_cmd -= (work[ldr, ldc + j] + h * lk) * h * dv
+            meas[i, MS_TAUCMD + j] = t_cmd
+            want = saturation_side(t_cmd, rows[R_LIMITED + j] == 1, tmax)
+            if want != rows[R_SAT + j]:
+                if it < 3:
+                    rows[R_SAT + j] = want
+                    changed = True
+                else:  # the last pass keeps the set it solved with: count it
+                    fb = 1
+        if not changed:
+            break
+    return fb
+
+
+@nb.njit(cache=True, inline="always")
+def actuate_leg(i, t, alpha, wold, wnew, mj, legs, par, st):
+    """6. Saturation (eq. 7) and the torques to ``ctrl``; the soil forces to
+    ``qfrc_applied`` (J^T F); the sensor's exact step and the contact flags. Returns the
+    leg's |tau qdot| [W]."""
+    ix, meas, work, rows, contact, force = legs.ix, st.meas, st.work, st.rows, st.contact, st.force
+    tmax = par.cp[CP_TMAX]
+    jr, jc = S.W_JAC
+    fr, fc = S.W_F
+    ctrl, qfrc_applied = mj.ctrl, mj.qfrc_applied
+    leg_power = 0.0
+    for j in range(3):
+        satj = rows[R_SAT + j]
+        if satj != 0:  # the solve's saturated set: exactly the limit
+            tau = satj * tmax
+        else:
+            tau = saturate(meas[i, MS_TAUCMD + j], rows[R_LIMITED + j] == 1, tmax)
+        meas[i, MS_TAU + j] = tau
+        ctrl[ix[i, IX_ACT + j]] = tau
+        leg_power += abs(tau * meas[i, MS_QD + j])
+    for k in range(4):  # the sensor's exact step (before the applied force is replaced)
+        force[i, FC_SENSED + k] = (
+            alpha * force[i, FC_SENSED + k]
+            + wold * force[i, FC_APPLIED + k]
+            + wnew * work[fr, fc + k]
+        )
+    for p in range(2):
+        push = work[fr, fc + 2 * p + 1] > 0.0
+        if push != (contact[i, p, ST_PUSH] > 0.5):
+            contact[i, p, ST_T_CHANGE] = t
+        contact[i, p, ST_PUSH] = 1.0 if push else 0.0
+        force[i, FC_APPLIED + 2 * p] = work[fr, fc + 2 * p]
+        force[i, FC_APPLIED + 2 * p + 1] = work[fr, fc + 2 * p + 1]
+    for r in range(5):
+        s = 0.0
+        for k in range(4):
+            s += work[jr + k, jc + r] * work[fr, fc + k]
+        qfrc_applied[ix[i, IX_DOF + r]] = s
+    return leg_power
+
+
+@nb.njit(cache=True, inline="always")
+def pushing(i, contact):
+    """Whether heel or toe of leg i pushes on the ground."""
+    return contact[i, 0, ST_PUSH] > 0.5 or contact[i, 1, ST_PUSH] > 0.5
+
+
+@nb.njit(cache=True, _nrt=False)  # not inlined: numba 0.68's IR inliner lost its depth update
+def accumulate_leg(i, h, depth_max, fb, pushing_before, mj, legs, par, st):
+    """7a. The metric integrals of leg i over the analysis window (ACC_*)."""
+    ix, meas, plan, acc = legs.ix, st.meas, st.plan, st.acc
+    tmax = par.cp[CP_TMAX]
+    passive = par.cp[CP_PASSIVE] > 0.5
+    for j in range(3):
+        tau, qdj = meas[i, MS_TAU + j], meas[i, MS_QD + j]
+        acc[i, ACC_ENERGY + j] += abs(tau * qdj) * h
+        acc[i, ACC_TAU2 + j] += tau * tau * h
+        if abs(tau) > acc[i, ACC_TAUPK + j]:
+            acc[i, ACC_TAUPK + j] = abs(tau)
+        if abs(meas[i, MS_TAUCMD + j]) > tmax and not (j == 2 and passive):
+            acc[i, ACC_SAT + j] += h
+    if pushing(i, st.contact):
+        acc[i, ACC_CONTACT_T] += h
+        if not pushing_before:
+            acc[i, ACC_TOUCHDOWNS] += 1.0
+    hx = legs.hip_x0[i] + mj.qpos[ix[i, IX_DOF]]
+    hz = mj.qpos[ix[i, IX_DOF + 1]]
+    acc[i, ACC_HIP_EX2] += (hx - plan[i, PL_HIP_X]) ** 2 * h
+    acc[i, ACC_HIP_EZ2] += (hz - plan[i, PL_HIP_Z]) ** 2 * h
+    tid = ix[i, IX_TOE]
+    acc[i, ACC_TOE_EX2] += (mj.site_xpos[tid, 0] - plan[i, PL_TOE_X]) ** 2 * h
+    acc[i, ACC_TOE_EZ2] += (mj.site_xpos[tid, 2] - plan[i, PL_TOE_Z]) ** 2 * h
+    fr, fc = S.W_F
+    acc[i, ACC_FZ] += (st.work[fr, fc + 1] + st.work[fr, fc + 3]) * h
+    if depth_max > acc[i, ACC_DEPTH]:
+        acc[i, ACC_DEPTH] = depth_max
+    acc[i, ACC_FALLBACK] += fb
+
+
+@nb.njit(cache=True, inline="always")
+def log_leg(i, mj, legs, st, log, log_row):
+    """7b. Leg i's block of the timeseries row ``log_row`` (columns of LEG_COLUMNS)."""
+    ix, meas, plan, work, contact, force = legs.ix, st.meas, st.plan, st.work, st.contact, st.force
+    out = 1 + i * NLEGCOL
+    log[log_row, out + LC_HIP] = legs.hip_x0[i] + mj.qpos[ix[i, IX_DOF]]
+    log[log_row, out + LC_HIP + 1] = mj.qpos[ix[i, IX_DOF + 1]]
+    log[log_row, out + LC_HIP + 2] = plan[i, PL_HIP_X]
+    log[log_row, out + LC_HIP + 3] = plan[i, PL_HIP_Z]
+    for j in range(3):
+        log[log_row, out + LC_Q + j] = meas[i, MS_Q + j]
+        log[log_row, out + LC_QDES + j] = plan[i, PL_Q + j]
+        log[log_row, out + LC_TAU + j] = meas[i, MS_TAU + j]
+        log[log_row, out + LC_TAUCMD + j] = meas[i, MS_TAUCMD + j]
+    fr, fc = S.W_F
+    for k in range(4):
+        log[log_row, out + LC_FORCE + k] = work[fr, fc + k]
+        log[log_row, out + LC_SENSED + k] = force[i, FC_SENSED + k]
+    for p in range(2):
+        log[log_row, out + LC_CONTACT + p] = contact[i, p, ST_PUSH]
+        log[log_row, out + LC_DEPTH + p] = -contact[i, p, ST_Z]
+    log[log_row, out + LC_HEEL] = mj.site_xpos[ix[i, IX_HEEL], 0]
+    log[log_row, out + LC_HEEL + 1] = mj.site_xpos[ix[i, IX_HEEL], 2]
+    tid = ix[i, IX_TOE]
+    log[log_row, out + LC_TOE] = mj.site_xpos[tid, 0]
+    log[log_row, out + LC_TOE + 1] = mj.site_xpos[tid, 2]
+    log[log_row, out + LC_TOE + 2] = plan[i, PL_TOE_X]
+    log[log_row, out + LC_TOE + 3] = plan[i, PL_TOE_Z]
+
+
+@nb.njit(cache=True, _nrt=False)
+def step(t, h, in_window, mj, legs, par, st, log, log_row):
+    """One step of Fig. 5 for every leg (module docstring): planner -> controller ->
+    saturation -> plant + soil -> sensed force back. ``log_row`` >= 0 writes that row of
+    ``log`` (t, the legs' LEG_COLUMNS, power). Returns nothing.
+
+    Compiled without numba's reference counting (``_nrt=False``): the kernel allocates
+    nothing and only reads arrays its caller owns, and the counting of every array taken
+    from the named blocks cost a quarter of the kernel's time.
+    """
+    plan_step(t, h, legs, par, st)
+    alpha = sensor_decay(h, par.cp[CP_SENSOR])  # the sensor's exact step (module docstring)
+    wnew = sensor_ramp_weight(h, par.cp[CP_SENSOR])  # weight of this step's force F
+    wold = 1.0 - alpha - wnew  # weight of the previous step's force F_0
+    power = 0.0
+    for i in range(legs.ix.shape[0]):
+        sense_leg(i, h, mj, legs, st)
+        leg_depth = contact_leg(i, t, h, mj, legs, par, st)
+        control_leg(i, t, h, legs, par, st)
+        fb = solve_leg_step(i, h, alpha, wold, wnew, par, st)
+        pushing_before = pushing(i, st.contact)
+        power += actuate_leg(i, t, alpha, wold, wnew, mj, legs, par, st)
         if in_window:
-            for j in range(3):
-                tau, qdj = meas[i, MS_TAU + j], meas[i, MS_QD + j]
-                acc[i, ACC_ENERGY + j] += abs(tau * qdj) * h
-                acc[i, ACC_TAU2 + j] += tau * tau * h
-                if abs(tau) > acc[i, ACC_TAUPK + j]:
-                    acc[i, ACC_TAUPK + j] = abs(tau)
-                if abs(meas[i, MS_TAUCMD + j]) > tmax and not (j == 2 and cp[9] > 0.5):
-                    acc[i, ACC_SAT + j] += h
-            if pushing:
-                acc[i, ACC_CONTACT_T] += h
-                if not pushing_before:
-                    acc[i, ACC_TOUCHDOWNS] += 1.0
-            hx = hip_x0[i] + qpos[ix[i, IX_DOF]]
-            hz = qpos[ix[i, IX_DOF + 1]]
-            acc[i, ACC_HIP_EX2] += (hx - plan[i, 0]) ** 2 * h
-            acc[i, ACC_HIP_EZ2] += (hz - plan[i, 1]) ** 2 * h
-            tid = ix[i, IX_TOE]
-            acc[i, ACC_TOE_EX2] += (site_xpos[tid, 0] - plan[i, 4]) ** 2 * h
-            acc[i, ACC_TOE_EZ2] += (site_xpos[tid, 2] - plan[i, 5]) ** 2 * h
-            acc[i, ACC_FZ] += (work[fr, fc + 1] + work[fr, fc + 3]) * h
-            if depth_max > acc[i, ACC_DEPTH]:
-                acc[i, ACC_DEPTH] = depth_max
-            acc[i, ACC_FALLBACK] += fb
+            accumulate_leg(i, h, leg_depth, fb, pushing_before, mj, legs, par, st)
         if log_row >= 0:
-            col = 1 + i * NLEGCOL
-            log[log_row, col + 0] = hip_x0[i] + qpos[ix[i, IX_DOF]]
-            log[log_row, col + 1] = qpos[ix[i, IX_DOF + 1]]
-            log[log_row, col + 2] = plan[i, 0]
-            log[log_row, col + 3] = plan[i, 1]
-            for j in range(3):
-                log[log_row, col + 4 + j] = meas[i, MS_Q + j]
-                log[log_row, col + 7 + j] = plan[i, 8 + j]
-                log[log_row, col + 10 + j] = meas[i, MS_TAU + j]
-                log[log_row, col + 13 + j] = meas[i, MS_TAUCMD + j]
-            for k in range(4):
-                log[log_row, col + 16 + k] = work[fr, fc + k]
-            log[log_row, col + 20] = contact[i, 0, ST_PUSH]
-            log[log_row, col + 21] = contact[i, 1, ST_PUSH]
-            tid = ix[i, IX_TOE]
-            log[log_row, col + 22] = site_xpos[tid, 0]
-            log[log_row, col + 23] = site_xpos[tid, 2]
-            log[log_row, col + 24] = plan[i, 4]
-            log[log_row, col + 25] = plan[i, 5]
-            for k in range(4):
-                log[log_row, col + 30 + k] = force[i, 4 + k]
+            log_leg(i, mj, legs, st, log, log_row)
     if log_row >= 0:
         log[log_row, 0] = t
-        log[log_row, 1 + n * NLEGCOL] = power
+        log[log_row, 1 + legs.ix.shape[0] * NLEGCOL] = power
 
 
-def new_buffers(n_legs: int, nv: int):
-    """Scratch and state arrays for :func:`step` (allocated once per run)."""
+def new_state(n_legs: int) -> State:
+    """State and scratch for :func:`step` (allocated once per run)."""
     contact = np.zeros((n_legs, 2, NST))
     contact[:, :, ST_T_CHANGE] = -np.inf
     contact[:, :, ST_T_TOUCH] = -np.inf
     contact[:, :, ST_T_VZ] = np.inf  # no rate sampled yet: no acceleration estimate
-    return {
-        "contact": contact,
-        "plan": np.full((n_legs, 33), np.nan),
-        "meas": np.zeros((n_legs, NMEAS)),
-        "force": np.zeros((n_legs, 8)),
-        "work": np.zeros((S.NW_ROWS, S.NW_COLS)),
-        "rows": np.zeros(NROWS, dtype=np.int64),
-        "acc": np.zeros((n_legs, NACC)),
-    }
+    return State(
+        contact=contact,
+        plan=np.full((n_legs, PLAN_T + 1), np.nan),
+        meas=np.zeros((n_legs, NMEAS)),
+        force=np.zeros((n_legs, NFORCE)),
+        work=np.zeros((S.NW_ROWS, S.NW_COLS)),
+        rows=np.zeros(NROWS, dtype=np.int64),
+        acc=np.zeros((n_legs, NACC)),
+        law_x=np.zeros(NLAW_IO),
+        law_out=np.zeros(NLAW_IO),
+    )
+
+
+def mj_arrays(data) -> MjArrays:
+    """The MjData views the kernel works on."""
+    return MjArrays(data.qpos, data.qvel, data.site_xpos, data.xanchor, data.M, data.qfrc_bias,
+                    data.qfrc_passive, data.ctrl, data.qfrc_applied)  # fmt: skip

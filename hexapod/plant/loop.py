@@ -129,21 +129,24 @@ def _mean_hip_x(qpos, body_dofs, hip_x0):
     return s / body_dofs.shape[0]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def run_steps(
-    m_addr, d_addr, timestep, warning, qpos, qvel, site_xpos, xanchor, mass, qfrc_bias,
-    qfrc_passive, ctrl, qfrc_applied, ix, phases, hip_x0, gp, sp, cp, contact, plan, meas,
-    force, work, rows, acc, log, clock, sched, rule, marks, max_row,
-):  # fmt: skip
+    m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched, rule, marks, max_row
+):
     """Advance until ``clock[CK_ROW] == max_row`` samples are logged, the run ends, or the
-    state diverges (``clock[CK_STATUS] = DIVERGED``; the offending row is the last logged)."""
+    state diverges (``clock[CK_STATUS] = DIVERGED``; the offending row is the last logged).
+
+    ``mj``, ``legs``, ``par``, ``st``: the kernel's named blocks (:mod:`hexapod.plant.kernel`);
+    ``log`` the timeseries rows; ``clock``, ``sched``, ``rule``: CK_*, SC_*, RU_* above;
+    ``marks`` (2): the mean hip x [m] at the analysis window's ends."""
     tps, end, w0, w1 = sched[SC_TPS], sched[SC_END], sched[SC_W0], sched[SC_W1]
     coarse = sched[SC_COARSE]
     dt, lead, settle, max_depth = rule[RU_DT], rule[RU_LEAD], rule[RU_SETTLE], rule[RU_MAXDEPTH]
     growth, approach = rule[RU_GROWTH], rule[RU_APPROACH]
     approach_accel = rule[RU_ACCEL]
-    body_dofs = ix[:, K.IX_DOF]
-    n = ix.shape[0]
+    qpos, qvel, contact, hip_x0 = mj.qpos, mj.qvel, st.contact, legs.hip_x0
+    body_dofs = legs.ix[:, K.IX_DOF]
+    n = legs.ix.shape[0]
     tick = clock[CK_TICK]
     row = clock[CK_ROW]
     while tick < end and row < max_row:
@@ -180,9 +183,7 @@ def run_steps(
         log_row = row if tick % tps == 0 else -1
         in_window = w0 <= tick < w1
         mj_step1(m_addr, d_addr)
-        K.step(t, h, in_window, qpos, qvel, site_xpos, xanchor, mass, qfrc_bias,
-               qfrc_passive, ctrl, qfrc_applied, ix, phases, hip_x0, gp, sp, cp,
-               contact, plan, meas, force, work, rows, acc, log, log_row)  # fmt: skip
+        K.step(t, h, in_window, mj, legs, par, st, log, log_row)
         mj_step2(m_addr, d_addr)
         clock[CK_STEPS] += 1
         if nt == 1:
@@ -205,7 +206,7 @@ def run_steps(
                 if not np.isfinite(qvel[c]):
                     bad = True
             for i in range(n):
-                col = 1 + i * K.NLEGCOL + 28
+                col = 1 + i * K.NLEGCOL + K.LC_DEPTH
                 if out[col] > max_depth or out[col + 1] > max_depth:
                     bad = True
         if bad:

@@ -66,6 +66,36 @@ mj_step2 = _c_function2("mj_step2")
 #: mj_step(const mjModel* m, mjData* d)
 mj_step = _c_function2("mj_step")
 
+
+@intrinsic
+def call_law(typingctx, address, a, b, x, p, out):
+    """Call the C function ``void law(int64 a, int64 b, double* x, double* p, double* out)``
+    at ``address`` (an integer: a :mod:`hexapod.laws` callback's ``.address``) with the data
+    of the float64 arrays x, p, out. Like the MuJoCo calls, nothing process-specific is
+    compiled in, so the kernel's cache stays valid whatever law is plugged in.
+    """
+    if not isinstance(address, types.Integer):
+        return None
+    for arr in (x, p, out):
+        if not (isinstance(arr, types.Array) and arr.dtype == types.float64 and arr.layout == "C"):
+            return None
+
+    def codegen(context, builder, signature, llargs):
+        dp = ir.DoubleType().as_pointer()
+        i64 = ir.IntType(64)
+        fnty = ir.FunctionType(ir.VoidType(), [i64, i64, dp, dp, dp])
+        fn = builder.inttoptr(llargs[0], fnty.as_pointer())
+        ints = [context.cast(builder, llargs[k], signature.args[k], types.int64) for k in (1, 2)]
+        data = [
+            context.make_array(signature.args[k])(context, builder, llargs[k]).data
+            for k in (3, 4, 5)
+        ]
+        builder.call(fn, [*ints, *data])
+        return context.get_dummy_value()
+
+    return types.void(address, a, b, x, p, out), codegen
+
+
 _TIMESTEP_OFFSET: list[int] = []
 
 

@@ -36,6 +36,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from hexapod.laws import GI_DEPTH, GI_H, GI_XREL, GO_AX, GO_AZ, GO_CX, GO_CZ, contact_law
+
 #: Indices into the soil-parameter vector.
 SOIL_PARAMS = ("Kx", "Kz", "Bx_nl", "Bz_nl", "vx", "vz")
 
@@ -62,22 +64,33 @@ def soil_params(scenario) -> np.ndarray:
     )
 
 
-@nb.njit(cache=True)
-def point_force(x_rel, z, vx, vz, sp):
-    """Eq. (10a)-(10b) evaluated at a state: (f_x, f_z) [N] on a point at depth -z.
+@nb.njit(cache=True, inline="always")
+def paper_soil_terms(x_rel, depth, h, p):
+    """Eq. (10)-(11) as the scalars (a_x, a_z, c_x, c_z) of :func:`paper_soil` (what the
+    compiled kernel calls: no arrays to pass)."""
+    kx, kz, bx, bz, vx_exp, vz_exp = p[0], p[1], p[2], p[3], p[4], p[5]
+    a_x = -kx * x_rel  # eq. (10a) spring
+    a_z = kz * depth  # eq. (10b) spring
+    c_x = kx * h  # eq. (10a)-(11) damping + backward-Euler spring
+    c_z = kz * h  # eq. (10b)-(11)
+    if depth > 0.0:
+        c_x += bx * (depth if vx_exp == 1.0 else depth**vx_exp)
+        c_z += bz * (depth if vz_exp == 1.0 else depth**vz_exp)
+    return a_x, a_z, c_x, c_z
 
-    ``x_rel`` = x - x_0 [m], z the height above the ground [m] (< 0 in the soil), velocities
-    [m/s]. Zero force above the ground; the vertical force is clipped at zero (no pull).
-    This is the explicit law; the simulation uses its implicit form (module docstring).
+
+@nb.njit(cache=True)
+@contact_law(*SOIL_PARAMS)
+def paper_soil(leg, point, x, p, out):
+    """Eq. (10)-(11) in the contract form of :mod:`hexapod.laws`, F = a - c v+ (``p`` the
+    SOIL_PARAMS vector): a = (-K_x (x - x_0), K_z delta), c = (K_x h + B'_x delta^v_x,
+    K_z h + B'_z delta^v_z), the spring integrated by backward Euler (delta+ = delta - h
+    zdot+) and the non-linear damping acting in the soil only (delta > 0). Above the ground
+    (delta < 0) a = K_z delta < 0 with c = K_z h: the point pushes only if the step carries
+    it into the soil. With h = 0 and v+ = v this is eq. (10) itself.
     """
-    delta = -z
-    if delta <= 0.0:
-        return 0.0, 0.0
-    fz = sp[1] * delta - sp[3] * delta ** sp[5] * vz
-    if fz <= 0.0:
-        return 0.0, 0.0
-    fx = -sp[0] * x_rel - sp[2] * delta ** sp[4] * vx
-    return fx, fz
+    a_x, a_z, c_x, c_z = paper_soil_terms(x[GI_XREL], x[GI_DEPTH], x[GI_H], p)
+    out[GO_AX], out[GO_AZ], out[GO_CX], out[GO_CZ] = a_x, a_z, c_x, c_z
 
 
 # Workspace of the compiled contact solve (:func:`solve_leg_work`): one float array of at

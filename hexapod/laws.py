@@ -1,0 +1,234 @@
+"""Control and contact laws: the kernel's two extension points (Fig. 5's controller and soil).
+
+A scenario selects each law by name: ``control.law`` (built-ins ``cascade`` and ``pd``) and
+``ground.law`` (built-in ``paper``, eq. 10-11), or a user law ``module:function`` /
+``path/to/file.py:function`` with its parameters in ``control.law_params`` /
+``ground.law_params``. A user law is an ordinary Python function over numpy arrays with the
+contract below; the compiled loop compiles it with numba into a C callback of the published
+signature (:data:`CONTROL_SIGNATURE`, :data:`CONTACT_SIGNATURE`) and calls it through its
+address, so the kernel's own on-disk cache stays valid whatever law is plugged in (only the
+small callback wrapper is compiled per process, ~0.4 s); ``simulation.loop: python`` runs
+the same function as plain Python (slow, for prototyping and debugging).
+
+Control law, ``law(leg, joint, x, p, out)``, called for each motor joint of each leg at every
+step (joint 0 hip, 1 knee, 2 ankle; a passive ankle, ``ankle.mode: passive``, is the
+mechanical spring-dashpot of eq. (8) whatever the control law). Inputs ``x``
+(:data:`CONTROL_INPUTS`): the step's start t [s] and length h [s], the joint's angle q [rad]
+and rate qd [rad/s], the plan at the step's end q_ref, qd_ref [rad, rad/s], the sensed
+foot force mapped to the joint at the step's start, (J_F^T F_s)_j [Nm], and the planned
+support flag of the leg (1 in support, 0 in transfer). ``p``: the law's parameters in the
+order it declares (:func:`control_law`). Outputs ``out`` (:data:`CONTROL_OUTPUTS`), the law
+in the affine form the implicit step needs::
+
+    tau_C = a - g (J_F^T F_s)_j(t + h) - k h (qd+ - vt) - d (qd+ - qd)
+
+i.e. the torque at the step's start is a - g (J_F^T F_s)_j, its stiffness is
+k = -d tau / d q and damping d = -d tau / d qd, and vt is the rate at which its angle target
+moves; the simulation solves the end-of-step rate qd+, the sensed foot force and the soil
+force of the same step together. ``limited`` = 1: the actuator saturates at +-tau_max
+(eq. 7), applied by the kernel (one place); 0: never limited.
+
+Contact law, ``law(leg, point, x, p, out)``, point 0 heel, 1 toe. Inputs ``x``
+(:data:`CONTACT_INPUTS`): x - x_0 [m] from the touchdown point (0 above the ground), the
+depth delta = -z [m] (negative above the ground), the point's velocity vx, vz [m/s] at the
+step's start, h [s]. Outputs (:data:`CONTACT_OUTPUTS`): the affine law
+F = a - c * v+ in each direction, v+ the point's velocity at the step's end, a [N] and
+c [N s/m] >= 0 (e.g. eq. 10 with backward Euler on the spring: a_z = K_z delta,
+c_z = K_z h + B'_z delta^v_z). The kernel solves the complementarity of f_z >= 0 (the
+ground only pushes) and applies f_x only while the point is in the soil.
+
+Both functions must be numba-compilable (``nopython``) for the compiled loop: scalars,
+``math``/``numpy`` functions, no allocation, no Python objects.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import inspect
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+#: Inputs ``x`` of a control law, in order.
+CONTROL_INPUTS = ("t", "h", "q", "qd", "q_ref", "qd_ref", "jtf", "support")
+#: Outputs ``out`` of a control law, in order.
+CONTROL_OUTPUTS = ("a", "g", "k", "d", "vt", "limited")
+#: Inputs ``x`` of a contact law, in order.
+CONTACT_INPUTS = ("x_rel", "depth", "vx", "vz", "h")
+#: Outputs ``out`` of a contact law, in order.
+CONTACT_OUTPUTS = ("a_x", "a_z", "c_x", "c_z")
+
+CI_T, CI_H, CI_Q, CI_QD, CI_QREF, CI_QDREF, CI_JTF, CI_SUPPORT = range(8)
+CO_A, CO_G, CO_K, CO_D, CO_VT, CO_LIMITED = range(6)
+GI_XREL, GI_DEPTH, GI_VX, GI_VZ, GI_H = range(5)
+GO_AX, GO_AZ, GO_CX, GO_CZ = range(4)
+NCI, NCO, NGI, NGO = len(CONTROL_INPUTS), len(CONTROL_OUTPUTS), len(CONTACT_INPUTS), 4
+
+#: Built-in law names.
+BUILTIN_CONTROL = ("cascade", "pd")
+BUILTIN_CONTACT = ("paper",)
+
+
+def _signature():
+    from numba import types
+
+    d = types.CPointer(types.float64)
+    return types.void(types.int64, types.int64, d, d, d)
+
+
+def __getattr__(name):  # the numba signature, built on first use (numba imports slowly)
+    if name in ("CONTROL_SIGNATURE", "CONTACT_SIGNATURE"):
+        return _signature()
+    raise AttributeError(name)
+
+
+def control_law(*params: str):
+    """Declare a function as a control law with the named parameters (module docstring).
+
+    ``@control_law("kp_hip", "kd_hip")`` before ``def law(leg, joint, x, p, out)``: the
+    scenario then gives ``control.law_params: {kp_hip: ..., kd_hip: ...}`` and ``p`` holds
+    them in this order. Returns the function unchanged (it stays plain Python).
+    """
+    return _declare("control", params)
+
+
+def contact_law(*params: str):
+    """Declare a function as a contact law with the named parameters (module docstring)."""
+    return _declare("contact", params)
+
+
+def _declare(kind: str, params: tuple[str, ...]):
+    for p in params:
+        if not isinstance(p, str) or not p.isidentifier():
+            raise TypeError(f"law parameter names must be identifiers, got {p!r}")
+    if len(set(params)) != len(params):
+        raise TypeError(f"law parameter names repeat: {params}")
+
+    def mark(fn):
+        fn.hexapod_law = kind
+        fn.hexapod_params = tuple(params)
+        return fn
+
+    return mark
+
+
+@dataclass(frozen=True)
+class Law:
+    """A user law resolved from its scenario reference."""
+
+    kind: str  # "control" or "contact"
+    ref: str  # as written in the scenario
+    function: Callable  # the plain Python function of the contract
+    params: tuple[str, ...]
+
+    def compiled(self):
+        """The numba C callback (``.address``) of the function (compiled once per process)."""
+        return _compile(self)
+
+
+class LawError(ValueError):
+    """A law reference that cannot be resolved; the message says why and what is allowed."""
+
+
+def resolve(ref: str, kind: str, base_dir: Path | None = None) -> Law:
+    """Import the law ``module:function`` or ``file.py:function`` (relative to ``base_dir``,
+    the scenario file's folder, or the working directory) and check its contract."""
+    mod_name, sep, attr = ref.rpartition(":")
+    if not sep or not mod_name or not attr.isidentifier():
+        raise LawError(
+            f"expected 'module:function' or 'path/to/file.py:function' (or a built-in), got {ref!r}"
+        )
+    try:
+        if mod_name.endswith(".py"):
+            path = Path(mod_name)
+            if not path.is_absolute():
+                path = (base_dir or Path.cwd()) / path
+            path = path.resolve()
+            if not path.is_file():
+                raise LawError(f"no such file {str(path)!r}")
+            key = f"hexapod_user_law_{abs(hash(str(path)))}"
+            module = sys.modules.get(key)
+            if module is None:
+                spec = importlib.util.spec_from_file_location(key, path)
+                module = importlib.util.module_from_spec(spec)
+                sys.modules[key] = module
+                try:
+                    spec.loader.exec_module(module)
+                except BaseException:
+                    del sys.modules[key]
+                    raise
+        else:
+            module = importlib.import_module(mod_name)
+    except LawError:
+        raise
+    except ImportError as err:
+        raise LawError(f"cannot import {mod_name!r}: {err}") from None
+    except Exception as err:  # the user's module raised while importing
+        raise LawError(f"importing {mod_name!r} raised {type(err).__name__}: {err}") from None
+    fn = getattr(module, attr, None)
+    if fn is None:
+        raise LawError(f"{mod_name!r} has no attribute {attr!r}")
+    fn = getattr(fn, "py_func", fn)  # an njit function: its Python source
+    if not callable(fn):
+        raise LawError(f"{ref!r} is not a function")
+    declared = getattr(fn, "hexapod_law", None)
+    if declared != kind:
+        what = "undeclared" if declared is None else f"a {declared} law"
+        deco = "control_law" if kind == "control" else "contact_law"
+        raise LawError(f"{ref!r} is {what}; decorate it with hexapod.laws.{deco}(...)")
+    try:
+        nargs = len(inspect.signature(fn).parameters)
+    except (TypeError, ValueError):
+        nargs = -1
+    if nargs != 5:
+        raise LawError(f"{ref!r} must take 5 arguments (leg, index, x, p, out), takes {nargs}")
+    return Law(kind, ref, fn, fn.hexapod_params)
+
+
+def law_vector(law: Law, values: dict[str, float]):
+    """The parameter array ``p`` of ``law`` from the scenario's mapping (checked by name)."""
+    import numpy as np
+
+    missing = [p for p in law.params if p not in values]
+    unknown = [k for k in values if k not in law.params]
+    if missing or unknown:
+        raise LawError(
+            f"{law.ref} takes parameters {list(law.params)}"
+            + (f"; missing {missing}" if missing else "")
+            + (f"; unknown {unknown}" if unknown else "")
+        )
+    return np.array([float(values[p]) for p in law.params] or [0.0])
+
+
+_COMPILED: dict[tuple[int, str], object] = {}
+
+
+def _compile(law: Law):
+    key = (id(law.function), law.kind)
+    found = _COMPILED.get(key)
+    if found is not None:
+        return found
+    import numba as nb
+
+    try:
+        inner = nb.njit(cache=True)(law.function)
+    except Exception:  # a file that cannot hold a cache (e.g. read-only): compile anyway
+        inner = nb.njit(law.function)
+    nx, nout = (NCI, NCO) if law.kind == "control" else (NGI, NGO)
+    npar = max(1, len(law.params))
+
+    def callback(a, b, xp, pp, op):
+        inner(a, b, nb.carray(xp, (nx,)), nb.carray(pp, (npar,)), nb.carray(op, (nout,)))
+
+    try:
+        compiled = nb.cfunc(_signature())(callback)
+    except Exception as err:
+        raise LawError(
+            f"{law.ref} does not compile with numba (nopython): {type(err).__name__}: "
+            f"{str(err).splitlines()[0] if str(err) else ''}; run it with "
+            "simulation.loop: python, or make it numba-compatible"
+        ) from None
+    _COMPILED[key] = compiled
+    return compiled
