@@ -4,7 +4,9 @@ Measured in one process, side by side, on the default scenario (sections of the 
 
 1. **per step at the same timestep** (``simulation.dt_s``, fixed): (1) the floor, MuJoCo's
    own ``mj_step`` on the same compiled model in a compiled loop with nothing else computed;
-   (2) the full simulation with recordings off; (3) with recordings on (Rerun + MCAP + CSV).
+   (2) the full simulation with recordings off; (3) with recordings on (Rerun + MCAP + CSV);
+   (4) as (2) with the built-in control and contact laws called as user laws (the same walk
+   through the C callbacks of :mod:`hexapod.laws`: what a user law costs).
    CPU time (``time.process_time``: all threads, so the recorders' background threads count
    and other load on a shared machine does not), median over interleaved repeats.
 2. **real-time factor** of the default settings (the adaptive step) for both paper cases.
@@ -117,23 +119,49 @@ def per_step_section(duration: float, repeats: int, workdir: Path) -> dict[str, 
     fixed = _scenario([f"simulation.duration_s={duration}", "simulation.dt_coarse_s=null"])
     recorded = _scenario([f"simulation.duration_s={duration}", "simulation.dt_coarse_s=null",
                           "output.rerun=true", "output.mcap=true"])  # fmt: skip
+    user = user_law_scenario(fixed)
     full_cpu_s(_scenario(["simulation.duration_s=0.002"]), False, workdir)  # warm-up
+    full_cpu_s(user_law_scenario(_scenario(["simulation.duration_s=0.002"])), False, workdir)
     steps = fixed.steps
-    floor, off, on = [], [], []
+    floor, off, on, laws = [], [], [], []
     for rep in range(repeats):
         floor.append(1e6 * floor_cpu_s(fixed, steps) / steps)
         cpu, n = full_cpu_s(fixed, False, workdir)
         off.append(1e6 * cpu / n)
+        cpu, n = full_cpu_s(user, False, workdir)
+        laws.append(1e6 * cpu / n)
         cpu, n = full_cpu_s(recorded, True, workdir / f"rec-{rep}")
         on.append(1e6 * cpu / n)
     f, a, b = statistics.median(floor), statistics.median(off), statistics.median(on)
+    u = statistics.median(laws)
     return {
         "dt_s": fixed.simulation.dt_s, "duration_s": duration, "steps": steps,
         "repeats": repeats, "statistic": "median over interleaved repeats, CPU time",
         "floor_us_per_step": f, "full_us_per_step": a, "recorded_us_per_step": b,
-        "ratio_full_floor": a / f, "ratio_recorded_full": b / a,
-        "samples_us": {"floor": floor, "full": off, "recorded": on},
+        "user_laws_us_per_step": u,
+        "ratio_full_floor": a / f, "ratio_recorded_full": b / a, "ratio_user_laws_full": u / a,
+        "samples_us": {"floor": floor, "full": off, "recorded": on, "user_laws": laws},
     }  # fmt: skip
+
+
+def user_law_scenario(scenario):
+    """``scenario`` with the built-in laws named as user laws: the same walk through the
+    C-callback path of :mod:`hexapod.laws` (what a user law costs over the inlined one)."""
+    from hexapod_controllers.cascade import CONTROL_PARAMS, control_params
+
+    from hexapod.plant.soil import SOIL_PARAMS, soil_params
+    from hexapod.scenario import scenario_from_dict
+
+    tree = scenario.to_dict()
+    tree["control"]["law"] = "hexapod_controllers.cascade:paper_control"
+    tree["control"]["law_params"] = dict(
+        zip(CONTROL_PARAMS, control_params(scenario).tolist(), strict=True)
+    )
+    tree["ground"]["law"] = "hexapod.plant.soil:paper_soil"
+    tree["ground"]["law_params"] = dict(
+        zip(SOIL_PARAMS, soil_params(scenario).tolist(), strict=True)
+    )
+    return scenario_from_dict(tree)
 
 
 def realtime_section(duration: float, repeats: int = 5) -> dict[str, Any]:
@@ -365,6 +393,9 @@ def markdown(report: dict[str, Any]) -> str:
         f"{ps['ratio_full_floor']:.2f} x (1) |",
         f"| (3) full simulation, Rerun + MCAP + CSV | {ps['recorded_us_per_step']:.2f} | "
         f"{ps['ratio_recorded_full']:.3f} x (2) |",
+        f"| (4) as (2), the built-in laws called as user laws (C callbacks, "
+        f"`hexapod.laws`) | {ps['user_laws_us_per_step']:.2f} | "
+        f"{ps['ratio_user_laws_full']:.3f} x (2) |",
         "",
         "## Real time, default settings",
         "",

@@ -43,6 +43,7 @@ Both functions must be numba-compilable (``nopython``) for the compiled loop: sc
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 import inspect
@@ -148,7 +149,8 @@ def resolve(ref: str, kind: str, base_dir: Path | None = None) -> Law:
             path = path.resolve()
             if not path.is_file():
                 raise LawError(f"no such file {str(path)!r}")
-            key = f"hexapod_user_law_{abs(hash(str(path)))}"
+            # a stable module name: numba's cache refers to the module by it across processes
+            key = "hexapod_user_law_" + hashlib.sha1(str(path).encode()).hexdigest()[:16]
             module = sys.modules.get(key)
             if module is None:
                 spec = importlib.util.spec_from_file_location(key, path)

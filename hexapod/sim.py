@@ -123,6 +123,9 @@ class Simulation:
         self.soil = soil_params(scenario)
         self.control = control_params(scenario)
         self.laws = _user_laws(scenario)
+        if scenario.simulation.loop == "compiled":
+            for bound in self.laws.values():  # a law that does not compile fails here
+                bound.law.compiled()
         self.initial_qpos, self.initial_qvel = self.planned_state(0.0)
         self.data.qpos[:] = self.initial_qpos
         self.data.qvel[:] = self.initial_qvel
