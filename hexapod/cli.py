@@ -1,4 +1,4 @@
-"""Command line: ``hexapod run | compare | validate | schema | model``.
+"""Command line: ``hexapod run | compare | validate | schema | model | sweep | optimize``.
 
 Exit codes: 0 success; 1 a run's indices are out of tolerance of its ``--expect`` baseline;
 2 bad input (scenario, option, baseline, plan out of reach); 3 a simulation diverged
@@ -79,6 +79,20 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--retry-failed", action="store_true", help="run failed runs again")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.add_argument("--list", action="store_true", help="print the runs and exit")
+
+    op = sub.add_parser("optimize", help="search gaits and gains for an objective "
+                        "(differential evolution, resumable)")  # fmt: skip
+    op.add_argument("optimization", type=Path, help="optimisation YAML (see optimizations/)")
+    op.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="local process pool (default) or Ray")  # fmt: skip
+    op.add_argument("--workers", type=int, help="parallel evaluations (default: all cores)")
+    op.add_argument("--address", help="Ray cluster to join ('auto' or ray://host:port); "
+                    "default: start a local Ray")  # fmt: skip
+    op.add_argument("--out", type=Path, help="output folder (default "
+                    "runs/optimizations/<name>/)")  # fmt: skip
+    op.add_argument("--resume", action="store_true", help="reuse the evaluations already in "
+                    "the output folder (after an interruption, or to extend a search)")  # fmt: skip
+    op.add_argument("--quiet", action="store_true", help="no progress bar")
 
     st = sub.add_parser("study", help="regenerate a study report (paper: docs/study/)")
     st.add_argument("name", choices=("paper",), help="paper: reproduce Silva et al. (2006)")
@@ -350,6 +364,42 @@ def cmd_sweep(args) -> int:
     return EXIT_REGRESSION if res.failed else EXIT_OK  # 1: some runs failed
 
 
+def cmd_optimize(args) -> int:
+    from hexapod import optimize as opt_mod
+    from hexapod import sweep as sw
+
+    if args.workers is not None and args.workers < 1:
+        _error(f"--workers must be >= 1, got {args.workers}")
+        return EXIT_USAGE
+    spec = opt_mod.load_optimization(args.optimization)
+    out = args.out or Path("runs") / "optimizations" / spec.name
+    log = out / "evaluations.jsonl"
+    if log.exists() and log.stat().st_size and not args.resume:
+        _error(f"{log} holds evaluations already: pass --resume to reuse them (nothing is "
+               "computed twice), or choose another --out")  # fmt: skip
+        return EXIT_USAGE
+    try:
+        backend = sw.make_backend(args.backend, args.workers, args.address)
+    except (RuntimeError, ValueError) as err:
+        _error(str(err))
+        return EXIT_USAGE
+    print(f"hexapod optimize: {spec.name}: minimise {spec.objective_text} over "
+          f"{', '.join(spec.parameters)} on {args.backend} -> {out}/", file=sys.stderr)  # fmt: skip
+    res = opt_mod.run_optimization(spec, out, backend, progress=not args.quiet)
+    infeasible = sum(not r["feasible"] for r in res.evaluations)
+    print(f"{spec.name}: {len(res.evaluations)} evaluations ({res.computed} computed now, "
+          f"{res.reused} from the log), {infeasible} infeasible, {res.generations} "
+          f"generations, {res.wall_s:.1f} s; {res.message}")  # fmt: skip
+    print(opt_mod.format_result(spec, res))
+    print(f"-> {out / 'report.md'}, best.yaml, evaluations.parquet, convergence.png, "
+          "variables.png")  # fmt: skip
+    if res.interrupted:
+        _error("interrupted; evaluations so far are kept: run the same command with "
+               "--resume to go on")  # fmt: skip
+        return EXIT_INTERRUPTED
+    return EXIT_OK if res.best is not None else EXIT_REGRESSION
+
+
 def cmd_study(args) -> int:
     if args.workers < 1:
         _error(f"--workers must be >= 1, got {args.workers}")
@@ -411,6 +461,7 @@ def main(argv: list[str] | None = None) -> int:
         "model": cmd_model,
         "bench": cmd_bench,
         "sweep": cmd_sweep,
+        "optimize": cmd_optimize,
         "study": cmd_study,
     }
     try:

@@ -297,21 +297,29 @@ def _combinations(sweep: Sweep) -> list[dict[str, Any]]:
     return [{**g, **z, **r} for g in grid for z in zipped for r in draws]
 
 
-def expand(sweep: Sweep) -> list[Run]:
-    """The sweep's runs, each validated as a scenario (all problems reported at once)."""
-    base_tree = read_scenario_tree(sweep.base) if sweep.base is not None else {}
-    if sweep.base is not None:
-        base_tree.setdefault("name", sweep.base.stem)
+def resolve_base(base: Path | None, fixed: dict[str, Any],
+                 source: str) -> tuple[dict[str, Any], list[tuple[str, Any, str]]]:  # fmt: skip
+    """The fully resolved base scenario (a file or the paper's default) with the ``set``
+    changes applied, and the problems of those changes (``set.<path>``)."""
+    tree = read_scenario_tree(base) if base is not None else {}
+    if base is not None:
+        tree.setdefault("name", base.stem)
     try:
-        base = scenario_from_dict(base_tree, [], str(sweep.base or "(default)")).to_dict()
+        resolved = scenario_from_dict(tree, [], str(base or "(default)")).to_dict()
     except ScenarioError as err:
-        raise SweepError(err.problems, sweep.source) from None
+        raise SweepError(err.problems, source) from None
     problems = []
-    for p, v in sweep.fixed.items():
+    for p, v in fixed.items():
         try:
-            _set_path(base, str(p), v)
+            _set_path(resolved, str(p), v)
         except KeyError:
             problems.append((f"set.{p}", v, "no such scenario field (see `hexapod schema`)"))
+    return resolved, problems
+
+
+def expand(sweep: Sweep) -> list[Run]:
+    """The sweep's runs, each validated as a scenario (all problems reported at once)."""
+    base, problems = resolve_base(sweep.base, sweep.fixed, sweep.source)
     runs: list[Run] = []
     for index, params in enumerate(_combinations(sweep)):
         tree = json.loads(json.dumps(base))
@@ -384,7 +392,11 @@ def _worker_main(conn, execute_fn):
 
 class LocalBackend:
     """A pool of worker processes (spawned, long-lived). A worker that dies costs only the
-    job it was running: that job is retried once on a new worker, then recorded as failed."""
+    job it was running: that job is retried once on a new worker, then recorded as failed.
+
+    Each :meth:`run` starts its own workers and stops them at its end; inside ``with
+    backend:`` the workers live on between runs (an optimisation hands over one generation
+    at a time)."""
 
     name = "local"
 
@@ -392,25 +404,49 @@ class LocalBackend:
         self.workers = workers or os.cpu_count() or 1
         self.execute_fn = execute_fn
         self.retries = retries
+        self._slots: list[dict[str, Any]] = []
+        self._persistent = False
 
-    def run(self, jobs):
+    def __enter__(self):
+        self._persistent = True
+        return self
+
+    def __exit__(self, *exc):
+        self._persistent = False
+        self._stop(self._slots)
+        self._slots = []
+
+    def _start(self) -> dict[str, Any]:
         import multiprocessing as mp
-        from multiprocessing.connection import wait
 
         ctx = mp.get_context("spawn")
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_worker_main, args=(child, self.execute_fn), daemon=True)
+        proc.start()
+        child.close()
+        return {"proc": proc, "conn": parent, "job": None}
+
+    @staticmethod
+    def _stop(slots) -> None:
+        for s in slots:
+            try:
+                s["conn"].send(None)
+            except (OSError, BrokenPipeError):
+                pass
+        for s in slots:
+            s["proc"].join(2)
+            if s["proc"].is_alive():
+                s["proc"].kill()
+                s["proc"].join()
+
+    def run(self, jobs):
+        from multiprocessing.connection import wait
+
         queue = deque((job, 1) for job in jobs)
-        slots: list[dict[str, Any]] = []
-
-        def start():
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker_main, args=(child, self.execute_fn), daemon=True)
-            proc.start()
-            child.close()
-            return {"proc": proc, "conn": parent, "job": None}
-
+        slots = self._slots if self._persistent else []
         try:
-            for _ in range(min(self.workers, len(queue))):
-                slots.append(start())
+            while len(slots) < min(self.workers, len(queue)):
+                slots.append(self._start())
             while queue or any(s["job"] for s in slots):
                 for s in slots:
                     if s["job"] is None and queue:
@@ -434,7 +470,7 @@ class LocalBackend:
                     s["proc"].join(1)
                     code = s["proc"].exitcode
                     s["conn"].close()
-                    slots[i] = start()
+                    slots[i] = self._start()
                     if attempt <= self.retries:
                         queue.appendleft((job, attempt + 1))
                     else:
@@ -443,16 +479,14 @@ class LocalBackend:
                                f"{attempt} attempts", "attempts": attempt, "metrics": {},
                                "wall_s": math.nan}  # fmt: skip
         finally:
-            for s in slots:
-                try:
-                    s["conn"].send(None)
-                except (OSError, BrokenPipeError):
-                    pass
-            for s in slots:
-                s["proc"].join(2)
-                if s["proc"].is_alive():
+            if self._persistent:  # workers stopped mid-job (an interruption) are not reused
+                busy = [s for s in slots if s["job"]]
+                for s in busy:
                     s["proc"].kill()
                     s["proc"].join()
+                slots[:] = [s for s in slots if not s["job"]]
+            else:
+                self._stop(slots)
 
 
 def _call(fn, job):
@@ -481,9 +515,18 @@ class RayBackend:
         self.execute_fn = execute_fn
         self.retries = retries
 
-    def run(self, jobs):
+    def __enter__(self):
+        self._held = self._init()
+        return self
+
+    def __exit__(self, *exc):
+        if getattr(self, "_held", False):
+            self.ray.shutdown()
+        self._held = False
+
+    def _init(self) -> bool:
+        """Start or join Ray unless it is up already; True if started here."""
         ray = self.ray
-        started = False
         if not ray.is_initialized():
             kwargs: dict[str, Any] = {"log_to_driver": False, "configure_logging": False}
             if self.address:
@@ -492,7 +535,12 @@ class RayBackend:
                 kwargs.update(num_cpus=self.workers or os.cpu_count() or 1,
                               include_dashboard=False)  # fmt: skip
             ray.init(**kwargs)
-            started = True
+            return True
+        return False
+
+    def run(self, jobs):
+        ray = self.ray
+        started = self._init()
         try:
             task = ray.remote(num_cpus=1, max_retries=self.retries)(_call)
             pending = {task.remote(self.execute_fn, job): job for job in jobs}
@@ -532,6 +580,38 @@ class SweepResult:
         return [r for r in self.rows if r["status"] != "ok"]
 
 
+class ResultLog:
+    """An append-only JSON-lines log of finished runs, one row per line with its ``key``
+    (the resolved scenario's hash); each row is flushed and fsynced as it is written, so
+    a crash loses at most the run in flight. Shared by sweeps and optimisations."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        _drop_torn_tail(self.path)
+        self._file = None
+
+    def read(self) -> dict[str, dict[str, Any]]:
+        return read_log(self.path)
+
+    def append(self, row: dict[str, Any]) -> None:
+        if self._file is None:
+            self._file = self.path.open("a")
+        self._file.write(json.dumps(row) + "\n")
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
 def read_log(path: Path) -> dict[str, dict[str, Any]]:
     """Rows of results.jsonl by key (the last line of a key wins); a torn last line from
     a hard kill is ignored."""
@@ -566,8 +646,8 @@ def run_sweep(sweep: Sweep, out: Path, backend, keep_runs: bool = False,
         "runs": [{"index": r.index, "key": r.key, "params": r.params} for r in sweep.runs],
     }, indent=2) + "\n")  # fmt: skip
     log_path = out / "results.jsonl"
-    _drop_torn_tail(log_path)
-    done = read_log(log_path)
+    result_log = ResultLog(log_path)
+    done = result_log.read()
     todo = [r for r in sweep.runs
             if r.key not in done or (retry_failed and done[r.key]["status"] != "ok")]  # fmt: skip
     skipped = len(sweep.runs) - len(todo)
@@ -583,12 +663,10 @@ def run_sweep(sweep: Sweep, out: Path, backend, keep_runs: bool = False,
                    dynamic_ncols=True)  # fmt: skip
     computed, failed, interrupted = 0, 0, False
     try:
-        with log_path.open("a") as log:
+        with result_log:
             for row in backend.run(jobs):
                 row["params"] = by_key[row["key"]].params
-                log.write(json.dumps(row) + "\n")
-                log.flush()
-                os.fsync(log.fileno())
+                result_log.append(row)
                 computed += 1
                 failed += row["status"] != "ok"
                 if bar is not None:
@@ -618,17 +696,24 @@ def _table_row(run: Run, logged: dict[str, Any], sweep: Sweep) -> dict[str, Any]
     return row
 
 
-def write_tables(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> None:
-    """results.csv, results.parquet and the plots."""
+def arrow_table(rows: list[dict[str, Any]], first: list[str]):
+    """Rows (dicts) as a pyarrow table: the ``first`` columns, then every other key in the
+    order met; a key a row lacks is null there."""
     import pyarrow as pa
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
 
-    columns: list[str] = [*RUN_FIELDS, *sweep.parameters]
+    columns = list(first)
     for r in rows:
         columns += [k for k in r if k not in columns]
     data = {c: [r.get(c) for r in rows] for c in columns}
-    table = pa.table({c: pa.array(v, from_pandas=True) for c, v in data.items()})
+    return pa.table({c: pa.array(v, from_pandas=True) for c, v in data.items()})
+
+
+def write_tables(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> None:
+    """results.csv, results.parquet and the plots."""
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    table = arrow_table(rows, [*RUN_FIELDS, *sweep.parameters])
     pacsv.write_csv(table, out / "results.csv")
     pq.write_table(table, out / "results.parquet")
     ok = [r for r in rows if r["status"] == "ok"]

@@ -1,0 +1,975 @@
+"""Optimisation of gaits and controllers: an optimisation file -> evolutionary search.
+
+An optimisation YAML names a base scenario, decision variables by dotted path, an objective
+and constraints on the indices of ``metrics.json`` (flattened as in sweep tables:
+``torque_rms_Nm.hip``, ``duty_factor_measured.3``), and the algorithm::
+
+    name: min_energy_gait
+    base: ../scenarios/paper_motor_ankle.yaml     # relative to this file; default: the paper
+    set:                                          # fixed changes to the base
+      simulation.duration_s: 2.0
+    variables:
+      locomotion.duty_factor: [0.5, 0.8]          # continuous, [low, high]
+      locomotion.step_length_m: {bounds: [0.6, 1.2]}
+      robot.legs: {bounds: [4, 8], integer: true} # whole numbers in [low, high]
+      locomotion.gait: {choice: [wave, equal_phase_half_cycle]}
+    objective: energy_per_distance_J_m            # or a weighted sum {index: weight, ...}
+    constraints:
+      - hip_error_rms_z_m <= 0.01
+      - saturated_fraction.hip <= 0.01
+    algorithm:
+      method: differential_evolution
+      seed: 0                                     # required: a rerun is the same search
+      popsize: 5                                  # scipy's multiplier of the variable count
+      maxiter: 20
+    confirm:                                      # the best re-run at a fixed fine step
+      dt_s: 2.5e-6                                # default: the scenario's simulation.dt_s
+
+The search is scipy's ``differential_evolution`` (Storn & Price; population-based, the
+nearest well-kept relative of the genetic algorithms Silva, Machado et al. tuned this model
+with), its population evaluated one generation at a time on the sweep backends (local
+process pool or Ray, :mod:`hexapod.sweep`). Constraints go to scipy as one
+``NonlinearConstraint`` and are handled the way it does (Lampinen's feasibility rules: a
+feasible point beats an infeasible one, infeasible points compare by violation), each
+normalised by its limit. A plan out of reach is infeasible without being simulated; a run
+that diverges, or whose indices are not finite, is infeasible too: recorded, never fatal.
+
+Every evaluation is keyed by the hash of its fully resolved scenario and appended to
+``evaluations.jsonl`` (the sweeps' resumable log), so a rerun with ``--resume`` replays the
+seeded search from the log and computes only what it lacks. Outputs: ``best.yaml``,
+``evaluations.parquet``, ``convergence.png``, ``variables.png`` (a panel per variable),
+``report.md`` and ``optimization.json``; the best and the base scenario are re-run at a
+fixed fine step and their indices printed next to the optimiser's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from hexapod.scenario import Scenario, plan_problems
+from hexapod.sweep import (
+    MACHINE_DEPENDENT,
+    ResultLog,
+    SweepError,
+    _number,
+    _set_path,
+    arrow_table,
+    resolve_base,
+    scenario_key,
+)
+
+_SECTIONS = {"name", "description", "base", "set", "variables", "objective", "constraints",
+             "algorithm", "confirm"}  # fmt: skip
+#: Settings of scipy.optimize.differential_evolution an optimisation file may give.
+DE_SETTINGS = {
+    "popsize": ("int", 15, 1),
+    "maxiter": ("int", 100, 0),
+    "tol": ("float", 0.01, 0.0),
+    "atol": ("float", 0.0, 0.0),
+    "recombination": ("float", 0.7, 0.0),
+    "mutation": ("mutation", (0.5, 1.0), None),
+    "strategy": ("str", "best1bin", None),
+    "init": ("str", "latinhypercube", None),
+    "polish": ("bool", False, None),
+}
+STRATEGIES = ("best1bin", "best1exp", "rand1bin", "rand1exp", "rand2bin", "rand2exp",
+              "randtobest1bin", "randtobest1exp", "currenttobest1bin", "currenttobest1exp",
+              "best2exp", "best2bin")  # fmt: skip
+INITS = ("latinhypercube", "sobol", "halton", "random")
+#: The violation given to every constraint component of an evaluation that did not yield
+#: finite indices (plan out of reach, diverged, worker died): worse than any run that ran.
+FAILED_VIOLATION = 1e9
+_CONSTRAINT = re.compile(r"^\s*(?P<index>[A-Za-z_][\w.]*)\s*(?P<op><=|>=)\s*(?P<limit>\S+)\s*$")
+#: Table columns before the variables and the indices.
+EVAL_FIELDS = ("index", "key", "status", "feasible", "objective", "violation", "error",
+               "attempts", "wall_s")  # fmt: skip
+
+
+class OptimizationError(SweepError):
+    """An optimisation file problem: ``problems`` = [(path, value, what is allowed)]."""
+
+    def __init__(self, problems: list[tuple[str, Any, str]], source: str | None = None):
+        super().__init__(problems, source)
+        lines = [f"  {path}: {msg} (got {value!r})" for path, value, msg in problems]
+        self.args = (f"invalid optimisation{f' {source}' if source else ''}:\n"
+                     + "\n".join(lines),)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Variable:
+    """A decision variable: ``float`` in [low, high], ``int`` (whole numbers in [low, high]),
+    or ``choice`` (an index into ``choices``, searched as a whole number)."""
+
+    path: str
+    kind: str
+    low: float
+    high: float
+    choices: tuple = ()
+
+    @property
+    def integer(self) -> bool:
+        return self.kind != "float"
+
+    def value(self, x: float) -> Any:
+        if self.kind == "float":
+            return float(x)
+        i = int(np.clip(round(float(x)), self.low, self.high))
+        return self.choices[i] if self.kind == "choice" else i
+
+    def coordinate(self, value: Any) -> float | None:
+        """The search coordinate of a scenario value (None: outside the search space)."""
+        if self.kind == "choice":
+            return float(self.choices.index(value)) if value in self.choices else None
+        if not isinstance(value, int | float) or not self.low <= value <= self.high:
+            return None
+        if self.kind == "int" and value != int(value):
+            return None
+        return float(value)
+
+
+@dataclass(frozen=True)
+class Constraint:
+    index: str
+    op: str  # "<=" or ">="
+    limit: float
+
+    @property
+    def text(self) -> str:
+        return f"{self.index} {self.op} {self.limit:g}"
+
+    def violation(self, value: float) -> float:
+        """Normalised violation: <= 0 satisfied; > 0 by that fraction of |limit| (or of 1
+        for a zero limit)."""
+        if not math.isfinite(value):
+            return FAILED_VIOLATION
+        scale = abs(self.limit) or 1.0
+        d = value - self.limit if self.op == "<=" else self.limit - value
+        return d / scale
+
+
+@dataclass
+class Optimization:
+    name: str
+    source: str
+    base: Path | None
+    fixed: dict[str, Any]
+    variables: list[Variable]
+    objective: dict[str, float]
+    constraints: list[Constraint]
+    seed: int
+    settings: dict[str, Any]
+    confirm_dt_s: float | None  # None: no fine-step re-run
+    base_tree: dict[str, Any] = field(default_factory=dict)
+    metric_names: list[str] = field(default_factory=list)
+
+    @property
+    def parameters(self) -> list[str]:
+        return [v.path for v in self.variables]
+
+    @property
+    def bounds(self) -> list[tuple[float, float]]:
+        return [(v.low, v.high) for v in self.variables]
+
+    def params(self, x) -> dict[str, Any]:
+        return {v.path: v.value(xi) for v, xi in zip(self.variables, x, strict=True)}
+
+    def tree(self, params: dict[str, Any]) -> dict[str, Any]:
+        tree = json.loads(json.dumps(self.base_tree))
+        tree["name"] = self.name
+        for p, v in params.items():
+            _set_path(tree, p, v)
+        return tree
+
+    def base_params(self) -> dict[str, Any]:
+        return {p: _get_path(self.base_tree, p) for p in self.parameters}
+
+    def x0(self) -> list[float] | None:
+        """The base scenario's values as a search point, if it lies in the search space."""
+        xs = [v.coordinate(val) for v, val in zip(self.variables, self.base_params().values(),
+                                                  strict=True)]  # fmt: skip
+        return None if any(x is None for x in xs) else xs
+
+    def objective_value(self, metrics: dict[str, float]) -> float:
+        total = 0.0
+        for k, w in self.objective.items():
+            v = metrics.get(k, math.nan)
+            total += w * v if w else 0.0
+        return total if math.isfinite(total) else math.inf
+
+    @property
+    def objective_text(self) -> str:
+        if len(self.objective) == 1 and next(iter(self.objective.values())) == 1.0:
+            return next(iter(self.objective))
+        return " + ".join(f"{w:g} * {k}" for k, w in self.objective.items())
+
+
+def _get_path(tree: dict, path: str) -> Any:
+    m = re.match(r"^(?P<path>[A-Za-z_][\w.]*)\[(?P<i>\d+)\]$", path)
+    node: Any = tree
+    for k in (m["path"] if m else path).split("."):
+        node = node[k]
+    return node[int(m["i"])] if m else node
+
+
+def metric_names(legs: int = 6) -> list[str]:
+    """The flattened index names of ``metrics.json`` (per-leg lists as ``name.<leg>``), read
+    from the metrics function itself on an empty accumulator (no simulation)."""
+    from hexapod.observers.metrics import compute_metrics
+    from hexapod.plant import kernel
+    from hexapod.runner import flatten
+
+    scn = Scenario.model_validate({"robot": {"legs": legs}})
+    acc = np.zeros((legs, kernel.NACC))
+    m = compute_metrics(scn, acc, steps=1, fine_steps=0, ticks=1, wall_s=1.0, window=(0, 1),
+                        window_ticks=1, body_x=(0.0, 1.0))  # fmt: skip
+    return [k for k in flatten(m) if k not in MACHINE_DEPENDENT]
+
+
+# -- reading an optimisation file ---------------------------------------------------------
+
+
+def load_optimization(path: str | Path) -> Optimization:
+    """Read and check an optimisation file; every problem is reported at once."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as err:
+        raise OptimizationError([("file", str(path), f"cannot read: {err.strerror}")]) from None
+    except yaml.YAMLError as err:
+        raise OptimizationError([("file", str(path), f"not valid YAML: {err}")]) from None
+    return optimization_from_dict(data, path.parent, str(path), default_name=path.stem)
+
+
+def _variable(path: str, spec: Any, problems: list) -> Variable | None:
+    where = f"variables.{path}"
+    if isinstance(spec, dict) and set(spec) == {"choice"}:
+        choices = spec["choice"]
+        if not isinstance(choices, list) or len(choices) < 2:
+            problems.append((where, spec, "choice takes a list of two or more values"))
+            return None
+        return Variable(path, "choice", 0, len(choices) - 1, tuple(choices))
+    integer = False
+    if isinstance(spec, dict):
+        unknown = set(spec) - {"bounds", "integer"}
+        if unknown or "bounds" not in spec:
+            problems.append((where, spec, "must be [low, high], {bounds: [low, high], "
+                             "integer: true|false} or {choice: [...]}"))  # fmt: skip
+            return None
+        integer = spec.get("integer", False)
+        if not isinstance(integer, bool):
+            problems.append((f"{where}.integer", integer, "must be true or false"))
+            return None
+        spec = spec["bounds"]
+    if not (isinstance(spec, list) and len(spec) == 2):
+        problems.append((where, spec, "bounds must be [low, high]"))
+        return None
+    lo = _number(spec[0], f"{where}[0]", problems, integer=integer)
+    hi = _number(spec[1], f"{where}[1]", problems, integer=integer)
+    if lo is None or hi is None:
+        return None
+    if not lo < hi:
+        problems.append((where, spec, "needs low < high"))
+        return None
+    return Variable(path, "int" if integer else "float", lo, hi)
+
+
+def optimization_from_dict(data, folder: Path = Path("."), source: str = "(optimisation)",
+                           default_name: str = "optimization") -> Optimization:  # fmt: skip
+    problems: list[tuple[str, Any, str]] = []
+    if not isinstance(data, dict):
+        raise OptimizationError([("(top level)", data, "an optimisation file is a mapping")],
+                                source)  # fmt: skip
+    for key in data:
+        if key not in _SECTIONS:
+            problems.append((key, data[key], f"unknown section; allowed: {sorted(_SECTIONS)}"))
+    name = str(data.get("name", default_name))
+    base = data.get("base")
+    if base is not None and not isinstance(base, str):
+        problems.append(("base", base, "must be the path of a scenario file"))
+        base = None
+    base_path = (folder / base) if base is not None else None
+    fixed = data.get("set") or {}
+    if not isinstance(fixed, dict):
+        problems.append(("set", fixed, "must map dotted paths to values"))
+        fixed = {}
+    try:
+        base_tree, set_problems = resolve_base(base_path, fixed, source)
+    except SweepError as err:
+        raise OptimizationError([(f"base: {p}", v, m) for p, v, m in err.problems],
+                                source) from None  # fmt: skip
+    problems += set_problems
+    # variables
+    variables: list[Variable] = []
+    spec = data.get("variables")
+    if not isinstance(spec, dict) or not spec:
+        problems.append(("variables", spec, "must map one or more dotted paths to bounds"))
+        spec = {}
+    for p, s in spec.items():
+        var = _variable(str(p), s, problems)
+        if var is None:
+            continue
+        try:
+            current = _get_path(base_tree, var.path)
+        except (KeyError, IndexError, TypeError):
+            problems.append((f"variables.{p}", s, "no such scenario field (see `hexapod "
+                             "schema`)"))  # fmt: skip
+            continue
+        if var.kind != "choice" and not isinstance(current, int | float):
+            problems.append((f"variables.{p}", s, f"the field holds {current!r}, not a "
+                             "number: give {choice: [...]}"))  # fmt: skip
+            continue
+        variables.append(var)
+    # every variable at its bounds (or choices) must make a valid scenario on its own
+    for var in variables:
+        points = var.choices if var.kind == "choice" else (var.value(var.low),
+                                                           var.value(var.high))  # fmt: skip
+        for value in points:
+            tree = json.loads(json.dumps(base_tree))
+            _set_path(tree, var.path, value)
+            try:
+                Scenario.model_validate(tree)
+            except Exception as err:  # pydantic's ValidationError
+                msg = str(err).splitlines()
+                detail = msg[2].strip() if len(msg) > 2 else str(err)
+                problems.append((f"variables.{var.path}", value,
+                                 f"not a valid scenario value: {detail}"))  # fmt: skip
+    # objective and constraints, named by the indices of metrics.json
+    legs = base_tree.get("robot", {}).get("legs", 6)
+    names = metric_names(int(legs) if isinstance(legs, int) else 6)
+    allowed = "an index of metrics.json, e.g. energy_per_distance_J_m (see docs)"
+    objective: dict[str, float] = {}
+    obj = data.get("objective")
+    if isinstance(obj, str):
+        obj = {obj: 1.0}
+    if not isinstance(obj, dict) or not obj:
+        problems.append(("objective", obj, "must be an index name or {index: weight, ...}"))
+        obj = {}
+    for k, w in obj.items():
+        if k not in names:
+            problems.append((f"objective.{k}", k, f"unknown index; must be {allowed}"))
+            continue
+        weight = _number(w, f"objective.{k}", problems)
+        if weight is not None:
+            objective[str(k)] = weight
+    constraints: list[Constraint] = []
+    cons = data.get("constraints") or []
+    if not isinstance(cons, list):
+        problems.append(("constraints", cons, "must be a list like ['hip_error_rms_z_m <= 0.01']"))
+        cons = []
+    for i, text in enumerate(cons):
+        m = _CONSTRAINT.match(text) if isinstance(text, str) else None
+        if m is None:
+            problems.append((f"constraints[{i}]", text, "must read 'INDEX <= LIMIT' or "
+                             "'INDEX >= LIMIT'"))  # fmt: skip
+            continue
+        if m["index"] not in names:
+            problems.append((f"constraints[{i}]", text, f"unknown index {m['index']!r}; "
+                             f"must be {allowed}"))  # fmt: skip
+            continue
+        limit = _number(m["limit"], f"constraints[{i}]", problems)
+        if limit is not None:
+            constraints.append(Constraint(m["index"], m["op"], limit))
+    # algorithm
+    algo = data.get("algorithm")
+    seed, settings = None, {}
+    if not isinstance(algo, dict):
+        problems.append(("algorithm", algo, "needs method: differential_evolution and a seed"))
+        algo = {}
+    for k in algo:
+        if k not in {"method", "seed", *DE_SETTINGS}:
+            problems.append((f"algorithm.{k}", algo[k], "unknown setting; allowed: "
+                             f"{sorted({'method', 'seed', *DE_SETTINGS})}"))  # fmt: skip
+    if algo.get("method", "differential_evolution") != "differential_evolution":
+        problems.append(("algorithm.method", algo.get("method"),
+                         "allowed: differential_evolution"))  # fmt: skip
+    if "seed" not in algo:
+        if isinstance(data.get("algorithm"), dict):
+            problems.append(("algorithm.seed", None, "a seed is required (a rerun is then "
+                             "the same search)"))  # fmt: skip
+    else:
+        seed = _number(algo["seed"], "algorithm.seed", problems, integer=True)
+        if seed is not None and seed < 0:
+            problems.append(("algorithm.seed", seed, "must be >= 0"))
+    for k, (kind, default, low) in DE_SETTINGS.items():
+        v = algo.get(k, default)
+        where = f"algorithm.{k}"
+        if kind in ("int", "float"):
+            v = _number(v, where, problems, integer=kind == "int")
+            if v is not None and v < low:
+                problems.append((where, v, f"must be >= {low}"))
+        elif kind == "mutation":
+            if isinstance(v, list | tuple) and len(v) == 2:
+                v = (_number(v[0], f"{where}[0]", problems), _number(v[1], f"{where}[1]",
+                                                                     problems))  # fmt: skip
+                if None not in v and not 0 <= v[0] <= v[1] < 2:
+                    problems.append((where, list(v), "dithering needs 0 <= low <= high < 2"))
+            else:
+                v = _number(v, where, problems)
+                if v is not None and not 0 <= v < 2:
+                    problems.append((where, v, "must lie in [0, 2)"))
+        elif kind == "bool":
+            if not isinstance(v, bool):
+                problems.append((where, v, "must be true or false"))
+        elif kind == "str":
+            options = STRATEGIES if k == "strategy" else INITS
+            if v not in options:
+                problems.append((where, v, f"allowed: {', '.join(options)}"))
+        settings[k] = v
+    if settings.get("recombination") is not None and settings["recombination"] > 1:
+        problems.append(("algorithm.recombination", settings["recombination"],
+                         "must lie in [0, 1]"))  # fmt: skip
+    # the fine-step confirmation
+    confirm = data.get("confirm", {})
+    confirm_dt = None
+    if confirm is False:
+        pass
+    elif confirm is None or isinstance(confirm, dict):
+        confirm = confirm or {}
+        unknown = set(confirm) - {"dt_s"}
+        if unknown:
+            problems.append(("confirm", confirm, "allowed: {dt_s: STEP} or false"))
+        confirm_dt = _number(confirm.get("dt_s", base_tree["simulation"]["dt_s"]),
+                             "confirm.dt_s", problems)  # fmt: skip
+        if confirm_dt is not None and not 1e-8 <= confirm_dt <= 1e-3:
+            problems.append(("confirm.dt_s", confirm_dt, "must lie in [1e-8, 1e-3] s"))
+    else:
+        problems.append(("confirm", confirm, "allowed: {dt_s: STEP} or false"))
+    if problems:
+        raise OptimizationError(problems, source)
+    return Optimization(name, source, base_path, dict(fixed), variables, objective,
+                        constraints, seed, settings, confirm_dt, base_tree, names)  # fmt: skip
+
+
+# -- evaluating points ----------------------------------------------------------------------
+
+
+def _tree_key(tree: dict[str, Any]) -> str:
+    data = dict(tree)
+    data.pop("name", None)
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass
+class Point:
+    """A search point made a scenario: its key and, if it cannot run, why."""
+
+    params: dict[str, Any]
+    key: str
+    scenario: Scenario | None
+    status: str = ""  # "", or "invalid" / "unreachable": recorded without simulation
+    error: str = ""
+
+
+def make_point(opt: Optimization, params: dict[str, Any], tree: dict | None = None) -> Point:
+    tree = tree if tree is not None else opt.tree(params)
+    try:
+        scn = Scenario.model_validate(tree)
+    except Exception as err:  # a combination the scenario refuses (pydantic)
+        return Point(params, _tree_key(tree), None, "invalid", str(err).replace("\n", " "))
+    key = scenario_key(scn)
+    problems = plan_problems(scn)
+    if problems:
+        return Point(params, key, scn, "unreachable", problems[0][2])
+    return Point(params, key, scn)
+
+
+class Evaluator:
+    """Evaluates batches of points on a backend through the log; remembers every row."""
+
+    def __init__(self, opt: Optimization, backend, log: ResultLog, bar=None):
+        self.opt = opt
+        self.backend = backend
+        self.log = log
+        self.rows = log.read()  # key -> row: the log of earlier runs
+        self.order: list[str] = []  # keys in the order the search first asked for them
+        self.asked: set[str] = set()
+        self.computed = 0
+        self.reused = 0
+        self.bar = bar
+        self.best = math.inf
+        self._next = len(self.rows)
+        self.infeasible = 0
+
+    def _summary(self, row: dict[str, Any]) -> dict[str, Any]:
+        """Objective, constraint components (normalised) and feasibility of a logged row."""
+        ok = row["status"] == "ok"
+        metrics = row.get("metrics", {})
+        obj = self.opt.objective_value(metrics) if ok else math.inf
+        if ok and math.isfinite(obj):
+            comps = [c.violation(metrics.get(c.index, math.nan)) for c in self.opt.constraints]
+        else:
+            comps = [FAILED_VIOLATION] * len(self.opt.constraints)
+        ran = 0.0 if ok and math.isfinite(obj) else FAILED_VIOLATION
+        violation = sum(max(c, 0.0) for c in [ran, *comps])
+        return {"objective": obj, "components": [ran, *comps],
+                "feasible": violation == 0.0, "violation": violation}  # fmt: skip
+
+    def evaluate(self, points: list[Point], role: str = "search") -> list[dict[str, Any]]:
+        """Rows of ``points``: from memory or the log, else computed now (in one batch)."""
+        todo = []
+        for p in points:
+            if p.key in self.asked:
+                continue
+            self.asked.add(p.key)
+            self.order.append(p.key)
+            if p.key in self.rows:
+                self.reused += 1
+                if role == "search":
+                    self._progress(self.rows[p.key])
+                continue
+            index = self._next
+            self._next += 1
+            if p.status:  # refused without simulating
+                row = {"index": index, "key": p.key, "status": p.status, "error": p.error,
+                       "attempts": 0, "wall_s": 0.0, "metrics": {}}  # fmt: skip
+                self._record(row, p, role)
+                continue
+            todo.append({"index": index, "key": p.key, "scenario": p.scenario.to_dict(),
+                         "keep": None, "_point": p})  # fmt: skip
+        by_key = {j["key"]: j.pop("_point") for j in todo}
+        if todo:
+            for row in self.backend.run(todo):
+                self._record(row, by_key[row["key"]], role)
+                self.computed += 1
+        return [self.rows[p.key] for p in points]
+
+    def _record(self, row: dict[str, Any], point: Point, role: str) -> None:
+        row["params"] = point.params
+        row["role"] = role
+        self.log.append(row)
+        self.rows[row["key"]] = row
+        if role == "search":
+            self._progress(row)
+
+    def _progress(self, row: dict[str, Any]) -> None:
+        s = self._summary(row)
+        if s["feasible"]:
+            self.best = min(self.best, s["objective"])
+        self.infeasible += not s["feasible"]
+        if self.bar is not None:
+            self.bar.set_postfix(best=f"{self.best:.5g}", infeasible=self.infeasible,
+                                 refresh=False)  # fmt: skip
+            self.bar.update()
+
+    def columns(self, X: np.ndarray) -> list[dict[str, Any]]:
+        """Rows of the search points ``X`` (N, S) (scipy's vectorized layout) or (N,)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float).T)  # (S, N)
+        points = [make_point(self.opt, self.opt.params(x)) for x in X]
+        return [self._summary(r) for r in self.evaluate(points)]
+
+
+# -- the search ---------------------------------------------------------------------------
+
+
+@dataclass
+class OptimizationResult:
+    out: Path
+    evaluations: list[dict[str, Any]]  # table rows, in the order the search asked for them
+    best: dict[str, Any] | None
+    base: dict[str, Any] | None
+    confirm: dict[str, dict[str, Any]]  # "best"/"base" -> fine-step row
+    computed: int
+    reused: int
+    generations: int
+    message: str
+    wall_s: float
+    interrupted: bool = False
+
+
+def run_optimization(
+    opt: Optimization, out: Path, backend, progress: bool = True
+) -> OptimizationResult:
+    """Run the search (resuming from ``out/evaluations.jsonl``), confirm, write outputs."""
+    from scipy.optimize import NonlinearConstraint, differential_evolution
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    st = opt.settings
+    n = len(opt.variables)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        budget = st["popsize"] * n * (st["maxiter"] + 1)
+        bar = tqdm(total=budget, unit="eval", desc=f"{opt.name} ({backend.name})",
+                   dynamic_ncols=True)  # fmt: skip
+    log = ResultLog(out / "evaluations.jsonl")
+    ev = Evaluator(opt, backend, log, bar)
+    probed = []
+
+    def objective(X):
+        return np.array([s["objective"] for s in ev.columns(X)])
+
+    def constraint(X):
+        if np.ndim(X) == 1 and not probed:  # scipy's probe for the number of components
+            probed.append(True)
+            return np.zeros(1 + len(opt.constraints))
+        probed.append(True)
+        comps = np.array([s["components"] for s in ev.columns(X)]).T  # (M, S)
+        return comps[:, 0] if np.ndim(X) == 1 else comps
+
+    generations = [0]
+
+    def callback(intermediate_result):
+        generations[0] += 1
+
+    x0 = opt.x0()
+    message, interrupted = "", False
+    try:
+        with backend, log:
+            try:
+                res = differential_evolution(
+                    objective, opt.bounds, rng=opt.seed, popsize=st["popsize"],
+                    maxiter=st["maxiter"], tol=st["tol"], atol=st["atol"],
+                    mutation=st["mutation"], recombination=st["recombination"],
+                    strategy=st["strategy"], init=st["init"], polish=st["polish"],
+                    integrality=[v.integer for v in opt.variables], x0=x0,
+                    constraints=[NonlinearConstraint(constraint, -np.inf, 0.0)],
+                    vectorized=True, updating="deferred", callback=callback,
+                )  # fmt: skip
+                message = str(res.message)
+            except KeyboardInterrupt:
+                interrupted = True
+                message = "interrupted"
+            if bar is not None:
+                bar.close()
+                bar = None
+            confirm: dict[str, dict[str, Any]] = {}
+            best = _best(ev)
+            base_point = make_point(opt, opt.base_params())
+            if not interrupted:
+                ev.evaluate([base_point], role="base")
+                if best is not None and opt.confirm_dt_s is not None:
+                    pairs = [("best", best["params"])]
+                    if ev.rows[base_point.key]["status"] == "ok":
+                        pairs.append(("base", base_point.params))
+                    fine = [make_point(opt, params, _fine_tree(opt, params)) for _, params in pairs]
+                    try:
+                        rows = ev.evaluate(fine, role="confirm")
+                        confirm = {name: r for (name, _), r in zip(pairs, rows, strict=True)}
+                    except KeyboardInterrupt:
+                        interrupted = True
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = _table(opt, ev)
+    base_row = ev.rows.get(base_point.key)
+    base = _row(opt, ev, base_row) if base_row is not None else None
+    result = OptimizationResult(out, rows, best, base, confirm, ev.computed, ev.reused,
+                                generations[0], message, time.perf_counter() - t0,
+                                interrupted)  # fmt: skip
+    write_outputs(opt, result)
+    return result
+
+
+def _fine_tree(opt: Optimization, params: dict[str, Any]) -> dict[str, Any]:
+    tree = opt.tree(params)
+    tree["simulation"]["dt_s"] = opt.confirm_dt_s
+    tree["simulation"]["dt_coarse_s"] = None
+    return tree
+
+
+def _row(opt: Optimization, ev: Evaluator, logged: dict[str, Any]) -> dict[str, Any]:
+    s = ev._summary(logged)
+    row = {"index": logged["index"], "key": logged["key"], "status": logged["status"],
+           "feasible": s["feasible"], "objective": s["objective"], "violation": s["violation"],
+           "error": logged.get("error", ""), "attempts": logged.get("attempts", 1),
+           "wall_s": logged.get("wall_s", math.nan)}  # fmt: skip
+    for p in opt.parameters:
+        row[p] = logged["params"][p]
+    for k, v in logged.get("metrics", {}).items():
+        if k not in MACHINE_DEPENDENT:
+            row[k] = v
+    row["params"] = logged["params"]
+    return row
+
+
+def _table(opt: Optimization, ev: Evaluator) -> list[dict[str, Any]]:
+    """One row per distinct search point, numbered in the order the search asked for it."""
+    rows = []
+    for i, key in enumerate(k for k in ev.order if ev.rows[k].get("role") != "confirm"):
+        r = _row(opt, ev, ev.rows[key])
+        r["index"] = i
+        rows.append(r)
+    return rows
+
+
+def _best(ev: Evaluator) -> dict[str, Any] | None:
+    best = None
+    for i, key in enumerate(ev.order):
+        logged = ev.rows[key]
+        s = ev._summary(logged)
+        if logged.get("role", "search") == "search" and s["feasible"]:
+            if best is None or s["objective"] < best["objective"]:
+                best = {**_row(ev.opt, ev, logged), "index": i}
+    return best
+
+
+# -- outputs ------------------------------------------------------------------------------
+
+
+def write_outputs(opt: Optimization, res: OptimizationResult) -> None:
+    import pyarrow.parquet as pq
+
+    out = res.out
+    table_rows = [{k: v for k, v in r.items() if k != "params"} for r in res.evaluations]
+    for r in table_rows:
+        for p in opt.parameters:
+            if isinstance(r[p], list | dict):
+                r[p] = json.dumps(r[p])
+    if table_rows:
+        pq.write_table(arrow_table(table_rows, [*EVAL_FIELDS, *opt.parameters]),
+                       out / "evaluations.parquet")  # fmt: skip
+    if res.best is not None:
+        scn = Scenario.model_validate({**opt.tree(res.best["params"]), "name": f"{opt.name}-best"})
+        (out / "best.yaml").write_text(
+            f"# best feasible scenario of {opt.source}: {opt.objective_text} = "
+            f"{res.best['objective']:.6g}\n" + scn.to_yaml()
+        )  # fmt: skip
+    figures = plot_optimization(opt, res) if res.evaluations else []
+    summary = {
+        "name": opt.name, "source": opt.source, "objective": opt.objective_text,
+        "constraints": [c.text for c in opt.constraints], "variables": opt.parameters,
+        "seed": opt.seed, "settings": {k: list(v) if isinstance(v, tuple) else v
+                                       for k, v in opt.settings.items()},
+        "evaluations": len(res.evaluations), "computed_now": res.computed,
+        "from_log": res.reused, "generations": res.generations, "message": res.message,
+        "wall_s": res.wall_s, "interrupted": res.interrupted,
+        "best": _brief(opt, res.best), "base": _brief(opt, res.base),
+        "confirm": {k: _brief(opt, v) for k, v in res.confirm.items()},
+    }  # fmt: skip
+    (out / "optimization.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    (out / "report.md").write_text(render_report(opt, res, figures))
+
+
+def _brief(opt: Optimization, row: dict[str, Any] | None) -> dict[str, Any] | None:
+    if row is None:
+        return None
+    metrics = row.get("metrics") or {k: row.get(k) for k in _indices(opt)}
+    return {"key": row["key"], "status": row["status"], "params": row["params"],
+            "objective": opt.objective_value(metrics) if row["status"] == "ok" else None,
+            "indices": {k: metrics.get(k) for k in _indices(opt)}}  # fmt: skip
+
+
+def _indices(opt: Optimization) -> list[str]:
+    names = [*opt.objective]
+    names += [c.index for c in opt.constraints if c.index not in names]
+    return names
+
+
+def binding(opt: Optimization, metrics: dict[str, float], rtol: float = 0.02) -> list[str]:
+    """The constraints a point meets within ``rtol`` of their limit."""
+    return [c.text for c in opt.constraints
+            if abs(c.violation(metrics.get(c.index, math.nan))) <= rtol]  # fmt: skip
+
+
+def plot_optimization(opt: Optimization, res: OptimizationResult) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = res.evaluations
+    feas = [r for r in rows if r["feasible"]]
+    ran = [r for r in rows if not r["feasible"] and math.isfinite(r["objective"])]
+    failed = [r for r in rows if not math.isfinite(r["objective"])]
+    label = opt.objective_text
+    # convergence: best feasible objective against evaluations
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot([r["index"] for r in feas], [r["objective"] for r in feas], ".", color="0.6",
+            ms=4, label="feasible evaluation")  # fmt: skip
+    if ran:
+        ax.plot([r["index"] for r in ran], [r["objective"] for r in ran], "x", color="tab:red",
+                ms=4, label="violates a constraint")  # fmt: skip
+    best, xs, ys = math.inf, [], []
+    for r in rows:
+        if r["feasible"] and r["objective"] < best:
+            best = r["objective"]
+        if math.isfinite(best):
+            xs.append(r["index"])
+            ys.append(best)
+    ax.step(xs, ys, where="post", color="tab:blue", lw=2, label="best feasible so far")
+    if res.base is not None and res.base["feasible"]:
+        ax.axhline(res.base["objective"], color="k", ls="--", lw=1, label="base scenario")
+    if feas:
+        lo = min(r["objective"] for r in feas)
+        hi = np.percentile([r["objective"] for r in feas + ran], 90)
+        if hi > lo:
+            ax.set_ylim(lo - 0.05 * (hi - lo), hi + 0.1 * (hi - lo))
+    ax.set_xlabel("evaluation")
+    ax.set_ylabel(label)
+    ax.set_title(f"{opt.name}: {len(rows)} evaluations, {len(failed)} not run or failed")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(res.out / "convergence.png", dpi=80)
+    plt.close(fig)
+    # one panel per variable: the objective against it
+    n = len(opt.variables)
+    cols = min(n, 3)
+    nrows = math.ceil(n / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.3 * nrows), squeeze=False)
+    for ax, var in zip(axes.flat, opt.variables, strict=False):
+
+        def coord(r, var=var):
+            v = r["params"][var.path]
+            return var.choices.index(v) if var.kind == "choice" else v
+
+        sc = ax.scatter([coord(r) for r in feas], [r["objective"] for r in feas],
+                        c=[r["index"] for r in feas], cmap="viridis", s=10,
+                        label="feasible")  # fmt: skip
+        if ran:
+            ax.scatter([coord(r) for r in ran], [r["objective"] for r in ran], marker="x",
+                       color="tab:red", s=12, label="violates a constraint")  # fmt: skip
+        if res.best is not None:
+            ax.plot([coord(res.best)], [res.best["objective"]], "*", color="tab:orange",
+                    ms=14, mec="k", label="best")  # fmt: skip
+        if res.base is not None and res.base["feasible"]:
+            ax.plot([coord(res.base)], [res.base["objective"]], "s", color="none", mec="k",
+                    ms=8, label="base")  # fmt: skip
+        if var.kind == "choice":
+            ax.set_xticks(range(len(var.choices)), [str(c) for c in var.choices], fontsize=7)
+        ax.set_xlabel(var.path)
+        ax.set_ylabel(label)
+        if feas:
+            lo = min(r["objective"] for r in feas)
+            hi = np.percentile([r["objective"] for r in feas + ran], 90)
+            if hi > lo:
+                ax.set_ylim(lo - 0.05 * (hi - lo), hi + 0.1 * (hi - lo))
+        ax.grid(alpha=0.3)
+    axes.flat[0].legend(fontsize=7)
+    if feas:
+        fig.colorbar(sc, ax=axes.ravel().tolist(), label="evaluation", shrink=0.8)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.suptitle(f"{opt.name}: {label} against each variable")
+    fig.savefig(res.out / "variables.png", dpi=80)
+    plt.close(fig)
+    return ["convergence.png", "variables.png"]
+
+
+def format_result(opt: Optimization, res: OptimizationResult) -> str:
+    """The best point and its indices: the search's, the fixed fine step's, the base's."""
+    best = res.best
+    if best is None:
+        return "no feasible point found"
+    lines = [f"best {opt.objective_text} = {best['objective']:.6g} at "
+             + ", ".join(f"{k}={_fmt(v)}" for k, v in best["params"].items())]  # fmt: skip
+    fine = res.confirm.get("best", {}).get("metrics", {})
+    fine_base = res.confirm.get("base", {}).get("metrics", {})
+    base = res.base or {}
+    names = _indices(opt)
+    w = max(len(n) for n in [*names, "index"])
+    step = f"fixed {opt.confirm_dt_s:g} s" if opt.confirm_dt_s else "fine step"
+    lines.append(f"  {'index':<{w}}  {'best':>12}  {'best, ' + step:>22}  {'base':>12}  "
+                 f"{'base, ' + step:>22}")  # fmt: skip
+    for n in names:
+        cells = [best.get(n), fine.get(n), base.get(n), fine_base.get(n)]
+        txt = [f"{c:.6g}" if isinstance(c, float) else "-" for c in cells]
+        lines.append(f"  {n:<{w}}  {txt[0]:>12}  {txt[1]:>22}  {txt[2]:>12}  {txt[3]:>22}")
+    bind = binding(opt, best)
+    lines.append("binding constraints: " + (", ".join(bind) if bind else "none"))
+    return "\n".join(lines)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.5g}"
+    return "" if v is None else str(v)
+
+
+def render_report(opt: Optimization, res: OptimizationResult, figures: list[str]) -> str:
+    rows = res.evaluations
+    counts: dict[str, int] = {}
+    for r in rows:
+        k = "feasible" if r["feasible"] else (r["status"] if r["status"] != "ok"
+                                              else "violates a constraint")  # fmt: skip
+        counts[k] = counts.get(k, 0) + 1
+    lines = [f"# Optimisation `{opt.name}`", "",
+             f"From `{opt.source}`: minimise **{opt.objective_text}** over "
+             f"{', '.join(f'`{p}`' for p in opt.parameters)}"
+             + (f", subject to {', '.join(f'`{c.text}`' for c in opt.constraints)}"
+                if opt.constraints else "") + ".", "",
+             f"scipy `differential_evolution`, seed {opt.seed}, "
+             + ", ".join(f"{k} {v}" for k, v in opt.settings.items()) + ".", "",
+             f"{len(rows)} evaluations ({', '.join(f'{v} {k}' for k, v in counts.items())}); "
+             f"{res.computed} computed in this run, {res.reused} read from the log; "
+             f"{res.generations} generations; {res.wall_s:.1f} s wall. "
+             f"scipy: {res.message}", ""]  # fmt: skip
+    if res.interrupted:
+        lines += ["**Interrupted**: run the same command with `--resume` to go on.", ""]
+    best, base = res.best, res.base
+    if best is None:
+        lines += ["No feasible point was found.", ""]
+    else:
+        lines += ["## Best feasible point", "",
+                  "| variable | bounds | base | best |", "|---|---|---|---|"]  # fmt: skip
+        for v in opt.variables:
+            bounds = (" / ".join(map(str, v.choices)) if v.kind == "choice"
+                      else f"[{v.low:g}, {v.high:g}]")  # fmt: skip
+            b = base["params"][v.path] if base else ""
+            lines.append(f"| `{v.path}` | {bounds} | {_fmt(b)} | {_fmt(best['params'][v.path])} |")
+        fine = res.confirm
+        head = ["index", "base", "best"]
+        if "base" in fine:
+            head.append(f"base, fixed {opt.confirm_dt_s:g} s")
+        if "best" in fine:
+            head += [f"best, fixed {opt.confirm_dt_s:g} s", "best: fine vs search"]
+        lines += ["", "Indices of the search (adaptive step) and of the re-runs at a fixed "
+                  "fine step, which show whether a gain is a numerical artefact:", "",
+                  "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]  # fmt: skip
+        names = [*_indices(opt), "mean_forward_speed_m_s", "mean_abs_power_W"]
+        for k in dict.fromkeys(names):
+            cells = [f"`{k}`", _fmt(base.get(k)) if base else "", _fmt(best.get(k))]
+            if "base" in fine:
+                cells.append(_fmt(fine["base"].get("metrics", {}).get(k)))
+            if "best" in fine:
+                f = fine["best"].get("metrics", {}).get(k)
+                cells.append(_fmt(f))
+                b = best.get(k)
+                rel = (f / b - 1) * 100 if isinstance(f, float) and b else math.nan
+                cells.append(f"{rel:+.2f} %")
+            lines.append("| " + " | ".join(cells) + " |")
+        if base is not None and base["feasible"]:
+            saved = 1 - best["objective"] / base["objective"] if base["objective"] else math.nan
+            lines += ["", f"Against the base scenario: {opt.objective_text} "
+                      f"{base['objective']:.5g} -> {best['objective']:.5g} "
+                      f"({saved * 100:.1f} % less)."]  # fmt: skip
+            if "best" in fine and "base" in fine and fine["base"]["status"] == "ok":
+                fb = opt.objective_value(fine["base"]["metrics"])
+                fo = opt.objective_value(fine["best"]["metrics"])
+                lines.append(f"At the fixed fine step: {fb:.5g} -> {fo:.5g} "
+                             f"({(1 - fo / fb) * 100:.1f} % less).")  # fmt: skip
+        elif base is not None:
+            lines += ["", f"The base scenario is not feasible ({base['status']}"
+                      f"{', violation ' + format(base['violation'], '.3g') if base['status'] == 'ok' else ''})."]  # noqa: E501  # fmt: skip
+        bind = binding(opt, best)
+        lines += ["", "Binding constraints at the best point (within 2 % of their limit): "
+                  + (", ".join(f"`{b}`" for b in bind) if bind else "none") + ".", ""]  # fmt: skip
+        if "best" in fine and fine["best"]["status"] == "ok":
+            fm = fine["best"]["metrics"]
+            broken = [c.text for c in opt.constraints if c.violation(fm.get(c.index, math.nan)) > 0]
+            if broken:
+                lines += [f"At the fixed fine step the best point violates: "
+                          f"{', '.join(f'`{b}`' for b in broken)}.", ""]  # fmt: skip
+        elif "best" in fine:
+            lines += [f"The fine-step re-run of the best point: {fine['best']['status']} "
+                      f"{fine['best'].get('error', '')}", ""]  # fmt: skip
+    for f in figures:
+        lines += [f"![{f}]({f})", ""]
+    lines += ["Files: `best.yaml` (the best scenario, fully resolved), `evaluations.parquet` "
+              "(every evaluation: variables, indices, feasibility), `evaluations.jsonl` (the "
+              "log a rerun with `--resume` reads), `optimization.json`.", ""]  # fmt: skip
+    return "\n".join(lines)
