@@ -602,7 +602,7 @@ def run_optimization(
     if progress:
         from tqdm import tqdm
 
-        budget = st["popsize"] * n * (st["maxiter"] + 1)
+        budget = max(5, st["popsize"] * n) * (st["maxiter"] + 1)  # scipy: >= 5 members
         bar = tqdm(total=budget, unit="eval", desc=f"{opt.name} ({backend.name})",
                    dynamic_ncols=True)  # fmt: skip
     log = ResultLog(out / "evaluations.jsonl")
@@ -699,7 +699,8 @@ def _row(opt: Optimization, ev: Evaluator, logged: dict[str, Any]) -> dict[str, 
 def _table(opt: Optimization, ev: Evaluator) -> list[dict[str, Any]]:
     """One row per distinct search point, numbered in the order the search asked for it."""
     rows = []
-    for i, key in enumerate(k for k in ev.order if ev.rows[k].get("role") != "confirm"):
+    done = [k for k in ev.order if k in ev.rows]  # an interruption leaves some undone
+    for i, key in enumerate(k for k in done if ev.rows[k].get("role") != "confirm"):
         r = _row(opt, ev, ev.rows[key])
         r["index"] = i
         rows.append(r)
@@ -708,7 +709,8 @@ def _table(opt: Optimization, ev: Evaluator) -> list[dict[str, Any]]:
 
 def _best(ev: Evaluator) -> dict[str, Any] | None:
     best = None
-    for i, key in enumerate(ev.order):
+    done = [k for k in ev.order if k in ev.rows]
+    for i, key in enumerate(k for k in done if ev.rows[k].get("role") != "confirm"):
         logged = ev.rows[key]
         s = ev._summary(logged)
         if logged.get("role", "search") == "search" and s["feasible"]:
@@ -818,9 +820,10 @@ def plot_optimization(opt: Optimization, res: OptimizationResult) -> list[str]:
     plt.close(fig)
     # one panel per variable: the objective against it
     n = len(opt.variables)
-    cols = min(n, 3)
+    cols = 2 if n == 4 else min(n, 3)
     nrows = math.ceil(n / cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.3 * nrows), squeeze=False)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols + 1, 3.2 * nrows + 0.6),
+                             squeeze=False, sharey=True)  # fmt: skip
     for ax, var in zip(axes.flat, opt.variables, strict=False):
 
         def coord(r, var=var):
@@ -842,16 +845,21 @@ def plot_optimization(opt: Optimization, res: OptimizationResult) -> list[str]:
         if var.kind == "choice":
             ax.set_xticks(range(len(var.choices)), [str(c) for c in var.choices], fontsize=7)
         ax.set_xlabel(var.path)
-        ax.set_ylabel(label)
-        if feas:
-            lo = min(r["objective"] for r in feas)
-            hi = np.percentile([r["objective"] for r in feas + ran], 90)
-            if hi > lo:
-                ax.set_ylim(lo - 0.05 * (hi - lo), hi + 0.1 * (hi - lo))
         ax.grid(alpha=0.3)
-    axes.flat[0].legend(fontsize=7)
+    for ax in axes[:, 0]:
+        ax.set_ylabel(label)
     if feas:
-        fig.colorbar(sc, ax=axes.ravel().tolist(), label="evaluation", shrink=0.8)
+        lo = min(r["objective"] for r in feas)
+        hi = np.percentile([r["objective"] for r in feas + ran], 90)
+        if hi > lo:
+            axes.flat[0].set_ylim(lo - 0.05 * (hi - lo), hi + 0.1 * (hi - lo))
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
+    fig.subplots_adjust(bottom=0.1 + 0.15 / nrows, top=0.9, wspace=0.08, hspace=0.35,
+                        left=0.08, right=0.86)  # fmt: skip
+    if feas:
+        fig.colorbar(sc, ax=axes.ravel().tolist(), label="evaluation", shrink=0.8,
+                     pad=0.02)  # fmt: skip
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     fig.suptitle(f"{opt.name}: {label} against each variable")
@@ -955,6 +963,20 @@ def render_report(opt: Optimization, res: OptimizationResult, figures: list[str]
         elif base is not None:
             lines += ["", f"The base scenario is not feasible ({base['status']}"
                       f"{', violation ' + format(base['violation'], '.3g') if base['status'] == 'ok' else ''})."]  # noqa: E501  # fmt: skip
+        edge = [
+            v.path
+            for v in opt.variables
+            if v.kind != "choice"
+            and min(abs(best["params"][v.path] - v.low), abs(best["params"][v.path] - v.high))
+            <= 0.02 * (v.high - v.low)
+        ]
+        if edge:
+            lines += [
+                "",
+                "At (within 2 % of) a bound of its range: "
+                + ", ".join(f"`{e}`" for e in edge)
+                + " (the range limits the search).",
+            ]
         bind = binding(opt, best)
         lines += ["", "Binding constraints at the best point (within 2 % of their limit): "
                   + (", ".join(f"`{b}`" for b in bind) if bind else "none") + ".", ""]  # fmt: skip

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import sys
+from pathlib import Path
+
 import pytest
 
 from hexapod.scenario import scenario_from_dict
@@ -17,3 +21,27 @@ def default_walk():
     from hexapod.sim import simulate
 
     return simulate(scenario("simulation.duration_s=3.0"))
+
+
+@pytest.fixture(scope="module")
+def ray_local(tmp_path_factory):
+    """A local Ray per test module: 2 CPUs, no dashboard, HOME in a temporary folder, auth
+    off (module scope: HOME comes back before the next module's tests)."""
+    ray = pytest.importorskip("ray")
+    real_home = Path.home()
+    before = {p.name for p in real_home.iterdir()} if real_home.exists() else set()
+    home = tmp_path_factory.mktemp("home")
+    saved = {k: os.environ.get(k) for k in ("HOME", "RAY_AUTH_MODE")}
+    os.environ.update(HOME=str(home), RAY_AUTH_MODE="disabled")
+    # the workers import the test modules (their execute functions) as pytest did
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join(sys.path)}})  # fmt: skip
+    yield ray
+    ray.shutdown()
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+    after = {p.name for p in real_home.iterdir()} if real_home.exists() else set()
+    assert not {n for n in after - before if "ray" in n.lower()}  # nothing left at home

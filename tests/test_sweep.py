@@ -177,29 +177,6 @@ def test_ray_missing_is_a_usage_error(monkeypatch, capsys):
     assert "pip install 'hexapod[ray]'" in capsys.readouterr().err
 
 
-@pytest.fixture(scope="module")
-def ray_local(tmp_path_factory):
-    """A local Ray: 2 CPUs, no dashboard, HOME in a temporary folder, auth off."""
-    ray = pytest.importorskip("ray")
-    real_home = Path.home()
-    before = {p.name for p in real_home.iterdir()} if real_home.exists() else set()
-    home = tmp_path_factory.mktemp("home")
-    saved = {k: os.environ.get(k) for k in ("HOME", "RAY_AUTH_MODE")}
-    os.environ.update(HOME=str(home), RAY_AUTH_MODE="disabled")
-    # the workers import this test module (the killer below) as pytest did
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join(sys.path)}})  # fmt: skip
-    yield ray
-    ray.shutdown()
-    for k, v in saved.items():
-        if v is None:
-            os.environ.pop(k, None)
-        else:
-            os.environ[k] = v
-    after = {p.name for p in real_home.iterdir()} if real_home.exists() else set()
-    assert not {n for n in after - before if "ray" in n.lower()}  # nothing left at home
-
-
 def test_ray_and_local_give_identical_tables(tmp_path, ray_local):
     spec = _sweep(tmp_path, grid={"ankle.stiffness_Nm_rad": [0.5, 50.0]},
                   zip={"control.kp[0]": [7000, 9000]})  # fmt: skip

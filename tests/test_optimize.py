@@ -1,0 +1,239 @@
+"""Optimisation: the search on an analytic objective (known optima, constraints, failures,
+resume, determinism, backends), validation, and a short real optimisation."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+import yaml
+
+from hexapod import optimize as op
+from hexapod import sweep as sw
+from hexapod.cli import main
+from hexapod.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORT = {"simulation.duration_s": 0.5, "output.rerun": False, "output.mcap": False}
+# the analytic optimum: beta = 0.62, L_S = 0.8 m; the constraint hip z <= 0.01 holds for
+# L_S <= 0.7 m only, so the constrained optimum is beta = 0.62, L_S = 0.7 m (E = 105)
+B_OPT, L_OPT, L_MAX = 0.62, 0.8, 0.7
+
+
+def analytic(job):
+    """A stand-in for a simulation: indices from the gait values; beta > 0.75 'diverges'."""
+    loc = job["scenario"]["locomotion"]
+    b, L = loc["duty_factor"], loc["step_length_m"]
+    row = {"index": job["index"], "key": job["key"], "error": "", "wall_s": 0.0}
+    if b > 0.75:
+        return {**row, "status": "diverged", "metrics": {},
+                "error": "simulation diverged at t = 0.1 s: analytic"}  # fmt: skip
+    energy = 100.0 + 1000.0 * (b - B_OPT) ** 2 + 500.0 * (L - L_OPT) ** 2
+    metrics = {"energy_per_distance_J_m": energy, "hip_error_rms_z_m": 0.01 * L / L_MAX,
+               "mean_abs_power_W": energy, "mean_forward_speed_m_s": 1.0}  # fmt: skip
+    return {**row, "status": "ok", "metrics": metrics}
+
+
+class Serial:
+    """Runs the jobs in this process, one by one; ``stop_after``: then Ctrl-C."""
+
+    name = "serial"
+
+    def __init__(self, fn=analytic, stop_after=None):
+        self.fn, self.stop_after, self.calls = fn, stop_after, 0
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        pass
+
+    def run(self, jobs):
+        for job in jobs:
+            if self.stop_after is not None and self.calls >= self.stop_after:
+                raise KeyboardInterrupt
+            self.calls += 1
+            yield {**self.fn(job), "attempts": 1}
+
+
+def _spec(tmp_path, constraints=("hip_error_rms_z_m <= 0.01",), popsize=6, maxiter=25,
+          seed=3, **extra):  # fmt: skip
+    data = {"name": "t", "set": dict(SHORT),
+            "variables": {"locomotion.duty_factor": [0.5, 0.8],
+                          "locomotion.step_length_m": [0.5, 1.0],
+                          # high up the legs (0.5 + 0.5 m) cannot reach the ground
+                          "locomotion.body_height_m": [0.85, 1.15]},
+            "objective": "energy_per_distance_J_m", "constraints": list(constraints),
+            "algorithm": {"seed": seed, "popsize": popsize, "maxiter": maxiter, "tol": 1e-6},
+            "confirm": False, **extra}  # fmt: skip
+    f = tmp_path / "opt.yaml"
+    f.write_text(yaml.safe_dump(data))
+    return op.load_optimization(f)
+
+
+def _evals(res):
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in res.evaluations]
+
+
+def test_analytic_constrained_optimum_failures_recorded(tmp_path):
+    spec = _spec(tmp_path)
+    backend = Serial()
+    res = op.run_optimization(spec, tmp_path / "out", backend, progress=False)
+    best = res.best["params"]
+    # the unconstrained optimum (L_S = 0.8) violates the constraint: the best sits on it
+    assert best["locomotion.step_length_m"] == pytest.approx(L_MAX, abs=0.01)
+    assert best["locomotion.step_length_m"] <= L_MAX
+    assert best["locomotion.duty_factor"] == pytest.approx(B_OPT, abs=0.02)
+    assert res.best["objective"] == pytest.approx(105.0, abs=0.5)
+    assert res.best["hip_error_rms_z_m"] <= 0.01
+    assert "hip_error_rms_z_m <= 0.01" in op.binding(spec, res.best)
+    rows = res.evaluations
+    status = {r["status"] for r in rows}
+    assert {"ok", "diverged", "unreachable"} <= status  # failures recorded, not fatal
+    for r in rows:
+        if r["status"] != "ok":
+            assert not r["feasible"] and r["objective"] == math.inf
+        if r["status"] == "unreachable":  # refused by the plan check, never simulated
+            assert r["attempts"] == 0 and r["locomotion.body_height_m"] > 0.9
+            assert "reach" in r["error"]
+        if r["status"] == "diverged":
+            assert r["locomotion.duty_factor"] > 0.75
+    # every feasible row meets the constraint, every ok row over it is marked infeasible
+    assert all(r["hip_error_rms_z_m"] <= 0.01 for r in rows if r["feasible"])
+    assert any(r["status"] == "ok" and not r["feasible"] for r in rows)
+    # only the runnable points reached the backend, each once
+    ran = [r for r in rows if r["status"] != "unreachable"]
+    assert backend.calls == len(ran) == res.computed
+    assert len({r["key"] for r in rows}) == len(rows)
+    # the outputs
+    table = pq.read_table(tmp_path / "out" / "evaluations.parquet").to_pylist()
+    assert len(table) == len(rows) and table[0]["index"] == 0
+    assert [t["locomotion.duty_factor"] for t in table] == [
+        r["locomotion.duty_factor"] for r in rows]  # fmt: skip
+    best_scn = load_scenario(tmp_path / "out" / "best.yaml")
+    assert best_scn.locomotion.step_length_m == best["locomotion.step_length_m"]
+    assert best_scn.simulation.duration_s == 0.5  # the fixed changes are in it
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "`hip_error_rms_z_m <= 0.01`" in report and "diverged" in report
+    for f in ("convergence.png", "variables.png", "optimization.json"):
+        assert (tmp_path / "out" / f).stat().st_size > 0
+
+
+def test_without_the_constraint_the_unconstrained_optimum(tmp_path):
+    spec = _spec(tmp_path, constraints=(), popsize=5, maxiter=20)
+    res = op.run_optimization(spec, tmp_path / "out", Serial(), progress=False)
+    assert res.best["params"]["locomotion.step_length_m"] == pytest.approx(L_OPT, abs=0.02)
+    assert res.best["objective"] == pytest.approx(100.0, abs=0.5)
+
+
+def test_seeded_rerun_is_identical_and_resume_computes_nothing_twice(tmp_path):
+    spec = _spec(tmp_path, popsize=4, maxiter=6)
+    first = op.run_optimization(spec, tmp_path / "a", sw.LocalBackend(2, analytic),
+                                progress=False)  # fmt: skip
+    again = op.run_optimization(spec, tmp_path / "b", Serial(), progress=False)
+    assert _evals(again) == _evals(first)  # same seed, other backend: the same search
+    assert again.best["params"] == first.best["params"]
+    assert again.best["objective"] == first.best["objective"]
+    # interrupted after 17 simulations: 17 rows in the log (plus the refused ones)
+    out = tmp_path / "c"
+    cut = op.run_optimization(spec, out, Serial(stop_after=17), progress=False)
+    assert cut.interrupted and cut.computed == 17
+    logged = (out / "evaluations.jsonl").read_text().splitlines()
+    simulated = [json.loads(line) for line in logged if '"unreachable"' not in line]
+    assert len(simulated) == 17
+    backend = Serial()
+    resumed = op.run_optimization(spec, out, backend, progress=False)
+    assert not resumed.interrupted
+    assert _evals(resumed) == _evals(first)
+    # exactly what the log lacked was simulated: no evaluation twice
+    ran_total = sum(r["status"] != "unreachable" for r in first.evaluations)
+    assert backend.calls == ran_total - 17
+    assert resumed.reused == len(logged)
+    keys = [
+        json.loads(line)["key"] for line in (out / "evaluations.jsonl").read_text().splitlines()
+    ]
+    assert len(keys) == len(set(keys)) == len(first.evaluations)
+
+
+def test_ray_gives_the_same_evaluations(tmp_path, ray_local):
+    spec = _spec(tmp_path, popsize=3, maxiter=3)
+    local = op.run_optimization(spec, tmp_path / "local", Serial(), progress=False)
+    ray = op.run_optimization(spec, tmp_path / "ray", sw.RayBackend(2, execute_fn=analytic),
+                              progress=False)  # fmt: skip
+    assert _evals(ray) == _evals(local)
+    assert ray.best["params"] == local.best["params"]
+
+
+def test_bad_optimisations_exit_2_naming_each_field(tmp_path, capsys):
+    f = tmp_path / "bad.yaml"
+    f.write_text(yaml.safe_dump({
+        "variables": {"locomotion.duty_factor": [0.3, 1.2], "locomotion.nope": [0, 1],
+                      "locomotion.step_length_m": [1.0, 0.5],
+                      "locomotion.gait": {"choice": ["wave", "trot"]}},
+        "objective": "energy_J", "constraints": ["hip_error_z < 0.01", "speed <= 1"],
+        "algorithm": {"popsize": "many"}, "typo": 1,
+    }))  # fmt: skip
+    assert main(["optimize", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    for field in ("variables.locomotion.duty_factor", "variables.locomotion.nope",
+                  "variables.locomotion.step_length_m", "variables.locomotion.gait",
+                  "objective.energy_J", "constraints[0]", "constraints[1]",
+                  "algorithm.seed", "algorithm.popsize", "typo"):  # fmt: skip
+        assert field in err, field
+    assert "unknown index 'speed'" in err and "'trot'" in err
+    assert main(["optimize", str(tmp_path / "missing.yaml")]) == 2
+
+
+def test_short_real_optimisation_from_the_cli(tmp_path, capsys):
+    f = tmp_path / "real.yaml"
+    f.write_text(yaml.safe_dump({
+        "name": "real", "base": str(ROOT / "scenarios" / "paper_motor_ankle.yaml"),
+        "set": {**SHORT, "simulation.duration_s": 1.0, "locomotion.step_length_m": 0.5},
+        "variables": {"locomotion.duty_factor": [0.5, 0.7],
+                      "locomotion.foot_clearance_m": [0.05, 0.15]},
+        "objective": "energy_per_distance_J_m",
+        "constraints": ["hip_error_rms_z_m <= 0.01", "saturated_fraction.hip <= 0.01"],
+        "algorithm": {"seed": 0, "popsize": 2, "maxiter": 2},
+        "confirm": {"dt_s": 1e-5},
+    }))  # fmt: skip
+    out = tmp_path / "out"
+    assert main(["optimize", str(f), "--out", str(out), "--workers", "2", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "optimization.json").read_text())
+    logged = len((out / "evaluations.jsonl").read_text().splitlines())
+    n = summary["evaluations"]  # scipy's population: at least 5 points, 3 generations
+    assert 10 <= n <= 15 and logged == n + 2  # and the fine-step re-runs of best and base
+    assert f"{n} evaluations ({logged} computed now, 0 from the log)" in printed
+    best, base = summary["best"], summary["base"]
+    assert best["objective"] <= base["objective"]  # the base is in the first generation
+    assert best["indices"]["hip_error_rms_z_m"] <= 0.01
+    fine = summary["confirm"]["best"]
+    assert fine["params"] == best["params"] and fine["key"] != best["key"]
+    assert fine["objective"] == pytest.approx(best["objective"], rel=0.02)
+    assert load_scenario(out / "best.yaml").locomotion.duty_factor == pytest.approx(
+        best["params"]["locomotion.duty_factor"])  # fmt: skip
+    # the indices of a real run are the names the file was checked against
+    row = json.loads((out / "evaluations.jsonl").read_text().splitlines()[0])
+    assert set(row["metrics"]) == set(op.metric_names())
+    # a second time without --resume is refused (exit 2), with it nothing is recomputed
+    assert main(["optimize", str(f), "--out", str(out), "--quiet"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main(["optimize", str(f), "--out", str(out), "--quiet", "--resume"]) == 0
+    assert f"(0 computed now, {logged} from the log)" in capsys.readouterr().out
+
+
+def test_shipped_optimizations_load():
+    for name, ankle in (("min_energy_gait", "motor"), ("min_energy_gait_passive", "passive")):
+        spec = op.load_optimization(ROOT / "optimizations" / f"{name}.yaml")
+        assert spec.base_tree["ankle"]["mode"] == ankle
+        assert spec.parameters == [
+            "locomotion.duty_factor",
+            "locomotion.step_length_m",
+            "locomotion.body_height_m",
+            "locomotion.foot_clearance_m",
+        ]
+        assert spec.x0() == [0.5, 1.0, 0.9, 0.1]  # the paper's Table 2 gait is searched from
