@@ -51,8 +51,8 @@ def _numba_cache_dir() -> str:
 
 
 os.environ.setdefault("NUMBA_CACHE_DIR", _numba_cache_dir())
-__all__ = ["Scenario", "ScenarioError", "SimResult", "compare", "load_scenario", "load_sweep",
-           "run_sweep", "simulate"]  # fmt: skip
+__all__ = ["Scenario", "ScenarioError", "SimResult", "compare", "load_optimization",
+           "load_scenario", "load_sweep", "run_optimization", "run_sweep", "simulate"]  # fmt: skip
 
 
 def __getattr__(name):
@@ -72,4 +72,8 @@ def __getattr__(name):
         from hexapod import sweep
 
         return getattr(sweep, name)
+    if name in ("load_optimization", "run_optimization"):
+        from hexapod import optimize
+
+        return getattr(optimize, name)
     raise AttributeError(f"module 'hexapod' has no attribute {name!r}")

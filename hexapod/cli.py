@@ -66,13 +66,16 @@ def _parser() -> argparse.ArgumentParser:
     sch = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sch.add_argument("--out", type=Path, help="write it to this file instead")
 
+    def backend_args(q, what):
+        q.add_argument("--backend", choices=("local", "ray"), default="local",
+                       help="local process pool (default) or Ray")  # fmt: skip
+        q.add_argument("--workers", type=int, help=f"parallel {what} (default: all cores)")
+        q.add_argument("--address", help="Ray cluster to join ('auto' or ray://host:port); "
+                       "default: start a local Ray")  # fmt: skip
+
     sw = sub.add_parser("sweep", help="run a parameter sweep (resumable) and tabulate it")
     sw.add_argument("sweep", type=Path, help="sweep YAML (see sweeps/)")
-    sw.add_argument("--backend", choices=("local", "ray"), default="local",
-                    help="local process pool (default) or Ray")  # fmt: skip
-    sw.add_argument("--workers", type=int, help="parallel runs (default: all cores)")
-    sw.add_argument("--address", help="Ray cluster to join ('auto' or ray://host:port); "
-                    "default: start a local Ray")  # fmt: skip
+    backend_args(sw, "runs")
     sw.add_argument("--out", type=Path, help="output folder (default runs/sweeps/<name>/); "
                     "the same folder resumes")  # fmt: skip
     sw.add_argument("--keep-runs", action="store_true", help="keep each run's output folder")
@@ -83,11 +86,7 @@ def _parser() -> argparse.ArgumentParser:
     op = sub.add_parser("optimize", help="search gaits and gains for an objective "
                         "(differential evolution, resumable)")  # fmt: skip
     op.add_argument("optimization", type=Path, help="optimisation YAML (see optimizations/)")
-    op.add_argument("--backend", choices=("local", "ray"), default="local",
-                    help="local process pool (default) or Ray")  # fmt: skip
-    op.add_argument("--workers", type=int, help="parallel evaluations (default: all cores)")
-    op.add_argument("--address", help="Ray cluster to join ('auto' or ray://host:port); "
-                    "default: start a local Ray")  # fmt: skip
+    backend_args(op, "evaluations")
     op.add_argument("--out", type=Path, help="output folder (default "
                     "runs/optimizations/<name>/)")  # fmt: skip
     op.add_argument("--resume", action="store_true", help="reuse the evaluations already in "
@@ -331,6 +330,17 @@ def cmd_model(args) -> int:
     return EXIT_OK
 
 
+def _backend(args):
+    """The run backend of --backend, --workers, --address; None once a problem is printed."""
+    from hexapod.sweep import make_backend
+
+    try:
+        return make_backend(args.backend, args.workers, args.address)
+    except (RuntimeError, ValueError) as err:
+        _error(str(err))
+        return None
+
+
 def cmd_sweep(args) -> int:
     from hexapod import sweep as sw
 
@@ -342,10 +352,8 @@ def cmd_sweep(args) -> int:
         for r in spec.runs:
             print(f"{r.index:4d}  {r.key}  " + "  ".join(f"{k}={v}" for k, v in r.params.items()))
         return EXIT_OK
-    try:
-        backend = sw.make_backend(args.backend, args.workers, args.address)
-    except (RuntimeError, ValueError) as err:
-        _error(str(err))
+    backend = _backend(args)
+    if backend is None:
         return EXIT_USAGE
     out = args.out or Path("runs") / "sweeps" / spec.name
     print(f"hexapod sweep: {spec.name}: {len(spec.runs)} runs ({', '.join(spec.parameters)}) "
@@ -366,7 +374,6 @@ def cmd_sweep(args) -> int:
 
 def cmd_optimize(args) -> int:
     from hexapod import optimize as opt_mod
-    from hexapod import sweep as sw
 
     if args.workers is not None and args.workers < 1:
         _error(f"--workers must be >= 1, got {args.workers}")
@@ -378,10 +385,8 @@ def cmd_optimize(args) -> int:
         _error(f"{log} holds evaluations already: pass --resume to reuse them (nothing is "
                "computed twice), or choose another --out")  # fmt: skip
         return EXIT_USAGE
-    try:
-        backend = sw.make_backend(args.backend, args.workers, args.address)
-    except (RuntimeError, ValueError) as err:
-        _error(str(err))
+    backend = _backend(args)
+    if backend is None:
         return EXIT_USAGE
     print(f"hexapod optimize: {spec.name}: minimise {spec.objective_text} over "
           f"{', '.join(spec.parameters)} on {args.backend} -> {out}/", file=sys.stderr)  # fmt: skip

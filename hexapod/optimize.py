@@ -44,7 +44,6 @@ fixed fine step and their indices printed next to the optimiser's.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import re
@@ -54,7 +53,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from hexapod.scenario import Scenario, plan_problems
 from hexapod.sweep import (
@@ -64,8 +62,10 @@ from hexapod.sweep import (
     _number,
     _set_path,
     arrow_table,
+    read_yaml,
     resolve_base,
     scenario_key,
+    tree_key,
 )
 
 _SECTIONS = {"name", "description", "base", "set", "variables", "objective", "constraints",
@@ -241,12 +241,7 @@ def metric_names(legs: int = 6) -> list[str]:
 def load_optimization(path: str | Path) -> Optimization:
     """Read and check an optimisation file; every problem is reported at once."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as err:
-        raise OptimizationError([("file", str(path), f"cannot read: {err.strerror}")]) from None
-    except yaml.YAMLError as err:
-        raise OptimizationError([("file", str(path), f"not valid YAML: {err}")]) from None
+    data = read_yaml(path, OptimizationError)
     return optimization_from_dict(data, path.parent, str(path), default_name=path.stem)
 
 
@@ -453,13 +448,6 @@ def optimization_from_dict(data, folder: Path = Path("."), source: str = "(optim
 # -- evaluating points ----------------------------------------------------------------------
 
 
-def _tree_key(tree: dict[str, Any]) -> str:
-    data = dict(tree)
-    data.pop("name", None)
-    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
 @dataclass
 class Point:
     """A search point made a scenario: its key and, if it cannot run, why."""
@@ -476,7 +464,7 @@ def make_point(opt: Optimization, params: dict[str, Any], tree: dict | None = No
     try:
         scn = Scenario.model_validate(tree)
     except Exception as err:  # a combination the scenario refuses (pydantic)
-        return Point(params, _tree_key(tree), None, "invalid", str(err).replace("\n", " "))
+        return Point(params, tree_key(tree), None, "invalid", str(err).replace("\n", " "))
     key = scenario_key(scn)
     problems = plan_problems(scn)
     if problems:

@@ -201,21 +201,32 @@ def _set_path(tree: dict, path: str, value: Any) -> None:
 
 def scenario_key(scenario: Scenario) -> str:
     """Hash of the resolved scenario (name aside): the same physics, the same key."""
-    data = scenario.to_dict()
-    data.pop("name", None)
+    return tree_key(scenario.to_dict())
+
+
+def tree_key(data: dict[str, Any]) -> str:
+    """Hash of a scenario mapping, its name left out."""
+    data = {k: v for k, v in data.items() if k != "name"}
     text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def read_yaml(path: Path, error=None) -> Any:
+    """A YAML file's content; an unreadable or malformed file raises ``error`` (a
+    SweepError class) naming the file."""
+    error = error or SweepError
+    try:
+        return yaml.safe_load(Path(path).read_text())
+    except OSError as err:
+        raise error([("file", str(path), f"cannot read: {err.strerror}")]) from None
+    except yaml.YAMLError as err:
+        raise error([("file", str(path), f"not valid YAML: {err}")]) from None
 
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and expand a sweep file; every problem is reported at once (SweepError)."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as err:
-        raise SweepError([("file", str(path), f"cannot read: {err.strerror}")]) from None
-    except yaml.YAMLError as err:
-        raise SweepError([("file", str(path), f"not valid YAML: {err}")]) from None
+    data = read_yaml(path)
     return sweep_from_dict(data, path.parent, str(path), default_name=path.stem)
 
 
