@@ -25,7 +25,7 @@ algorithm:
   method: differential_evolution
   seed: 0
   popsize: 4          # x 4 variables = 16 points per generation
-  maxiter: 15
+  maxiter: 30
   tol: 0.005
 confirm:
   dt_s: 2.5e-6        # the best (and the base) re-run at a fixed 2.5e-6 s step

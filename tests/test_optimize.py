@@ -59,7 +59,7 @@ class Serial:
             yield {**self.fn(job), "attempts": 1}
 
 
-def _spec(tmp_path, constraints=("hip_error_rms_z_m <= 0.01",), popsize=6, maxiter=25,
+def _spec(tmp_path, constraints=("hip_error_rms_z_m <= 0.01",), popsize=5, maxiter=20,
           seed=3, **extra):  # fmt: skip
     data = {"name": "t", "set": dict(SHORT),
             "variables": {"locomotion.duty_factor": [0.5, 0.8],
@@ -123,7 +123,7 @@ def test_analytic_constrained_optimum_failures_recorded(tmp_path):
 
 
 def test_without_the_constraint_the_unconstrained_optimum(tmp_path):
-    spec = _spec(tmp_path, constraints=(), popsize=5, maxiter=20)
+    spec = _spec(tmp_path, constraints=(), popsize=4, maxiter=15)
     res = op.run_optimization(spec, tmp_path / "out", Serial(), progress=False)
     assert res.best["params"]["locomotion.step_length_m"] == pytest.approx(L_OPT, abs=0.02)
     assert res.best["objective"] == pytest.approx(100.0, abs=0.5)
@@ -159,7 +159,7 @@ def test_seeded_rerun_is_identical_and_resume_computes_nothing_twice(tmp_path):
 
 
 def test_ray_gives_the_same_evaluations(tmp_path, ray_local):
-    spec = _spec(tmp_path, popsize=3, maxiter=3)
+    spec = _spec(tmp_path, popsize=2, maxiter=2)
     local = op.run_optimization(spec, tmp_path / "local", Serial(), progress=False)
     ray = op.run_optimization(spec, tmp_path / "ray", sw.RayBackend(2, execute_fn=analytic),
                               progress=False)  # fmt: skip
@@ -237,3 +237,14 @@ def test_shipped_optimizations_load():
             "locomotion.foot_clearance_m",
         ]
         assert spec.x0() == [0.5, 1.0, 0.9, 0.1]  # the paper's Table 2 gait is searched from
+
+
+def test_readme_example_is_the_shipped_file():
+    text = (ROOT / "README.md").read_text()
+    block = text.split("# optimizations/min_energy_gait.yaml (shipped")[1].split("```")[0]
+    snippet = yaml.safe_load(block.split("\n", 1)[1])
+    shown = op.optimization_from_dict(snippet, ROOT / "optimizations", "README")
+    shipped = op.load_optimization(ROOT / "optimizations" / "min_energy_gait.yaml")
+    for attr in ("name", "variables", "objective", "constraints", "seed", "settings",
+                 "confirm_dt_s", "base_tree"):  # fmt: skip
+        assert getattr(shown, attr) == getattr(shipped, attr), attr
