@@ -47,6 +47,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -62,6 +63,7 @@ from hexapod.sweep import (
     _number,
     _set_path,
     arrow_table,
+    read_log,
     read_yaml,
     resolve_base,
     scenario_key,
@@ -591,8 +593,9 @@ def run_optimization(
         from tqdm import tqdm
 
         budget = max(5, st["popsize"] * n) * (st["maxiter"] + 1)  # scipy: >= 5 members
+        tty = sys.stderr.isatty()  # a log file gets a line every 10 s, not every update
         bar = tqdm(total=budget, unit="eval", desc=f"{opt.name} ({backend.name})",
-                   dynamic_ncols=True)  # fmt: skip
+                   dynamic_ncols=True, mininterval=0.1 if tty else 10.0)  # fmt: skip
     log = ResultLog(out / "evaluations.jsonl")
     ev = Evaluator(opt, backend, log, bar)
     probed = []
@@ -851,7 +854,7 @@ def plot_optimization(opt: Optimization, res: OptimizationResult) -> list[str]:
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     fig.suptitle(f"{opt.name}: {label} against each variable")
-    fig.savefig(res.out / "variables.png", dpi=80)
+    fig.savefig(res.out / "variables.png", dpi=70)
     plt.close(fig)
     return ["convergence.png", "variables.png"]
 
@@ -888,10 +891,12 @@ def _fmt(v) -> str:
 
 def render_report(opt: Optimization, res: OptimizationResult, figures: list[str]) -> str:
     rows = res.evaluations
+    logged = read_log(res.out / "evaluations.jsonl").values()
+    sims = [r["wall_s"] for r in logged if r.get("attempts", 1) and math.isfinite(r["wall_s"])]
     counts: dict[str, int] = {}
     for r in rows:
         k = "feasible" if r["feasible"] else (r["status"] if r["status"] != "ok"
-                                              else "violates a constraint")  # fmt: skip
+                                              else "over a constraint")  # fmt: skip
         counts[k] = counts.get(k, 0) + 1
     lines = [f"# Optimisation `{opt.name}`", "",
              f"From `{opt.source}`: minimise **{opt.objective_text}** over "
@@ -901,9 +906,11 @@ def render_report(opt: Optimization, res: OptimizationResult, figures: list[str]
              f"scipy `differential_evolution`, seed {opt.seed}, "
              + ", ".join(f"{k} {v}" for k, v in opt.settings.items()) + ".", "",
              f"{len(rows)} evaluations ({', '.join(f'{v} {k}' for k, v in counts.items())}); "
-             f"{res.computed} computed in this run, {res.reused} read from the log; "
-             f"{res.generations} generations; {res.wall_s:.1f} s wall. "
-             f"scipy: {res.message}", ""]  # fmt: skip
+             f"{res.computed} simulated in this run, {res.reused} read from the log (the "
+             f"fine-step re-runs included); {res.generations} generations; "
+             f"{res.wall_s:.1f} s wall in this run. scipy: {res.message}", "",
+             f"The log holds {len(sims)} simulations ({sum(sims):.0f} s of wall time in "
+             "the workers, summed over all runs of this search).", ""]  # fmt: skip
     if res.interrupted:
         lines += ["**Interrupted**: run the same command with `--resume` to go on.", ""]
     best, base = res.best, res.base
@@ -935,8 +942,10 @@ def render_report(opt: Optimization, res: OptimizationResult, figures: list[str]
                 f = fine["best"].get("metrics", {}).get(k)
                 cells.append(_fmt(f))
                 b = best.get(k)
-                rel = (f / b - 1) * 100 if isinstance(f, float) and b else math.nan
-                cells.append(f"{rel:+.2f} %")
+                if isinstance(f, float) and b:
+                    cells.append(f"{(f / b - 1) * 100:+.2f} %")
+                else:
+                    cells.append("equal" if f == b else "")
             lines.append("| " + " | ".join(cells) + " |")
         if base is not None and base["feasible"]:
             saved = 1 - best["objective"] / base["objective"] if base["objective"] else math.nan
@@ -967,7 +976,14 @@ def render_report(opt: Optimization, res: OptimizationResult, figures: list[str]
             ]
         bind = binding(opt, best)
         lines += ["", "Binding constraints at the best point (within 2 % of their limit): "
-                  + (", ".join(f"`{b}`" for b in bind) if bind else "none") + ".", ""]  # fmt: skip
+                  + (", ".join(f"`{b}`" for b in bind) if bind else "none") + "."]  # fmt: skip
+        if opt.constraints:
+            margins = [f"`{c.text}`: {_fmt(best.get(c.index))} ("
+                       + (f"{-c.violation(best.get(c.index, math.nan)) * 100:.0f} % of the "
+                          "limit to spare)" if c.limit else "at the limit)")
+                       for c in opt.constraints]  # fmt: skip
+            lines += ["", "Margins: " + "; ".join(margins) + "."]
+        lines.append("")
         if "best" in fine and fine["best"]["status"] == "ok":
             fm = fine["best"]["metrics"]
             broken = [c.text for c in opt.constraints if c.violation(fm.get(c.index, math.nan)) > 0]

@@ -1,0 +1,72 @@
+# best feasible scenario of optimizations/min_energy_gait.yaml: energy_per_distance_J_m = 519.722
+name: min_energy_gait-best
+robot:
+  legs: 6
+  stroke_pitch_m: 1.0
+  thigh_length_m: 0.5
+  shank_length_m: 0.5
+  foot_length_m: 0.1
+  foot_offset_m: 0.0
+  body_mass_kg: 88.0
+  thigh_mass_kg: 1.0
+  shank_mass_kg: 1.0
+  foot_mass_kg: 0.1
+  body_stiffness_x_N_m: 100000.0
+  body_stiffness_z_N_m: 10000.0
+  body_damping_x_Ns_m: 1000.0
+  body_damping_z_Ns_m: 100.0
+  lateral_offset_m: 0.3
+  gravity_m_s2: 9.81
+locomotion:
+  gait: wave
+  phases: null
+  duty_factor: 0.5182553201521597
+  step_length_m: 1.0124269784443305
+  body_height_m: 0.8639366744703929
+  foot_clearance_m: 0.0850500134987007
+  speed_m_s: 1.0
+  foot_angle_rad: 0.0
+ground:
+  preset: compact_clay
+  stiffness_x_N_m: null
+  stiffness_z_N_m: null
+  damping_x_Ns_m: null
+  damping_z_Ns_m: null
+  exponent_x: null
+  exponent_z: null
+  max_penetration_m: null
+control:
+  mode: cascade
+  kp:
+  - 8000.0
+  - 500.0
+  - 100.0
+  kd:
+  - 60.0
+  - 40.0
+  - 2.5
+  force_gain: 0.9
+  torque_max_Nm: 400.0
+  force_sensor:
+    time_constant_s: 0.001
+ankle:
+  mode: motor
+  stiffness_Nm_rad: 5.0
+  damping_Nms_rad: 2.5
+  spring_rest_rad: null
+simulation:
+  duration_s: 3.0
+  dt_s: 2.5e-06
+  dt_coarse_s: 0.0005
+  step_growth: 0.02
+  approach_fraction: 0.5
+  approach_accel_m_s2: 1000.0
+  touchdown_lead_s: 0.0005
+  contact_settle_s: 0.0
+  skip_cycles: 1
+  seed: 0
+output:
+  rate_hz: 1000.0
+  scene_rate_hz: 100.0
+  rerun: false
+  mcap: false
