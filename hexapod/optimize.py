@@ -484,6 +484,7 @@ class Evaluator:
         self.rows = log.read()  # key -> row: the log of earlier runs
         self.order: list[str] = []  # keys in the order the search first asked for them
         self.asked: set[str] = set()
+        self._points: dict[bytes, Point] = {}
         self.computed = 0
         self.reused = 0
         self.bar = bar
@@ -555,7 +556,12 @@ class Evaluator:
     def columns(self, X: np.ndarray) -> list[dict[str, Any]]:
         """Rows of the search points ``X`` (N, S) (scipy's vectorized layout) or (N,)."""
         X = np.atleast_2d(np.asarray(X, dtype=float).T)  # (S, N)
-        points = [make_point(self.opt, self.opt.params(x)) for x in X]
+        points = []
+        for x in X:  # scipy asks for the constraints, then the objective, of the same points
+            key = x.tobytes()
+            if key not in self._points:
+                self._points[key] = make_point(self.opt, self.opt.params(x))
+            points.append(self._points[key])
         return [self._summary(r) for r in self.evaluate(points)]
 
 

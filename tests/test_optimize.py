@@ -10,6 +10,8 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hexapod import optimize as op
 from hexapod import sweep as sw
@@ -248,3 +250,58 @@ def test_readme_example_is_the_shipped_file():
     for attr in ("name", "variables", "objective", "constraints", "seed", "settings",
                  "confirm_dt_s", "base_tree"):  # fmt: skip
         assert getattr(shown, attr) == getattr(shipped, attr), attr
+
+
+def gait_analytic(job):
+    """Indices from a choice (the gait) and a whole number (skip_cycles): the optimum is
+    equal_phase_half_cycle with skip_cycles = 2, beta = 0.62."""
+    scn = job["scenario"]
+    gait = {"wave": 30.0, "equal_phase_half_cycle": 0.0, "equal_phase_full_cycle": 10.0}
+    skip = scn["simulation"]["skip_cycles"]
+    assert isinstance(skip, int)
+    energy = (100.0 + gait[scn["locomotion"]["gait"]] + 5.0 * (skip - 2) ** 2
+              + 1000.0 * (scn["locomotion"]["duty_factor"] - B_OPT) ** 2)  # fmt: skip
+    return {"index": job["index"], "key": job["key"], "error": "", "wall_s": 0.0,
+            "status": "ok", "metrics": {"energy_per_distance_J_m": energy}}  # fmt: skip
+
+
+def test_choice_and_integer_variables(tmp_path):
+    gaits = ["wave", "equal_phase_half_cycle", "equal_phase_full_cycle"]
+    spec = op.optimization_from_dict({
+        "set": dict(SHORT),
+        "variables": {"locomotion.gait": {"choice": gaits},
+                      "simulation.skip_cycles": {"bounds": [0, 4], "integer": True},
+                      "locomotion.duty_factor": [0.5, 0.75]},
+        "objective": {"energy_per_distance_J_m": 2.0},  # a weighted sum
+        "algorithm": {"seed": 1, "popsize": 5, "maxiter": 15}, "confirm": False,
+    })  # fmt: skip
+    assert spec.x0() == [0.0, 1.0, 0.5]  # wave, skip 1, beta 0.5: the defaults
+    res = op.run_optimization(spec, tmp_path / "out", Serial(gait_analytic), progress=False)
+    best = res.best["params"]
+    assert best["locomotion.gait"] == "equal_phase_half_cycle"
+    assert best["simulation.skip_cycles"] == 2
+    assert best["locomotion.duty_factor"] == pytest.approx(B_OPT, abs=0.02)
+    assert res.best["objective"] == pytest.approx(200.0, abs=1.0)  # 2 x 100
+    seen = {r["locomotion.gait"] for r in res.evaluations}
+    assert seen == set(gaits)
+    assert all(isinstance(r["simulation.skip_cycles"], int) for r in res.evaluations)
+    assert all(0 <= r["simulation.skip_cycles"] <= 4 for r in res.evaluations)
+
+
+@settings(max_examples=60, deadline=None)
+@given(lo=st.floats(-1e3, 1e3), width=st.floats(1e-3, 1e3), t=st.floats(0, 1),
+       limit=st.floats(-10, 10), value=st.floats(-100, 100))  # fmt: skip
+def test_variables_map_into_their_range_and_violations_have_the_right_sign(
+    lo, width, t, limit, value
+):
+    hi = lo + width
+    x = lo + t * width
+    var = op.Variable("a.b", "float", lo, hi)
+    assert var.value(x) == x and var.coordinate(var.value(x)) == x
+    ints = op.Variable("a.b", "int", math.floor(lo), math.floor(lo) + 3)
+    v = ints.value(ints.low - 0.49 + t * 3.98)  # scipy's integral range: [low - 0.5, high + 0.5]
+    assert isinstance(v, int) and ints.low <= v <= ints.high and ints.coordinate(v) == v
+    for c in (op.Constraint("i", "<=", limit), op.Constraint("i", ">=", limit)):
+        ok = value <= limit if c.op == "<=" else value >= limit
+        assert (c.violation(value) <= 0) == ok
+    assert op.Constraint("i", "<=", limit).violation(math.nan) == op.FAILED_VIOLATION
