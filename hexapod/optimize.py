@@ -44,6 +44,7 @@ fixed fine step and their indices printed next to the optimiser's.
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 import re
@@ -54,8 +55,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
 from hexapod.scenario import Scenario, plan_problems
+from hexapod.scenario import _problems as scenario_problems
 from hexapod.sweep import (
     MACHINE_DEPENDENT,
     ResultLog,
@@ -335,15 +338,21 @@ def optimization_from_dict(data, folder: Path = Path("."), source: str = "(optim
             _set_path(tree, var.path, value)
             try:
                 Scenario.model_validate(tree)
-            except Exception as err:  # pydantic's ValidationError
-                msg = str(err).splitlines()
-                detail = msg[2].strip() if len(msg) > 2 else str(err)
+            except ValidationError as err:
+                detail = "; ".join(f"{q}: {m}" for q, _, m in scenario_problems(err))
                 problems.append((f"variables.{var.path}", value,
                                  f"not a valid scenario value: {detail}"))  # fmt: skip
     # objective and constraints, named by the indices of metrics.json
     legs = base_tree.get("robot", {}).get("legs", 6)
     names = metric_names(int(legs) if isinstance(legs, int) else 6)
-    allowed = "an index of metrics.json, e.g. energy_per_distance_J_m (see docs)"
+    per_leg = re.compile(r"^(duty_factor_measured|touchdowns)\.\d+$")
+    collapsed = list(dict.fromkeys(per_leg.sub(r"\1.<leg>", k) for k in names))
+
+    def allowed(name: str) -> str:
+        close = difflib.get_close_matches(name, names, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        return f"{hint}the indices of metrics.json: {', '.join(collapsed)}"
+
     objective: dict[str, float] = {}
     obj = data.get("objective")
     if isinstance(obj, str):
@@ -353,7 +362,7 @@ def optimization_from_dict(data, folder: Path = Path("."), source: str = "(optim
         obj = {}
     for k, w in obj.items():
         if k not in names:
-            problems.append((f"objective.{k}", k, f"unknown index; must be {allowed}"))
+            problems.append((f"objective.{k}", k, f"unknown index; {allowed(str(k))}"))
             continue
         weight = _number(w, f"objective.{k}", problems)
         if weight is not None:
@@ -371,7 +380,7 @@ def optimization_from_dict(data, folder: Path = Path("."), source: str = "(optim
             continue
         if m["index"] not in names:
             problems.append((f"constraints[{i}]", text, f"unknown index {m['index']!r}; "
-                             f"must be {allowed}"))  # fmt: skip
+                             f"{allowed(m['index'])}"))  # fmt: skip
             continue
         limit = _number(m["limit"], f"constraints[{i}]", problems)
         if limit is not None:
@@ -465,8 +474,9 @@ def make_point(opt: Optimization, params: dict[str, Any], tree: dict | None = No
     tree = tree if tree is not None else opt.tree(params)
     try:
         scn = Scenario.model_validate(tree)
-    except Exception as err:  # a combination the scenario refuses (pydantic)
-        return Point(params, tree_key(tree), None, "invalid", str(err).replace("\n", " "))
+    except ValidationError as err:  # a combination the scenario refuses
+        detail = "; ".join(f"{q}: {m}" for q, _, m in scenario_problems(err))
+        return Point(params, tree_key(tree), None, "invalid", detail)
     key = scenario_key(scn)
     problems = plan_problems(scn)
     if problems:

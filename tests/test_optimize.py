@@ -175,7 +175,8 @@ def test_bad_optimisations_exit_2_naming_each_field(tmp_path, capsys):
         "variables": {"locomotion.duty_factor": [0.3, 1.2], "locomotion.nope": [0, 1],
                       "locomotion.step_length_m": [1.0, 0.5],
                       "locomotion.gait": {"choice": ["wave", "trot"]}},
-        "objective": "energy_J", "constraints": ["hip_error_z < 0.01", "speed <= 1"],
+        "objective": "energy_J",
+        "constraints": ["hip_error_z < 0.01", "speed <= 1", "hip_error_rms_z <= 0.01"],
         "algorithm": {"popsize": "many"}, "typo": 1,
     }))  # fmt: skip
     assert main(["optimize", str(f)]) == 2
@@ -187,6 +188,9 @@ def test_bad_optimisations_exit_2_naming_each_field(tmp_path, capsys):
                   "algorithm.seed", "algorithm.popsize", "typo"):  # fmt: skip
         assert field in err, field
     assert "unknown index 'speed'" in err and "'trot'" in err
+    assert (
+        "constraints[2]: unknown index 'hip_error_rms_z'; did you mean 'hip_error_rms_z_m'" in err
+    )
     assert main(["optimize", str(tmp_path / "missing.yaml")]) == 2
 
 
