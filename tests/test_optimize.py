@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import json
 import math
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -309,3 +313,31 @@ def test_variables_map_into_their_range_and_violations_have_the_right_sign(
         ok = value <= limit if c.op == "<=" else value >= limit
         assert (c.violation(value) <= 0) == ok
     assert op.Constraint("i", "<=", limit).violation(math.nan) == op.FAILED_VIOLATION
+
+
+def test_cli_interrupted_then_resumed_computes_only_the_rest(tmp_path):
+    f = tmp_path / "o.yaml"
+    f.write_text(yaml.safe_dump({
+        "name": "o", "set": {**SHORT, "locomotion.step_length_m": 0.25},
+        "variables": {"locomotion.duty_factor": [0.5, 0.7]},
+        "objective": "energy_per_distance_J_m",
+        "algorithm": {"seed": 0, "popsize": 5, "maxiter": 3}, "confirm": False,
+    }))  # fmt: skip
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "hexapod.cli", "optimize", str(f), "--out", str(out),
+           "--workers", "1", "--quiet"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = out / "evaluations.jsonl"
+    deadline = time.time() + 300
+    while time.time() < deadline and not (log.exists() and log.read_text().count("\n") >= 2):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "--resume" in err and "Traceback" not in err
+    before = log.read_text().count("\n")
+    again = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    after = log.read_text().count("\n")
+    assert after > before  # the interruption came before the end
+    assert f"({after - before} computed now, {before} from the log)" in again.stdout
