@@ -3,12 +3,36 @@
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from hexapod.scenario import scenario_from_dict
+
+
+def _terminate_after(args: list[str], log: Path, lines: int) -> str:
+    """Run ``hexapod ARGS`` until ``log`` holds ``lines`` lines, send SIGTERM; check the exit
+    code 130 and that no traceback was printed; return stderr."""
+    cmd = [sys.executable, "-m", "hexapod.cli", *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and not (log.exists() and log.read_text().count("\n") >= lines):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    return err
+
+
+@pytest.fixture
+def terminate_after():
+    """``terminate_after(args, log, lines)``: interrupt a ``hexapod`` command mid-way."""
+    return _terminate_after
 
 
 def scenario(*overrides: str):

@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -315,7 +313,7 @@ def test_variables_map_into_their_range_and_violations_have_the_right_sign(
     assert op.Constraint("i", "<=", limit).violation(math.nan) == op.FAILED_VIOLATION
 
 
-def test_cli_interrupted_then_resumed_computes_only_the_rest(tmp_path):
+def test_cli_interrupted_then_resumed_computes_only_the_rest(tmp_path, terminate_after):
     f = tmp_path / "o.yaml"
     f.write_text(yaml.safe_dump({
         "name": "o", "set": {**SHORT, "locomotion.step_length_m": 0.25},
@@ -324,19 +322,12 @@ def test_cli_interrupted_then_resumed_computes_only_the_rest(tmp_path):
         "algorithm": {"seed": 0, "popsize": 5, "maxiter": 3}, "confirm": False,
     }))  # fmt: skip
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "hexapod.cli", "optimize", str(f), "--out", str(out),
-           "--workers", "1", "--quiet"]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    args = ["optimize", str(f), "--out", str(out), "--workers", "1", "--quiet"]
     log = out / "evaluations.jsonl"
-    deadline = time.time() + 300
-    while time.time() < deadline and not (log.exists() and log.read_text().count("\n") >= 2):
-        time.sleep(0.1)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
-    assert "--resume" in err and "Traceback" not in err
+    assert "--resume" in terminate_after(args, log, 2)
     before = log.read_text().count("\n")
-    again = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=600)
+    cmd = [sys.executable, "-m", "hexapod.cli", *args, "--resume"]
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
     after = log.read_text().count("\n")
     assert after > before  # the interruption came before the end

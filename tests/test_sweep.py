@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -137,24 +136,17 @@ def test_a_killed_worker_costs_only_its_run(tmp_path):
     assert "exit code -9" in by_index[2]["error"]
 
 
-def test_cli_sweep_interrupted_then_resumed(tmp_path):
+def test_cli_sweep_interrupted_then_resumed(tmp_path, terminate_after):
     f = tmp_path / "s.yaml"
     f.write_text(yaml.safe_dump({"name": "s", "set": {**SHORT, "simulation.duration_s": 0.6},
                                  "grid": {"ankle.stiffness_Nm_rad": [1, 2, 3, 4]}}))  # fmt: skip
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "hexapod.cli", "sweep", str(f), "--out", str(out),
-           "--workers", "1", "--quiet"]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    log = out / "results.jsonl"
-    deadline = time.time() + 300
-    while time.time() < deadline and not (log.exists() and log.read_text().count("\n") >= 1):
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
-    assert "run the same command again to resume" in err and "Traceback" not in err
+    args = ["sweep", str(f), "--out", str(out), "--workers", "1", "--quiet"]
+    err = terminate_after(args, out / "results.jsonl", 1)
+    assert "run the same command again to resume" in err
     done = len(pq.read_table(out / "results.parquet"))
     assert 1 <= done < 4
+    cmd = [sys.executable, "-m", "hexapod.cli", *args]
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
     assert f"({4 - done} computed now, {done} already done)" in again.stdout
