@@ -494,6 +494,7 @@ class Evaluator:
         self.rows = log.read()  # key -> row: the log of earlier runs
         self.order: list[str] = []  # keys in the order the search first asked for them
         self.asked: set[str] = set()
+        self.roles: dict[str, str] = {}  # key -> what this run asked it for
         self._points: dict[bytes, Point] = {}
         self.computed = 0
         self.reused = 0
@@ -524,6 +525,7 @@ class Evaluator:
                 continue
             self.asked.add(p.key)
             self.order.append(p.key)
+            self.roles[p.key] = role
             if p.key in self.rows:
                 self.reused += 1
                 if role == "search":
@@ -703,26 +705,25 @@ def _row(opt: Optimization, ev: Evaluator, logged: dict[str, Any]) -> dict[str, 
     return row
 
 
+def _evaluated(ev: Evaluator) -> list[str]:
+    """Keys of the search points and the base, in the order this run asked for them (an
+    interruption leaves some without a row); the fine-step re-runs left out."""
+    return [k for k in ev.order if k in ev.rows and ev.roles[k] != "confirm"]
+
+
 def _table(opt: Optimization, ev: Evaluator) -> list[dict[str, Any]]:
-    """One row per distinct search point, numbered in the order the search asked for it."""
-    rows = []
-    done = [k for k in ev.order if k in ev.rows]  # an interruption leaves some undone
-    for i, key in enumerate(k for k in done if ev.rows[k].get("role") != "confirm"):
-        r = _row(opt, ev, ev.rows[key])
-        r["index"] = i
-        rows.append(r)
-    return rows
+    """One row per distinct point, numbered in the order the search asked for it."""
+    return [{**_row(opt, ev, ev.rows[key]), "index": i} for i, key in enumerate(_evaluated(ev))]
 
 
 def _best(ev: Evaluator) -> dict[str, Any] | None:
+    """The feasible search point of least objective (the first of equals)."""
     best = None
-    done = [k for k in ev.order if k in ev.rows]
-    for i, key in enumerate(k for k in done if ev.rows[k].get("role") != "confirm"):
-        logged = ev.rows[key]
-        s = ev._summary(logged)
-        if logged.get("role", "search") == "search" and s["feasible"]:
+    for i, key in enumerate(_evaluated(ev)):
+        s = ev._summary(ev.rows[key])
+        if ev.roles[key] == "search" and s["feasible"]:
             if best is None or s["objective"] < best["objective"]:
-                best = {**_row(ev.opt, ev, logged), "index": i}
+                best = {**_row(ev.opt, ev, ev.rows[key]), "index": i}
     return best
 
 
