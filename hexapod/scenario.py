@@ -120,6 +120,25 @@ class Locomotion(_Section):
         return self.step_length_m / self.speed_m_s
 
 
+def _law_field(default: str, builtins: str):
+    """A section's ``law``: a built-in by name or a user law (hexapod.laws)."""
+    return Field(
+        default,
+        min_length=1,
+        description=f"{builtins}, or a user law 'module:function' or "
+        "'path/to/file.py:function' (relative to the scenario file) with the contract of "
+        "hexapod.laws",
+    )
+
+
+def _law_params_field(kind: str):
+    """A section's ``law_params``: a user law's parameters by the names it declares."""
+    return Field(
+        default_factory=dict,
+        description=f"a user {kind} law's parameters, by the names it declares",
+    )
+
+
 class Ground(_Section):
     """Soil of eq. (10)-(11); ``preset`` gives the defaults, other fields override them."""
 
@@ -137,17 +156,8 @@ class Ground(_Section):
         "standing robot, weight / (2 n K_yF)",
     )
 
-    law: str = Field(
-        "paper",
-        min_length=1,
-        description="the contact law: 'paper' (eq. 10-11 with the fields above), or a user "
-        "law 'module:function' or 'path/to/file.py:function' (relative to the scenario "
-        "file) with the contract of hexapod.laws",
-    )
-    law_params: dict[str, float] = Field(
-        default_factory=dict,
-        description="a user contact law's parameters, by the names it declares",
-    )
+    law: str = _law_field("paper", "the contact law: 'paper' (eq. 10-11 with the fields above)")
+    law_params: dict[str, float] = _law_params_field("contact")
 
     def value(self, name: str) -> float:
         own = getattr(self, name)
@@ -170,17 +180,11 @@ class ForceSensor(_Section):
 class Control(_Section):
     """Joint control: cascade Gc2 (Gc1 e - J_F^T F_RF) or plain PD Gc1 e (Table 2, eq. 12)."""
 
-    law: str = Field(
+    law: str = _law_field(
         "cascade",
-        min_length=1,
-        description="the joint control law: 'cascade' (Gc2 (Gc1 e - J_F^T F_RF), Fig. 5), 'pd' "
-        "(Gc1 e only), or a user law 'module:function' or 'path/to/file.py:function' "
-        "(relative to the scenario file) with the contract of hexapod.laws",
+        "the joint control law: 'cascade' (Gc2 (Gc1 e - J_F^T F_RF), Fig. 5), 'pd' (Gc1 e only)",
     )
-    law_params: dict[str, float] = Field(
-        default_factory=dict,
-        description="a user control law's parameters, by the names it declares",
-    )
+    law_params: dict[str, float] = _law_params_field("control")
     kp: tuple[float, float, float] = Field(
         params.TABLE2_ACTIVE["kp"], description="Kp_j hip, knee, ankle [Nm/rad]"
     )
