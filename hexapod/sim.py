@@ -87,6 +87,46 @@ def analysis_window(scenario: Scenario) -> tuple[float, float]:
     return t0, t1
 
 
+class IntervalMeans:
+    """Moves the interval means (:data:`kernel.IVL_COLUMNS`) one row up.
+
+    The kernel writes into the row at t_k the means over the interval that ends there,
+    [t_(k-1), t_k) (only then is it complete); a row should hold those over the interval it
+    starts, [t_k, t_(k+1)). So each row is held back until the next one is logged, and the
+    last row of the run gets the means over the steps from it to the end (:meth:`finish`).
+    """
+
+    def __init__(self, legs: int):
+        base = 1 + kernel.NLEGCOL * np.arange(legs)[:, None] + kernel.LOG_IVL
+        self.cols = (base + np.arange(len(kernel.IVL_COLUMNS))).ravel()
+        self.legs = legs
+        self.pending: np.ndarray | None = None  # the last row, its means not known yet
+
+    def push(self, rows: np.ndarray) -> np.ndarray:
+        """New rows in (kernel order); the rows whose means are complete out (a copy)."""
+        cols = self.cols
+        if self.pending is None:  # the run's first row: the kernel's means there are empty
+            ready = rows[:-1].copy()
+            ready[:, cols] = rows[1:, cols]
+        else:
+            ready = np.concatenate([self.pending[None, :], rows[:-1]])
+            ready[:, cols] = rows[:, cols]
+        self.pending = rows[-1].copy()
+        return ready
+
+    def finish(self, acc: np.ndarray) -> np.ndarray | None:
+        """The held-back last row, its means over the steps since it (from ``acc``)."""
+        if self.pending is None:
+            return None
+        row, self.pending = self.pending[None, :].copy(), None
+        ivl = acc[:, kernel.ACC_IVL : kernel.ACC_IVL_T]
+        span = acc[:, kernel.ACC_IVL_T : kernel.ACC_IVL_T + 1]
+        means = np.divide(ivl, span, out=np.zeros_like(ivl), where=span > 0)
+        means[:, 7:10] = np.sqrt(means[:, 7:10])  # the RMS torques
+        row[0, self.cols] = means.ravel()
+        return row
+
+
 class Simulation:
     """A compiled model and its initial state, ready to :meth:`run`."""
 
@@ -159,6 +199,7 @@ class Simulation:
         st = kernel.new_state(n)
         chunk = np.zeros((CHUNK_SAMPLES, len(columns)))
         samples: list[np.ndarray] = []
+        shift = IntervalMeans(n)
         for s in sinks:
             s.start(columns, scn)
         t0_win, t1_win = analysis_window(scn)
@@ -210,7 +251,7 @@ class Simulation:
                     self._check(t, warning, chunk[max(row - 1, 0)], d.qvel)
                     raise SimulationDiverged(t, "the step loop flagged the state")
                 if row == CHUNK_SAMPLES:
-                    self._flush(chunk, row, samples, sinks)
+                    self._flush(chunk, row, samples, sinks, shift)
                     clock[loop.CK_ROW] = 0
                 if stop:
                     raise KeyboardInterrupt
@@ -226,7 +267,8 @@ class Simulation:
         wall = time.perf_counter() - wall0
         if math.isnan(marks[1]):
             marks[1] = float(np.mean(self.hip_x0 + d.qpos[self.ix[:, kernel.IX_DOF]]))
-        self._flush(chunk, int(clock[loop.CK_ROW]), samples, sinks)
+        self._flush(chunk, int(clock[loop.CK_ROW]), samples, sinks, shift)
+        self._flush(shift.finish(st.acc), 1, samples, sinks)
         data = np.concatenate(samples) if samples else np.zeros((0, len(columns)))
         result = SimResult(scn, columns, data)
         if error is None:
@@ -272,9 +314,11 @@ class Simulation:
         return par, loop.run_steps
 
     @staticmethod
-    def _flush(chunk, rows, samples, sinks):
-        if rows:
-            block = chunk[:rows].copy()
+    def _flush(chunk, rows, samples, sinks, shift=None):
+        if chunk is not None and rows:
+            block = chunk[:rows].copy() if shift is None else shift.push(chunk[:rows])
+            if not block.shape[0]:
+                return
             samples.append(block)
             for s in sinks:
                 s.write(block)

@@ -23,8 +23,9 @@
 6. :func:`actuate_leg` -- saturation, eq. (7) (:func:`hexapod_controllers.cascade.saturate`,
    the only place it is applied), torques to ``ctrl``, soil forces to ``qfrc_applied`` as
    J^T F, the sensor's state advanced: the sensed force goes back to step 3 next step;
-7. observers: :func:`accumulate_leg` (metric integrals) and, on sample steps,
-   :func:`log_leg` (one timeseries row, columns by name from :data:`LEG_COLUMNS`).
+7. observers: :func:`accumulate_leg` (metric integrals), :func:`interval_leg` (integrals
+   over the sample interval: the interval means of :data:`IVL_COLUMNS`) and, on sample
+   steps, :func:`log_leg` (one timeseries row, columns by name from :data:`LEG_COLUMNS`).
 
 It reads MuJoCo's own kinematics (site positions, joint anchors, the sparse mass matrix
 ``MjData.M``, bias and passive forces) computed by ``mj_step1``; MuJoCo then integrates in
@@ -69,9 +70,22 @@ LEG_COLUMNS = (
     "toe_x", "toe_z", "toe_x_des", "toe_z_des",
     "heel_x", "heel_z", "heel_depth", "toe_depth",
     "heel_fx_sensed", "heel_fz_sensed", "toe_fx_sensed", "toe_fz_sensed",
+    # interval means over the sample interval [t, t + 1/rate_hz) (see IVL_COLUMNS)
+    "heel_fx_mean", "heel_fz_mean", "toe_fx_mean", "toe_fz_mean",
+    "tau1_mean", "tau2_mean", "tau3_mean", "tau1_rms", "tau2_rms", "tau3_rms",
+    "motor_power_W_mean",
 )  # fmt: skip
 NLEGCOL = len(LEG_COLUMNS)
 GLOBAL_COLUMNS = ("power_W",)
+#: The per-leg columns that are averages over a sample interval, not instantaneous values:
+#: the integral of the quantity over the physics steps of the interval divided by its
+#: length (``*_rms``: the square root of the mean square; ``motor_power_W_mean``: the sum
+#: of |tau_m qdot| over the motor-driven joints, as ``mean_abs_power_W``). The kernel
+#: writes into each sample row the means over the interval that *ends* there (written at
+#: the sample step, when that interval is complete, :func:`interval_leg`) and
+#: :class:`hexapod.sim.IntervalMeans` moves them one row up, so that a row at t holds the
+#: means over [t, t + 1/rate_hz) (the last row: up to the end of the run).
+IVL_COLUMNS = LEG_COLUMNS[LEG_COLUMNS.index("heel_fx_mean") :]
 
 
 def _run(first: str, names: tuple[str, ...] = ()) -> int:
@@ -95,6 +109,7 @@ LC_TOE = _run("toe_x", ("toe_z", "toe_x_des", "toe_z_des"))
 LC_HEEL = _run("heel_x", ("heel_z",))
 LC_DEPTH = _run("heel_depth", ("toe_depth",))
 LC_SENSED = _run("heel_fx_sensed", ("heel_fz_sensed", "toe_fx_sensed", "toe_fz_sensed"))
+LOG_IVL = _run("heel_fx_mean", IVL_COLUMNS[1:])  # the interval means, in ACC_IVL order
 
 # Plan columns (hexapod.planner.trajectory.PLAN_FIELDS).
 PL_HIP_X, PL_HIP_Z = PLAN_FIELDS.index("hip_x"), PLAN_FIELDS.index("hip_z")
@@ -127,7 +142,14 @@ ACC_FZ = 18  # int (heel + toe vertical force) dt [N s]
 ACC_DEPTH = 19  # max penetration depth [m]
 ACC_FALLBACK = 20  # leg-steps where the contact solve used its fallback rule or the
 # saturated set of the force loop did not settle in four solves
-NACC = 21
+# Integrals over the current sample interval (every step, not only the window's), in the
+# order of IVL_COLUMNS: heel fx, fz, toe fx, fz [N s], tau_m [Nm s] and tau_m^2
+# [N^2 m^2 s] of the three joints, motor |tau_m qdot| [J]; then the interval's elapsed
+# time [s]. Reset at each sample step (interval_leg).
+ACC_IVL = 21
+NIVL = 11
+ACC_IVL_T = ACC_IVL + NIVL
+NACC = ACC_IVL_T + 1
 
 # Contact state per leg and point (heel 0, toe 1): touchdown x0, x0 valid, pushing, and for
 # the step-size rule (hexapod.plant.loop): height z [m] and its rate [m/s] at the step's
@@ -589,6 +611,35 @@ def accumulate_leg(i, h, depth_max, fb, pushing_before, mj, legs, par, st):
 
 
 @nb.njit(cache=True, inline="always")
+def interval_leg(i, h, par, st, log, log_row):
+    """7c. Leg i's interval means (IVL_COLUMNS): on a sample step the interval that ends at
+    t is complete, its means go into ``log_row`` and the integrals restart; then this
+    step's force, torques and motor power are added, times h."""
+    acc, meas = st.acc, st.meas
+    if log_row >= 0:
+        out = 1 + i * NLEGCOL + LOG_IVL
+        span = acc[i, ACC_IVL_T]
+        for k in range(NIVL):
+            v = acc[i, ACC_IVL + k] / span if span > 0.0 else 0.0
+            log[log_row, out + k] = np.sqrt(v) if 7 <= k < 10 else v  # the RMS torques
+            acc[i, ACC_IVL + k] = 0.0
+        acc[i, ACC_IVL_T] = 0.0
+    fr, fc = S.W_F
+    for k in range(4):
+        acc[i, ACC_IVL + k] += st.work[fr, fc + k] * h
+    passive = par.cp[CP_PASSIVE] > 0.5
+    motor_power = 0.0
+    for j in range(3):
+        tau = meas[i, MS_TAU + j]
+        acc[i, ACC_IVL + 4 + j] += tau * h
+        acc[i, ACC_IVL + 7 + j] += tau * tau * h
+        if not (j == 2 and passive):
+            motor_power += abs(tau * meas[i, MS_QD + j])
+    acc[i, ACC_IVL + 10] += motor_power * h
+    acc[i, ACC_IVL_T] += h
+
+
+@nb.njit(cache=True, inline="always")
 def log_leg(i, mj, legs, st, log, log_row):
     """7b. Leg i's block of the timeseries row ``log_row`` (columns of LEG_COLUMNS)."""
     ix, meas, plan, work, contact, force = legs.ix, st.meas, st.plan, st.work, st.contact, st.force
@@ -642,6 +693,7 @@ def step(t, h, in_window, mj, legs, par, st, log, log_row):
         power += actuate_leg(i, t, alpha, wold, wnew, mj, legs, par, st)
         if in_window:
             accumulate_leg(i, h, leg_depth, fb, pushing_before, mj, legs, par, st)
+        interval_leg(i, h, par, st, log, log_row)
         if log_row >= 0:
             log_leg(i, mj, legs, st, log, log_row)
     if log_row >= 0:
