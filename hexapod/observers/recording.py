@@ -29,6 +29,8 @@ lateral offset (``robot.lateral_offset_m``, drawing only: the model is planar).
 from __future__ import annotations
 
 import json
+import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -37,8 +39,15 @@ from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout
 
 JOINTS = ("hip", "knee", "ankle")
 ARROW_M_PER_N = 1e-3  # ground-reaction arrow length per newton [m/N]
+FLUSH_EVERY_S = 2.0  # rows are handed to the writers at most this often [s of wall time]
 PUSH_RGBA = (40, 200, 80, 255)
 FREE_RGBA = (150, 150, 150, 255)
+# One colour per joint and per foot point (Okabe-Ito, readable on the viewer's dark
+# background); a planned or commanded value is the same colour, thinner and paler.
+JOINT_RGB = {"hip": (86, 180, 233), "knee": (230, 159, 0), "ankle": (0, 200, 140)}
+POINT_RGB = {"heel": (240, 228, 66), "toe": (204, 121, 167)}
+AXIS_RGB = {"x": (86, 180, 233), "z": (230, 159, 0)}
+LIMIT_RGB = (255, 70, 70)
 LEG_COLORS = (
     (31, 119, 180),
     (255, 127, 14),
@@ -53,6 +62,10 @@ LEG_COLORS = (
 )
 
 
+def _pale(rgb, alpha=150):
+    return (*rgb, alpha)
+
+
 class _Geometry:
     """Column indices and the per-row 3D geometry of the robot (vectorised over rows)."""
 
@@ -62,20 +75,22 @@ class _Geometry:
         self.l1 = rob.thigh_length_m
         self.y = hip_layout(rob.legs, rob.stroke_pitch_m, rob.lateral_offset_m)[:, 1]
         pos = {c: k for k, c in enumerate(columns)}
+        self.pos = pos
         self.col = lambda name: np.array([pos[f"L{i + 1}.{name}"] for i in range(self.n)])
         self.power = pos["power_W"]
         out = scenario.output
         self.scene_stride = int(round(out.rate_hz / out.scene_rate_hz))
         self.sample = 0  # index of the next row's sample
 
-    def scene_rows(self, rows):
-        """The rows of the 3D scene (every ``scene_stride``-th sample), then advance."""
+    def scene_mask(self, rows):
+        """Which rows are scene samples (every ``scene_stride``-th sample), then advance."""
         k = self.sample + np.arange(rows.shape[0])
         self.sample += rows.shape[0]
-        return rows[k % self.scene_stride == 0]
+        return k % self.scene_stride == 0
 
     def points(self, rows):
-        """hip, knee, heel, toe: arrays (rows, n, 3)."""
+        """hip, knee, heel (ankle), toe: arrays (rows, n, 3). The knee from the thigh angle
+        q1 and the thigh length, heel and toe as logged (MuJoCo's site positions)."""
         c = self.col
         r = rows.shape[0]
         y = np.broadcast_to(self.y, (r, self.n))
@@ -87,16 +102,39 @@ class _Geometry:
         return hip, knee, heel, toe
 
     def contacts(self, rows):
-        """Contact points (rows, 2n, 3), forces (rows, 2n, 3), pushing flags (rows, 2n)."""
+        """Contact points (rows, 2n, 3), interval-mean forces (rows, 2n, 3), pushing flags
+        (rows, 2n); heel and toe of leg 1, then of leg 2, ..."""
         c = self.col
         _, _, heel, toe = self.points(rows)
         pts = np.stack([heel, toe], axis=2).reshape(rows.shape[0], 2 * self.n, 3)
         zeros = np.zeros((rows.shape[0], self.n))
-        f_heel = np.stack([rows[:, c("heel_fx")], zeros, rows[:, c("heel_fz")]], axis=-1)
-        f_toe = np.stack([rows[:, c("toe_fx")], zeros, rows[:, c("toe_fz")]], axis=-1)
+        f_heel = np.stack([rows[:, c("heel_fx_mean")], zeros, rows[:, c("heel_fz_mean")]], -1)
+        f_toe = np.stack([rows[:, c("toe_fx_mean")], zeros, rows[:, c("toe_fz_mean")]], -1)
         forces = np.stack([f_heel, f_toe], axis=2).reshape(rows.shape[0], 2 * self.n, 3)
         push = np.stack([rows[:, c("heel_contact")], rows[:, c("toe_contact")]], axis=2)
         return pts, forces, push.reshape(rows.shape[0], 2 * self.n) > 0.5
+
+
+class _Buffered:
+    """Collects the rows and hands them to :meth:`_send` in large blocks: at most every
+    ``FLUSH_EVERY_S`` of wall time and at the end (one call per entity per block is what
+    costs, not the number of rows)."""
+
+    def _buffer_start(self):
+        self._blocks: list[np.ndarray] = []
+        self._last_flush = time.perf_counter()
+
+    def write(self, rows: np.ndarray) -> None:
+        self._blocks.append(rows)
+        if time.perf_counter() - self._last_flush >= FLUSH_EVERY_S:
+            self._flush_blocks()
+
+    def _flush_blocks(self) -> None:
+        if self._blocks:
+            rows = np.concatenate(self._blocks) if len(self._blocks) > 1 else self._blocks[0]
+            self._blocks = []
+            self._send(rows)
+        self._last_flush = time.perf_counter()
 
 
 def _planned_toe_paths(scenario, rate_hz: float) -> np.ndarray:
@@ -120,35 +158,105 @@ def scenario_markdown(scenario) -> str:
     )
 
 
+#: unit of a metric from the end of its name (SI, as in metrics.json)
+_UNITS = (("_J_m", "J/m"), ("_m_s", "m/s"), ("_Nm", "N m"), ("_W", "W"), ("_N", "N"),
+          ("_us", "us"), ("_m", "m"), ("_s", "s"))  # fmt: skip
+_PER_STEP = {"us_per_step": "us"}
+
+
+def _unit(name: str) -> str:
+    if name in _PER_STEP:
+        return _PER_STEP[name]
+    for suffix, unit in _UNITS:
+        if name.endswith(suffix):
+            return unit
+    return ""
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool) or v is None:
+        return str(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
 def metrics_markdown(metrics) -> str:
+    """The metrics as a table: name, value(s) with 4 significant digits, unit."""
     if not metrics:
         return "# Metrics\n\nThe run did not finish (diverged or interrupted).\n"
-    return f"# Metrics\n\n```json\n{json.dumps(metrics, indent=2)}\n```\n"
+    lines = ["# Metrics", "", "| metric | value | unit |", "|---|---|---|"]
+    for name, value in metrics.items():
+        if isinstance(value, dict):
+            text = ", ".join(f"{k} {_fmt(v)}" for k, v in value.items())
+        elif isinstance(value, list | tuple):
+            text = " ".join(_fmt(v) for v in value)
+        else:
+            text = _fmt(value)
+        lines.append(f"| {name} | {text} | {_unit(name)} |")
+    return "\n".join(lines) + "\n\nPer-joint values hip, knee, ankle; per-leg lists L1, L2, ...\n"
 
 
 # ----------------------------------------------------------------------------- Rerun
 
+#: The plot tabs: (entity kind, tab title, unit, the colour key shown above the plots).
+_J = "hip **blue**, knee **orange**, ankle **green**"
+PLOT_TABS = (
+    ("angles", "joint angles", "rad",
+     f"{_J}. Thin line: measured angle; wide pale band: planned angle (IK of the plan)."),
+    ("torques", "joint torques", "N m",
+     f"{_J}. Thin line: applied torque tau_m, mean over each sample interval; pale "
+     "line under it: commanded tau_C at the sample; **red**: +-tau_max (eq. 7)."),
+    ("forces", "ground forces", "N",
+     "heel **yellow**, toe **pink**; bright: vertical fz, pale: horizontal fx; means over "
+     "each sample interval (eq. 10)."),
+    ("depth", "penetration", "m",
+     "heel **yellow**, toe **pink**: depth below the ground surface at the sample."),
+    ("hip_error", "hip error", "m",
+     "hip position minus its planned position (eq. 1): x **blue**, z **orange**."),
+)  # fmt: skip
 
-def blueprint(legs: int):
-    """The default layout: 3D scene left; plots in tabs right; parameters and metrics."""
+
+def blueprint(legs: int, x_range: tuple[float, float] = (-1.0, 5.0)):
+    """The default layout: 3D scene left; plots in tabs right; parameters and metrics.
+    ``x_range``: where the robot walks [m] (the 3D views look at it from the side)."""
     import rerun.blueprint as rrb
 
-    def per_leg(kind, title):
-        return rrb.Grid(
-            *[
-                rrb.TimeSeriesView(origin=f"/plots/{kind}/L{i + 1}", name=f"L{i + 1} {title}")
-                for i in range(legs)
-            ],
-            name=title,
-        )
+    mid, span = 0.5 * (x_range[0] + x_range[1]), x_range[1] - x_range[0]
+
+    def eye():
+        return rrb.EyeControls3D(
+            kind=rrb.Eye3DKind.Orbital, position=[mid - 0.1 * span, -0.38 * span - 0.6,
+                                                  0.12 * span + 0.6],
+            look_target=[mid, 0.0, 0.25], eye_up=[0.0, 0.0, 1.0],
+        )  # fmt: skip
+
+    def per_leg(kind, title, unit, _key):
+        views = [
+            rrb.TimeSeriesView(
+                origin=f"/plots/{kind}/L{i + 1}",
+                name=f"L{i + 1} {title} [{unit}]",
+                plot_legend=rrb.PlotLegend(visible=False),  # the key is above the grid
+            )
+            for i in range(legs)
+        ]
+        key = rrb.TextDocumentView(origin=f"/info/key/{kind}", name="key", titlebar=False)
+        grid = rrb.Grid(*views, grid_columns=2)
+        return rrb.Vertical(key, grid, row_shares=[1, 14], name=f"{title} [{unit}]")
 
     scene = rrb.Spatial3DView(
-        origin="/world", name="robot", contents=["+ /world/**", "- /world/traces/**"]
+        origin="/world",
+        name="robot",
+        contents=["+ /world/**", "- /world/traces/**"],
+        eye_controls=eye(),
     )
     traces = rrb.Spatial3DView(
         origin="/world",
         name="traces of hips, knees and toes (Fig. 4)",
         contents=["+ /world/ground", "+ /world/planned_toe_paths", "+ /world/traces/**"],
+        eye_controls=eye(),
         time_ranges=[
             rrb.VisibleTimeRange(
                 "sim_time",
@@ -158,30 +266,76 @@ def blueprint(legs: int):
         ],
     )
     plots = rrb.Tabs(
-        per_leg("joints", "joint angles"),
-        per_leg("torques", "joint torques"),
-        per_leg("feet", "foot forces and penetration"),
-        per_leg("hips", "hip path"),
+        *[per_leg(*tab) for tab in PLOT_TABS],
         rrb.Vertical(
-            rrb.TimeSeriesView(origin="/plots/gait", name="gait diagram"),
-            rrb.TimeSeriesView(origin="/plots/power", name="power"),
+            rrb.TimeSeriesView(
+                origin="/plots/gait",
+                name="gait diagram (bar: leg pushing on the ground)",
+                plot_legend=rrb.PlotLegend(visible=False),
+            ),
+            rrb.TimeSeriesView(origin="/plots/power", name="power [W]"),
             name="gait, power",
         ),
         rrb.Horizontal(
-            rrb.TextDocumentView(origin="/info/scenario", name="scenario"),
             rrb.TextDocumentView(origin="/info/metrics", name="metrics"),
-            name="info",
+            rrb.TextDocumentView(origin="/info/scenario", name="scenario"),
+            name="metrics, scenario",
         ),
     )
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(scene, traces), plots, column_shares=[2, 3]),
-        rrb.TimePanel(state="expanded"),
-        collapse_panels=False,
+        rrb.TimePanel(state="collapsed"),
+        collapse_panels=True,
     )
 
 
-class RerunSink:
-    """Streams the run to ``path`` (.rrd) for the Rerun viewer."""
+def _series_styles(n: int):
+    """(entity, names, colours, widths) of every time series, and the columns they plot
+    (a column name per series, or a callable of the rows)."""
+    out = []
+    for i in range(n):
+        leg = f"L{i + 1}"
+        names, colors, widths, cols = [], [], [], []
+        for k, j in enumerate(JOINTS):  # planned: a wide pale band under the actual line
+            names += [f"{j} planned", j]
+            colors += [_pale(JOINT_RGB[j], 90), (*JOINT_RGB[j], 255)]
+            widths += [4.0, 1.5]  # (a wider line draws miter spikes at sharp corners)
+            cols += [f"{leg}.q{k + 1}_des", f"{leg}.q{k + 1}"]
+        out.append((f"/plots/angles/{leg}", names, colors, widths, cols))
+        names, colors, widths, cols = [], [], [], []
+        for k, j in enumerate(JOINTS):  # commanded: a thin pale line under the applied
+            names += [f"{j} commanded", f"{j} applied"]
+            colors += [_pale(JOINT_RGB[j], 120), (*JOINT_RGB[j], 255)]
+            widths += [1.0, 1.5]
+            cols += [f"{leg}.tau{k + 1}_cmd", f"{leg}.tau{k + 1}_mean"]
+        names += ["+tau_max", "-tau_max"]
+        colors += [(*LIMIT_RGB, 255)] * 2
+        widths += [1.5, 1.5]
+        cols += ["+tau_max", "-tau_max"]
+        out.append((f"/plots/torques/{leg}", names, colors, widths, cols))
+        names, colors, widths, cols = [], [], [], []
+        for p in ("heel", "toe"):
+            names += [f"{p} fz", f"{p} fx"]
+            colors += [(*POINT_RGB[p], 255), _pale(POINT_RGB[p], 140)]
+            widths += [2.0, 1.0]
+            cols += [f"{leg}.{p}_fz_mean", f"{leg}.{p}_fx_mean"]
+        out.append((f"/plots/forces/{leg}", names, colors, widths, cols))
+        out.append((f"/plots/depth/{leg}", ["heel", "toe"],
+                    [(*POINT_RGB["heel"], 255), (*POINT_RGB["toe"], 255)], [2.0, 2.0],
+                    [f"{leg}.heel_depth", f"{leg}.toe_depth"]))  # fmt: skip
+        out.append((f"/plots/hip_error/{leg}", ["x - x planned", "z - z planned"],
+                    [(*AXIS_RGB["x"], 255), (*AXIS_RGB["z"], 255)], [2.0, 2.0],
+                    [f"{leg}.hip_x_err", f"{leg}.hip_z_err"]))  # fmt: skip
+    return out
+
+
+class RerunSink(_Buffered):
+    """Streams the run to ``path`` (.rrd) for the Rerun viewer.
+
+    Static data (logged once, ``static=True``) only for what never changes: the ground,
+    the planned toe paths, the segments' size, colours, radii, the series' names and
+    styles, the scenario text. Everything that moves is time-varying on ``sim_time``.
+    """
 
     def __init__(self, path: Path):
         self.path = Path(path)
@@ -194,11 +348,13 @@ class RerunSink:
         self.g = _Geometry(columns, scenario)
         self.tmax = scenario.control.torque_max_Nm
         n = self.g.n
-        rec = rr.RecordingStream("hexapod", recording_id=f"{scenario.name}")
-        rec.save(str(self.path), default_blueprint=blueprint(n))
-        self.rec = rec
+        self.recording_id = str(uuid.uuid4())
+        rec = rr.RecordingStream("hexapod", recording_id=self.recording_id)
         paths = _planned_toe_paths(scenario, scenario.output.rate_hz)
         x0, x1 = paths[:, :, 0].min() - 1.0, paths[:, :, 0].max() + 1.0
+        rec.save(str(self.path), default_blueprint=blueprint(n, (x0 + 1.0, x1 - 1.0)))
+        rec.send_recording_name(f"{scenario.name} {time.strftime('%Y-%m-%d %H:%M:%S')}")
+        self.rec = rec
         rec.log(
             "/world/ground",
             rr.Boxes3D(
@@ -214,128 +370,79 @@ class RerunSink:
             rr.LineStrips3D(paths, colors=[[90, 90, 200]], radii=0.003),
             static=True,
         )
-        rec.log(
+        # static: only components that never change (no placeholder of a moving one)
+        static = lambda path, *comps: rec.log(path, *comps, static=True)  # noqa: E731
+        static(
             "/world/robot/segments",
-            rr.Boxes3D(half_sizes=[SEGMENT_HALF_SIZE] * n, colors=[[170, 170, 180]]),
-            static=True,
+            rr.Boxes3D.from_fields(
+                half_sizes=[SEGMENT_HALF_SIZE] * n, colors=[[170, 170, 180]], fill_mode="solid"
+            ),
         )
         leg_colors = [LEG_COLORS[i % len(LEG_COLORS)] for i in range(n)]
-        rec.log(
-            "/world/robot/legs",
-            rr.LineStrips3D([[[0, 0, 0]]] * n, colors=leg_colors, radii=0.015),
-            static=True,
-        )
-        rec.log("/world/robot/contacts", rr.Points3D([[0, 0, 0]], radii=0.02), static=True)
-        rec.log(
+        static("/world/robot/legs", rr.LineStrips3D.from_fields(colors=leg_colors, radii=0.015))
+        static("/world/robot/contacts", rr.Points3D.from_fields(radii=0.025))
+        static(
             "/world/robot/ground_forces",
-            rr.Arrows3D(origins=[[0, 0, 0]], vectors=[[0, 0, 0]], colors=[[220, 60, 60]]),
-            static=True,
+            rr.Arrows3D.from_fields(colors=[[220, 60, 60]], radii=0.008),
         )
-        for part, color in (
-            ("hips", (200, 200, 200)),
-            ("knees", (120, 160, 220)),
-            ("toes", (80, 200, 120)),
-        ):
-            rec.log(
-                f"/world/traces/{part}",
-                rr.Points3D([[0, 0, 0]], colors=[color], radii=0.004),
-                static=True,
-            )
-        series = rr.SeriesLines
-        for i in range(n):
-            p = f"/plots/%s/L{i + 1}"
-            for j in JOINTS:
-                rec.log(
-                    p % "joints" + f"/{j}",
-                    series(
-                        names=[f"L{i + 1} {j} actual [rad]", f"L{i + 1} {j} planned [rad]"],
-                        colors=[[31, 119, 180], [255, 127, 14]],
-                        widths=[1.5, 1.0],
-                    ),
-                    static=True,
-                )
-                rec.log(
-                    p % "torques" + f"/{j}",
-                    series(
-                        names=[
-                            f"L{i + 1} {j} applied [Nm]",
-                            f"L{i + 1} {j} commanded [Nm]",
-                            "+tau_max",
-                            "-tau_max",
-                        ],
-                        colors=[[31, 119, 180], [255, 127, 14], [0, 0, 0], [0, 0, 0]],
-                        widths=[1.5, 1.0, 0.5, 0.5],
-                    ),
-                    static=True,
-                )
-            for q, unit in (("fz", "N"), ("fx", "N"), ("depth", "m")):
-                rec.log(
-                    p % "feet" + f"/{q}",
-                    series(
-                        names=[f"L{i + 1} heel {q} [{unit}]", f"L{i + 1} toe {q} [{unit}]"],
-                        colors=[[214, 39, 40], [44, 160, 44]],
-                    ),
-                    static=True,
-                )
-            for axis in ("x", "z"):
-                rec.log(
-                    p % "hips" + f"/{axis}",
-                    series(
-                        names=[
-                            f"L{i + 1} hip {axis} actual [m]",
-                            f"L{i + 1} hip {axis} planned [m]",
-                        ],
-                        colors=[[31, 119, 180], [255, 127, 14]],
-                    ),
-                    static=True,
-                )
-        rec.log(
-            "/plots/gait",
-            series(names=[f"L{i + 1} support" for i in range(n)], colors=leg_colors),
-            static=True,
+        for part, color in (("hips", (200, 200, 200)), ("knees", (120, 160, 220)),
+                            ("toes", (80, 200, 120))):  # fmt: skip
+            static(f"/world/traces/{part}", rr.Points3D.from_fields(colors=[color], radii=0.004))
+        self.series = _series_styles(n)
+        for entity, names, colors, widths, _ in self.series:
+            static(entity, rr.SeriesLines(names=names, colors=colors, widths=widths))
+        static("/plots/gait", rr.SeriesLines(names=[f"L{i + 1}" for i in range(n)],
+                                             colors=leg_colors, widths=[6.0] * n))  # fmt: skip
+        static(
+            "/plots/power",
+            rr.SeriesLines(
+                names=["motor joints, interval mean", "all joints, at the sample"],
+                colors=[(240, 228, 66, 255), (86, 180, 233, 150)],
+                widths=[2.0, 1.0],
+            ),
         )
-        rec.log("/plots/power", series(names=["sum |tau qdot| [W]"]), static=True)
-        rec.log(
+        for kind, title, unit, key in PLOT_TABS:
+            static(f"/info/key/{kind}", rr.TextDocument(
+                f"**{title} [{unit}]**: {key}", media_type="text/markdown"))  # fmt: skip
+        static(
             "/info/scenario",
             rr.TextDocument(scenario_markdown(scenario), media_type="text/markdown"),
-            static=True,
         )
-        rec.log(
-            "/info/metrics",
-            rr.TextDocument(metrics_markdown(None), media_type="text/markdown"),
-            static=True,
-        )
+        static("/info/metrics",
+               rr.TextDocument(metrics_markdown(None), media_type="text/markdown"))  # fmt: skip
+        self._buffer_start()
 
-    def write(self, rows: np.ndarray) -> None:
+    def _columns(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        pos = self.g.pos
+        r = rows.shape[0]
+        lim = np.full(r, self.tmax)
+        extra = {"+tau_max": lim, "-tau_max": -lim}
+        for i in range(self.g.n):
+            leg = f"L{i + 1}"
+            for a in ("x", "z"):
+                extra[f"{leg}.hip_{a}_err"] = rows[:, pos[f"{leg}.hip_{a}"]] - rows[
+                    :, pos[f"{leg}.hip_{a}_des"]]  # fmt: skip
+        return extra
+
+    def _send(self, rows: np.ndarray) -> None:
         rr, rec, g = self.rr, self.rec, self.g
-        n, r = g.n, rows.shape[0]
+        n = g.n
         send = rec.send_columns
-        scene = g.scene_rows(rows)
+        scene = rows[g.scene_mask(rows)]
         if scene.shape[0]:
             self._scene(scene)
         idx = [rr.TimeColumn("sim_time", duration=rows[:, 0])]
-        c = g.col
         scalars = rr.Scalars.columns
-        lim = np.full(r, self.tmax)
-        for i in range(n):
-            for k, j in enumerate(JOINTS):
-                q = np.stack([rows[:, c(f"q{k + 1}")[i]], rows[:, c(f"q{k + 1}_des")[i]]], 1)
-                send(f"/plots/joints/L{i + 1}/{j}", idx, scalars(scalars=q))
-                t = np.stack(
-                    [rows[:, c(f"tau{k + 1}")[i]], rows[:, c(f"tau{k + 1}_cmd")[i]], lim, -lim], 1
-                )
-                send(f"/plots/torques/L{i + 1}/{j}", idx, scalars(scalars=t))
-            for q in ("fz", "fx", "depth"):
-                name = "_depth" if q == "depth" else f"_{q}"
-                v = np.stack([rows[:, c("heel" + name)[i]], rows[:, c("toe" + name)[i]]], 1)
-                send(f"/plots/feet/L{i + 1}/{q}", idx, scalars(scalars=v))
-            for axis in ("x", "z"):
-                v = np.stack([rows[:, c(f"hip_{axis}")[i]], rows[:, c(f"hip_{axis}_des")[i]]], 1)
-                send(f"/plots/hips/L{i + 1}/{axis}", idx, scalars(scalars=v))
-        contact = np.maximum(rows[:, c("heel_contact")], rows[:, c("toe_contact")])
-        gait = (n - np.arange(n))[None, :] + 0.8 * contact  # leg 1 on top, bar = support
+        extra = self._columns(rows)
+        pos = g.pos
+        for entity, _, _, _, cols in self.series:
+            v = np.stack([extra[c] if c in extra else rows[:, pos[c]] for c in cols], 1)
+            send(entity, idx, scalars(scalars=v))
+        contact = np.maximum(rows[:, g.col("heel_contact")], rows[:, g.col("toe_contact")])
+        gait = np.where(contact > 0.5, (n - np.arange(n))[None, :], np.nan)  # leg 1 on top
         send("/plots/gait", idx, scalars(scalars=gait))
-        send("/plots/power", idx, scalars(scalars=rows[:, g.power]))
+        motor = rows[:, g.col("motor_power_W_mean")].sum(axis=1)
+        send("/plots/power", idx, scalars(scalars=np.stack([motor, rows[:, g.power]], 1)))
 
     def _scene(self, rows: np.ndarray) -> None:
         rr, g = self.rr, self.g
@@ -362,6 +469,7 @@ class RerunSink:
     def close(self, metrics) -> None:
         if self.rec is None:
             return
+        self._flush_blocks()
         self.rec.log(
             "/info/metrics",
             self.rr.TextDocument(metrics_markdown(metrics), media_type="text/markdown"),
