@@ -1,4 +1,9 @@
-"""Recordings read back with their own libraries: Rerun (.rrd) and MCAP."""
+"""Recordings read back with their own libraries: Rerun (.rrd) and MCAP.
+
+What a user sees is checked on the data the viewers get: the 3D scene moves (nothing
+static shadows it), the leg strips are the forward kinematics of the logged angles, each
+run is its own recording, the interval means give the metrics' integral means, the
+Foxglove layout names topics that exist and /tf chains to the logged heel and toe."""
 
 from __future__ import annotations
 
@@ -17,10 +22,15 @@ from rerun.chunk import RrdReader
 
 from hexapod.cli import main
 from hexapod.observers.outputs import read_timeseries
+from hexapod.observers.recording import McapSink, _values_as_json
+from hexapod.planner.kinematics import forward
+from hexapod.plant.model import hip_layout
+from hexapod.scenario import Scenario
 
 SAMPLES = 300  # 0.3 s at 1 kHz (output.rate_hz)
 SCENE = 30  # 0.3 s at 100 Hz (output.scene_rate_hz)
 SHORT = ["--set", "simulation.duration_s=0.3", "--set", "simulation.dt_s=2e-5"]
+LEGS = range(1, 7)
 
 
 @pytest.fixture(scope="module")
@@ -31,12 +41,15 @@ def run_dir(tmp_path_factory):
 
 
 def _rrd(path):
-    """entity path -> (temporal row count, static?, chunks) of a .rrd file."""
+    """entity path -> temporal row count, static?, temporal and static chunks."""
     entities: dict[str, dict] = {}
     for chunk in RrdReader(path).stream():
-        e = entities.setdefault(chunk.entity_path, {"rows": 0, "static": False, "chunks": []})
+        e = entities.setdefault(
+            chunk.entity_path, {"rows": 0, "static": False, "chunks": [], "static_chunks": []}
+        )
         if chunk.is_static:
             e["static"] = True
+            e["static_chunks"].append(chunk)
         else:
             e["rows"] += chunk.num_rows
             e["chunks"].append(chunk)
@@ -53,60 +66,168 @@ def _column(chunks, component):
     return out
 
 
+def _times(chunks):
+    out = []
+    for c in chunks:
+        out += [x.total_seconds() for x in c.to_record_batch().column("sim_time").to_pylist()]
+    return np.array(out)
+
+
+def _components(chunks):
+    skip = {"rerun.controls.RowId", "sim_time"}
+    return {n for c in chunks for n in c.to_record_batch().schema.names if n not in skip}
+
+
+SCENE_ENTITIES = ["/world/robot/legs", "/world/robot/segments", "/world/robot/contacts",
+                  "/world/robot/ground_forces", "/world/traces/hips", "/world/traces/knees",
+                  "/world/traces/toes"]  # fmt: skip
+
+
 def test_rerun_recording_entities_counts_and_blueprint(run_dir):
     rrd = run_dir / "run.rrd"
     reader = RrdReader(rrd)
     assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
     ent = _rrd(rrd)
-    scene = ["/world/robot/legs", "/world/robot/segments", "/world/robot/contacts",
-             "/world/robot/ground_forces", "/world/traces/hips", "/world/traces/knees",
-             "/world/traces/toes"]  # fmt: skip
-    for path in scene:
+    for path in SCENE_ENTITIES:
         assert ent[path]["rows"] == SCENE, path
     per_sample = ["/plots/gait", "/plots/power"]
-    for i in range(1, 7):
-        per_sample += [f"/plots/joints/L{i}/{j}" for j in ("hip", "knee", "ankle")]
-        per_sample += [f"/plots/torques/L{i}/{j}" for j in ("hip", "knee", "ankle")]
-        per_sample += [f"/plots/feet/L{i}/{q}" for q in ("fz", "fx", "depth")]
-        per_sample += [f"/plots/hips/L{i}/{a}" for a in ("x", "z")]
+    for i in LEGS:
+        kinds = ("angles", "torques", "forces", "depth", "hip_error")
+        per_sample += [f"/plots/{k}/L{i}" for k in kinds]
     for path in per_sample:
         assert ent[path]["rows"] == SAMPLES, path
     for path in ("/world/ground", "/world/planned_toe_paths", "/info/scenario", "/info/metrics"):
-        assert ent[path]["static"], path
+        assert ent[path]["static"] and not ent[path]["rows"], path
+
+
+def test_no_static_component_shadows_time_varying_data(run_dir):
+    """Static data wins over time-varying data of the same entity and component in the
+    viewer: a static placeholder would freeze the scene (issue 13)."""
+    ent = _rrd(run_dir / "run.rrd")
+    for path, e in ent.items():
+        shared = _components(e["static_chunks"]) & _components(e["chunks"])
+        assert not shared, (path, shared)
+    moving = {"/world/robot/legs": "LineStrips3D:strips",
+              "/world/robot/contacts": "Points3D:positions",
+              "/world/robot/ground_forces": "Arrows3D:vectors",
+              "/world/robot/segments": "Boxes3D:centers",
+              "/world/traces/toes": "Points3D:positions"}  # fmt: skip
+    for path, component in moving.items():
+        assert component in _components(ent[path]["chunks"]), path
+
+
+def test_leg_strips_are_the_forward_kinematics_of_the_logged_angles(run_dir):
+    columns, data = read_timeseries(run_dir / "timeseries.csv")
+    col = columns.index
+    rob = Scenario().robot
+    l1, l2, l3 = rob.thigh_length_m, rob.shank_length_m, rob.foot_length_m
+    y = hip_layout(rob.legs, rob.stroke_pitch_m, rob.lateral_offset_m)[:, 1]
+    chunks = _rrd(run_dir / "run.rrd")["/world/robot/legs"]["chunks"]
+    strips, times = _column(chunks, "strips"), _times(chunks)
+    assert len(strips) == SCENE
+    for k in (0, 7, SCENE - 1):  # scene sample k is sample 10 k (100 Hz of 1 kHz)
+        row = data[10 * k]
+        assert times[k] == pytest.approx(row[0], abs=1e-9)
+        assert len(strips[k]) == rob.legs
+        for i in range(rob.legs):
+            leg = f"L{i + 1}."
+            q1, q2, q3 = (row[col(leg + q)] for q in ("q1", "q2", "q3"))
+            hx, hz = row[col(leg + "hip_x")], row[col(leg + "hip_z")]
+            xt, zt, xa, za = forward(q1, q2, q3, l1, l2, l3)
+            knee = (hx + l1 * np.sin(q1), hz - l1 * np.cos(q1))
+            want = [(hx, hz), knee, (hx + xa, hz + za), (hx + xt, hz + zt)]  # hip .. toe
+            pts = np.array(strips[k][i])
+            assert pts.shape == (4, 3)
+            # float32 in the recording; the CSV holds 10 significant digits
+            np.testing.assert_allclose(pts[:, [0, 2]], want, atol=2e-6)
+            np.testing.assert_allclose(pts[:, 1], y[i], atol=1e-6)
+
+
+def test_two_runs_are_two_recordings(tmp_path):
+    ids, names = [], []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        args = ["run", "--set", "simulation.duration_s=0.02", "--quiet", "--out", str(out)]
+        assert main(args) == 0
+        (entry,) = RrdReader(out / "run.rrd").recordings()
+        ids.append(entry.recording_id)
+        for chunk in RrdReader(out / "run.rrd").stream():
+            if "RecordingInfo:name" in chunk.to_record_batch().schema.names:
+                names += [np.ravel(v)[0] for v in _column([chunk], "RecordingInfo:name")]
+    assert ids[0] != ids[1]
+    assert len(names) == 2 and all(n.startswith("paper_motor_ankle 20") for n in names)
 
 
 def test_rerun_values_are_the_csv_values(run_dir):
     columns, data = read_timeseries(run_dir / "timeseries.csv")
+    col = columns.index
     ent = _rrd(run_dir / "run.rrd")
-    q = np.array(_column(ent["/plots/joints/L2/knee"]["chunks"], "scalars"))
-    np.testing.assert_allclose(q[:, 0], data[:, columns.index("L2.q2")], rtol=1e-9)
-    np.testing.assert_allclose(q[:, 1], data[:, columns.index("L2.q2_des")], rtol=1e-9)
-    tau = np.array(_column(ent["/plots/torques/L5/hip"]["chunks"], "scalars"))
-    np.testing.assert_allclose(tau[:, 0], data[:, columns.index("L5.tau1")], rtol=1e-9)
-    assert np.all(tau[:, 2] == 400.0) and np.all(tau[:, 3] == -400.0)
-    fz = np.array(_column(ent["/plots/feet/L3/fz"]["chunks"], "scalars"))
-    np.testing.assert_allclose(fz[:, 1], data[:, columns.index("L3.toe_fz")], rtol=1e-9)
-    times = []
-    for c in ent["/plots/power"]["chunks"]:
-        times += c.to_record_batch().column("sim_time").to_pylist()
-    t = np.array([x.total_seconds() if hasattr(x, "total_seconds") else x for x in times])
-    if t.max() > 10:  # nanoseconds
-        t = t * 1e-9
-    np.testing.assert_allclose(t, data[:, 0], atol=1e-9)
+    q = np.array(_column(ent["/plots/angles/L2"]["chunks"], "scalars"))
+    # series: hip planned, hip, knee planned, knee, ankle planned, ankle
+    np.testing.assert_allclose(q[:, 3], data[:, col("L2.q2")], rtol=1e-9)
+    np.testing.assert_allclose(q[:, 2], data[:, col("L2.q2_des")], rtol=1e-9)
+    tau = np.array(_column(ent["/plots/torques/L5"]["chunks"], "scalars"))
+    np.testing.assert_allclose(tau[:, 1], data[:, col("L5.tau1_mean")], rtol=1e-9)
+    np.testing.assert_allclose(tau[:, 0], data[:, col("L5.tau1_cmd")], rtol=1e-9)
+    assert np.all(tau[:, 6] == 400.0) and np.all(tau[:, 7] == -400.0)
+    fz = np.array(_column(ent["/plots/forces/L3"]["chunks"], "scalars"))
+    np.testing.assert_allclose(fz[:, 2], data[:, col("L3.toe_fz_mean")], rtol=1e-9)
+    err = np.array(_column(ent["/plots/hip_error/L1"]["chunks"], "scalars"))
+    want = data[:, col("L1.hip_z")] - data[:, col("L1.hip_z_des")]
+    np.testing.assert_allclose(err[:, 1], want, atol=1e-9)
+    np.testing.assert_allclose(_times(ent["/plots/power"]["chunks"]), data[:, 0], atol=1e-9)
 
 
-def _mcap(path):
+def _mcap(path, topics=("/joints", "/power", "/contact_forces")):
     with open(path, "rb") as fh:
         reader = make_reader(fh)
         summary = reader.get_summary()
-        topics = {c.topic: (summary.schemas[c.schema_id], c) for c in summary.channels.values()}
+        channels = {c.topic: (summary.schemas[c.schema_id], c) for c in summary.channels.values()}
         counts = {c.topic: summary.statistics.channel_message_counts.get(c.id, 0)
                   for c in summary.channels.values()}  # fmt: skip
         compressions = {ci.compression for ci in summary.chunk_indexes}
         messages: dict[str, list] = {}
-        for _schema, channel, message in reader.iter_messages(topics=["/joints", "/power"]):
+        for _schema, channel, message in reader.iter_messages(topics=list(topics)):
             messages.setdefault(channel.topic, []).append(message)
-    return topics, counts, compressions, messages
+    return channels, counts, compressions, messages
+
+
+def _strict_json(data):
+    def reject(token):
+        raise ValueError(f"not JSON: {token}")
+
+    return json.loads(data, parse_constant=reject)
+
+
+def test_interval_means_give_the_integral_means_of_the_metrics(run_dir):
+    """Sampled forces miss the touchdown spikes; their interval means, averaged over the
+    window's rows, are the integrals of metrics.json divided by the window (CSV, .rrd and
+    MCAP alike)."""
+    columns, data = read_timeseries(run_dir / "timeseries.csv")
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    t0, t1 = metrics["window_s"]
+    w = (data[:, 0] >= t0 - 1e-9) & (data[:, 0] < t1 - 1e-9)
+    assert w.sum() == round((t1 - t0) * 1000)
+    col = lambda name: data[w, columns.index(name)]  # noqa: E731
+    weight = metrics["mean_vertical_ground_force_N"]
+    fz = sum(col(f"L{i}.heel_fz_mean") + col(f"L{i}.toe_fz_mean") for i in LEGS)
+    assert fz.mean() == pytest.approx(weight, rel=1e-8)
+    sampled = sum(col(f"L{i}.heel_fz") + col(f"L{i}.toe_fz") for i in LEGS)
+    assert abs(sampled.mean() / weight - 1) > 1e-5  # what the instantaneous samples give
+    power = sum(col(f"L{i}.motor_power_W_mean") for i in LEGS)
+    assert power.mean() == pytest.approx(metrics["mean_abs_power_W"], rel=1e-8)
+    for j, joint in enumerate(("hip", "knee", "ankle")):
+        ms = np.mean([col(f"L{i}.tau{j + 1}_rms") ** 2 for i in LEGS])
+        assert np.sqrt(ms) == pytest.approx(metrics["torque_rms_Nm"][joint], rel=1e-8)
+    ent = _rrd(run_dir / "run.rrd")  # the same from the recordings
+    rrd = sum(np.array(_column(ent[f"/plots/forces/L{i}"]["chunks"], "scalars"))[:, [0, 2]]
+              .sum(axis=1) for i in LEGS)  # fmt: skip
+    assert rrd[w].mean() == pytest.approx(weight, rel=1e-9)
+    _, _, _, messages = _mcap(run_dir / "run.mcap")
+    bodies = [_strict_json(m.data) for m in messages["/contact_forces"]]
+    mcap = np.array([sum(b[f"L{i}"][p]["fz_mean"] for i in LEGS for p in ("heel", "toe"))
+                     for b in bodies])  # fmt: skip
+    assert mcap[w].mean() == pytest.approx(weight, rel=1e-12)
 
 
 def test_mcap_channels_schemas_counts_and_values(run_dir):
@@ -125,12 +246,109 @@ def test_mcap_channels_schemas_counts_and_values(run_dir):
     columns, data = read_timeseries(run_dir / "timeseries.csv")
     for k in (0, 123, SAMPLES - 1):
         msg = messages["/joints"][k]
-        body = json.loads(msg.data)
+        body = _strict_json(msg.data)
         assert msg.log_time == round(data[k, 0] * 1e9)
         # the CSV holds 10 significant digits, the recordings the full double
         assert body["L4"]["ankle"]["q"] == pytest.approx(data[k, columns.index("L4.q3")], 1e-9)
         q_des = data[k, columns.index("L6.q1_des")]
         assert body["L6"]["hip"]["q_des"] == pytest.approx(q_des, rel=1e-9)
+        power = _strict_json(messages["/power"][k].data)
+        assert power["power_W"] == pytest.approx(data[k, columns.index("power_W")], rel=1e-9)
+
+
+def _frame_transforms(path, samples):
+    """The decoded /tf messages at the given scene samples (protobuf, from the schema)."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    with open(path, "rb") as fh:
+        out = []
+        for k, (schema, _channel, message) in enumerate(
+            make_reader(fh).iter_messages(topics=["/tf"])
+        ):
+            if k == 0:
+                files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+                pool = descriptor_pool.DescriptorPool()
+                for f in files.file:
+                    pool.Add(f)
+                cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+            if k in samples:
+                out.append(cls.FromString(message.data))
+    return out
+
+
+def _apply(frames, child, point=(0.0, 0.0, 0.0)):
+    """A point given in frame ``child``, in the world frame (chaining parent links)."""
+    p = np.array(point, dtype=float)
+    while child != "world":
+        tf = frames[child]
+        r, v = tf.rotation, np.array([tf.rotation.x, tf.rotation.y, tf.rotation.z])
+        # rotate p by the unit quaternion (x, y, z, w), then translate
+        p = p + 2.0 * np.cross(v, np.cross(v, p) + r.w * p)
+        p = p + np.array([tf.translation.x, tf.translation.y, tf.translation.z])
+        child = tf.parent_frame_id
+    return p
+
+
+def test_chaining_tf_gives_the_logged_heel_and_toe(run_dir):
+    columns, data = read_timeseries(run_dir / "timeseries.csv")
+    y = hip_layout(6, 1.0, 0.3)[:, 1]
+    samples = (0, 11, SCENE - 1)
+    for k, msg in zip(samples, _frame_transforms(run_dir / "run.mcap", samples), strict=True):
+        frames = {t.child_frame_id: t for t in msg.transforms}
+        row = data[10 * k]
+        for i in LEGS:
+            for point, frame in (("heel", f"L{i}_foot"), ("toe", f"L{i}_toe")):
+                x, yy, z = _apply(frames, frame)
+                assert x == pytest.approx(row[columns.index(f"L{i}.{point}_x")], abs=1e-8)
+                assert z == pytest.approx(row[columns.index(f"L{i}.{point}_z")], abs=1e-8)
+                assert yy == pytest.approx(y[i - 1], abs=1e-12)
+
+
+def test_foxglove_layout_names_topics_and_fields_that_exist(run_dir):
+    layout = json.loads((run_dir / "foxglove_layout.json").read_text())
+    topics, _, _, messages = _mcap(run_dir / "run.mcap", ("/joints", "/torques",
+                                   "/contact_forces", "/hips", "/power"))  # fmt: skip
+    config = layout["configById"]
+    assert {"/robot", "/contacts"} <= set(config["3D!robot"]["topics"]) <= set(topics)
+    paths = [p["value"] for c in config.values() for p in c.get("paths", [])]
+    assert len(paths) == 6 * (6 + 3 + 4 + 2) + 2  # angles, torques, forces, hip errors; power
+    for path in paths:
+        topic, *fields = path[1:].split(".")
+        assert "/" + topic in topics, path
+        body = _strict_json(messages["/" + topic][5].data)
+        for f in fields:
+            body = body[f]
+        assert isinstance(body, float), path
+
+    def panels(node):  # every panel the mosaic (and its tabs) places
+        if isinstance(node, str):
+            return [node] + [p for t in config.get(node, {}).get("tabs", [])
+                             for p in panels(t["layout"])]  # fmt: skip
+        return panels(node["first"]) + panels(node["second"])
+
+    placed = panels(layout["layout"])
+    assert sorted(placed) == sorted(config)
+
+
+def test_mcap_json_stays_valid_with_non_finite_values(tmp_path):
+    text = _values_as_json(np.array([[1.5, np.nan], [np.inf, -0.1]]))
+    assert text == [[b"1.5", b"null"], [b"null", b"-0.1"]]
+    sink = McapSink(tmp_path / "run.mcap")
+    scn = Scenario.model_validate({"simulation": {"duration_s": 0.01}})
+    from hexapod.sim import timeseries_columns
+
+    columns = timeseries_columns(6)
+    sink.start(columns, scn)
+    rows = np.zeros((3, len(columns)))
+    rows[:, 0] = [0.0, 0.001, 0.002]
+    rows[1, 5] = np.nan
+    sink.write(rows)
+    sink.close({"energy_per_distance_J_m": float("inf"), "distance_m": float("nan")})
+    _, counts, _, messages = _mcap(tmp_path / "run.mcap", ("/joints", "/metrics"))
+    assert counts["/joints"] == 3
+    for m in messages["/joints"] + messages["/metrics"]:
+        _strict_json(m.data)
+    assert _strict_json(messages["/metrics"][0].data)["distance_m"] is None
 
 
 def test_no_record_writes_only_csv_and_json(tmp_path):

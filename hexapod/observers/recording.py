@@ -34,6 +34,7 @@ import uuid
 from pathlib import Path
 
 import numpy as np
+import orjson
 
 from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout
 
@@ -488,26 +489,9 @@ def _quat_about_lateral(angle):
     return 0.0, -np.sin(angle / 2.0), 0.0, np.cos(angle / 2.0)
 
 
-def _json_template(tree) -> tuple[str, list[int]]:
-    """JSON text with ``%r`` where each leaf (a column index) goes, and those indices.
-
-    Formatting one row's values into it is far cheaper than building and encoding nested
-    dicts per message; ``repr`` of a float is its shortest exact decimal form.
-    """
-    index: list[int] = []
-
-    def walk(node):
-        if isinstance(node, dict):
-            return {k: walk(v) for k, v in node.items()}
-        index.append(int(node))
-        return "@@value@@"
-
-    return json.dumps(walk(tree)).replace('"@@value@@"', "%r"), index
-
-
 def _json_schema(fields_by_leg: dict[str, list[str]], legs: int, title: str) -> dict:
     group = {
-        k: {"type": "object", "properties": {f: {"type": "number"} for f in v}}
+        k: {"type": "object", "properties": {f: {"type": ["number", "null"]} for f in v}}
         for k, v in fields_by_leg.items()
     }
     leg = {"type": "object", "properties": group}
@@ -516,8 +500,123 @@ def _json_schema(fields_by_leg: dict[str, list[str]], legs: int, title: str) -> 
     return {"title": title, "type": "object", "properties": props}
 
 
-class McapSink:
-    """Streams the run to ``path`` (.mcap) for Foxglove and Lichtblick."""
+#: The JSON channels: topic -> (schema title, {group: {field: column}}) per leg; a column
+#: is a per-leg timeseries column (``L<i>.`` prefix added) or a derived one (``@``).
+MCAP_JSON = {
+    "/joints": ("hexapod.JointAngles", {
+        j: {"q": f"q{a + 1}", "q_des": f"q{a + 1}_des"} for a, j in enumerate(JOINTS)}),
+    "/torques": ("hexapod.JointTorques", {
+        j: {"tau": f"tau{a + 1}", "tau_cmd": f"tau{a + 1}_cmd", "tau_mean": f"tau{a + 1}_mean",
+            "tau_rms": f"tau{a + 1}_rms"} for a, j in enumerate(JOINTS)}),
+    "/contact_forces": ("hexapod.ContactForces", {
+        p: {"fx": f"{p}_fx", "fz": f"{p}_fz", "fx_mean": f"{p}_fx_mean",
+            "fz_mean": f"{p}_fz_mean", "contact": f"{p}_contact", "depth": f"{p}_depth"}
+        for p in ("heel", "toe")}),
+    "/hips": ("hexapod.Hips", {"hip": {
+        "x": "hip_x", "z": "hip_z", "x_des": "hip_x_des", "z_des": "hip_z_des",
+        "x_error": "@hip_x_err", "z_error": "@hip_z_err"}}),
+}  # fmt: skip
+
+
+def _template(fields: dict, legs: int) -> bytes:
+    """JSON text with ``%s`` where each value goes: t, then leg by leg, in field order."""
+    body = {"t": "@@"}
+    for i in range(legs):
+        body[f"L{i + 1}"] = {g: dict.fromkeys(items, "@@") for g, items in fields.items()}
+    return json.dumps(body, separators=(",", ":")).replace('"@@"', "%s").encode()
+
+
+def _values_as_json(values: np.ndarray) -> list[list[bytes]]:
+    """Each row's values as JSON numbers (shortest exact decimal form; null where not
+    finite), formatted in one call of orjson for the whole block."""
+    text = orjson.dumps(np.ascontiguousarray(values), option=orjson.OPT_SERIALIZE_NUMPY)
+    return [row.split(b",") for row in text[2:-2].split(b"],[")]
+
+
+def _layout_tree(panels: list[str], direction: str):
+    """A Foxglove mosaic: panels split evenly along ``direction``."""
+    if len(panels) == 1:
+        return panels[0]
+    half = len(panels) // 2
+    return {
+        "first": _layout_tree(panels[:half], direction),
+        "second": _layout_tree(panels[half:], direction),
+        "direction": direction,
+        "splitPercentage": 100.0 * half / len(panels),
+    }
+
+
+def foxglove_layout(legs: int) -> dict:
+    """A Foxglove / Lichtblick layout for run.mcap: the 3D robot (/robot, /contacts,
+    /tf) left; tabs of plots right (angles, torques, forces, hip errors per leg; power)."""
+    config: dict = {
+        "3D!robot": {
+            "followTf": f"L{(legs + 1) // 2}_hip",
+            "followMode": "follow-position",
+            "topics": {"/robot": {"visible": True}, "/contacts": {"visible": True}},
+            "cameraState": {"distance": 5.0, "perspective": True, "phi": 70.0,
+                            "thetaOffset": 0.0, "target": [0, 0, 0],
+                            "targetOffset": [0, 0, 0], "targetOrientation": [0, 0, 0, 1],
+                            "fovy": 45.0, "near": 0.01, "far": 1000.0},
+            "scene": {"transforms": {"showLabel": False, "axisScale": 0.3}},
+        }
+    }  # fmt: skip
+    tabs = []
+
+    def plot(pid, title, paths):
+        config[pid] = {
+            "title": title,
+            "paths": [{"value": v, "enabled": True, "timestampMethod": "receiveTime",
+                       "label": label} for v, label in paths],
+            "showLegend": True, "legendDisplay": "top", "showXAxisLabels": True,
+            "showYAxisLabels": True, "isSynced": True, "xAxisVal": "timestamp",
+        }  # fmt: skip
+        return pid
+
+    kinds = (
+        ("joint angles [rad]", "/joints", [(f"{j}.{f}", f"{j} {f}") for j in JOINTS
+                                           for f in ("q", "q_des")]),
+        ("joint torques, interval means [N m]", "/torques",
+         [(f"{j}.tau_mean", f"{j} tau") for j in JOINTS]),
+        ("ground forces, interval means [N]", "/contact_forces",
+         [(f"{p}.{f}", f"{p} {f}") for p in ("heel", "toe") for f in ("fz_mean", "fx_mean")]),
+        ("hip error [m]", "/hips", [("hip.x_error", "x error"), ("hip.z_error", "z error")]),
+    )  # fmt: skip
+    for k, (title, topic, fields) in enumerate(kinds):
+        ids = [
+            plot(f"Plot!{k}L{i + 1}", f"L{i + 1} {title}",
+                 [(f"{topic}.L{i + 1}.{f}", label) for f, label in fields])
+            for i in range(legs)
+        ]  # fmt: skip
+        tabs.append({"title": title, "layout": _layout_tree(ids, "column")})
+    power = plot(
+        "Plot!power",
+        "power [W]",
+        [("/power.power_W", "all joints"), ("/power.motor_power_W_mean", "motor, mean")],
+    )
+    tabs.append({"title": "power", "layout": power})
+    config["Tab!plots"] = {"activeTabIdx": 0, "tabs": tabs}
+    config["RawMessages!metrics"] = {"topicPath": "/metrics", "expansion": "all"}
+    return {
+        "configById": config,
+        "globalVariables": {},
+        "userNodes": {},
+        "playbackConfig": {"speed": 1.0},
+        "layout": {
+            "first": {"first": "3D!robot", "second": "RawMessages!metrics",
+                      "direction": "column", "splitPercentage": 75.0},
+            "second": "Tab!plots",
+            "direction": "row",
+            "splitPercentage": 45.0,
+        },
+    }  # fmt: skip
+
+
+class McapSink(_Buffered):
+    """Streams the run to ``path`` (.mcap) for Foxglove and Lichtblick, and writes the
+    layout ``foxglove_layout.json`` beside it."""
+
+    LAYOUT = "foxglove_layout.json"
 
     def __init__(self, path: Path):
         self.path = Path(path)
@@ -546,27 +645,6 @@ class McapSink:
         self.robot = ch.SceneUpdateChannel("/robot", context=ctx)
         self.contact_scene = ch.SceneUpdateChannel("/contacts", context=ctx)
 
-        def json_channel(topic, fields, title):
-            schema = foxglove.Schema(
-                name=title,
-                encoding="jsonschema",
-                data=json.dumps(_json_schema(fields, n, title)).encode(),
-            )
-            return foxglove.Channel(topic, schema=schema, message_encoding="json", context=ctx)
-
-        self.joints = json_channel(
-            "/joints", {j: ["q", "q_des"] for j in JOINTS}, "hexapod.JointAngles"
-        )
-        self.torques = json_channel(
-            "/torques", {j: ["tau", "tau_cmd"] for j in JOINTS}, "hexapod.JointTorques"
-        )
-        self.forces = json_channel(
-            "/contact_forces",
-            {p: ["fx", "fz", "contact", "depth"] for p in ("heel", "toe")},
-            "hexapod.ContactForces",
-        )
-        self.hips = json_channel("/hips", {"hip": ["x", "z", "x_des", "z_des"]}, "hexapod.Hips")
-
         def named(topic, name, schema):
             data = json.dumps({"title": name, **schema}).encode()
             return foxglove.Channel(
@@ -576,80 +654,39 @@ class McapSink:
                 context=ctx,
             )
 
-        number = {"type": "number"}
-        power = {"type": "object", "properties": {"t": number, "power_W": number}}
+        pos = self.g.pos
+        # what goes into the JSON messages: (timeseries column, None) or (derived, leg)
+        index: list[tuple] = []
+        self.json_channels = []
+        for topic, (title, fields) in MCAP_JSON.items():
+            schema = _json_schema({g: list(f) for g, f in fields.items()}, n, title)
+            channel = named(topic, title, {k: v for k, v in schema.items() if k != "title"})
+            first = len(index)
+            index.append((pos["t"], None))
+            for i in range(n):
+                for items in fields.values():
+                    for col in items.values():
+                        derived = col.startswith("@")
+                        index.append((col, i) if derived else (pos[f"L{i + 1}.{col}"], None))
+            self.json_channels.append((channel.base, _template(fields, n), first, len(index)))
+        self.json_index = index
+        number = {"type": ["number", "null"]}
+        power = {"type": "object", "properties": {
+            "t": number, "power_W": number, "motor_power_W_mean": number}}  # fmt: skip
         self.power = named("/power", "hexapod.Power", power)
         self.metrics = named("/metrics", "hexapod.Metrics", {"type": "object"})
         scen = named("/scenario", "hexapod.Scenario", {"type": "object"})
-        scen.log(scenario.to_dict(), log_time=0)
+        scen.log(orjson.dumps(scenario.to_dict()), log_time=0)
         self._log_robot(scenario, n)
         c = self.g.col
-        self.cols = {
-            name: c(name)
-            for name in (
-                "hip_x",
-                "hip_z",
-                "hip_x_des",
-                "hip_z_des",
-                "q1",
-                "q2",
-                "q3",
-                "q1_des",
-                "q2_des",
-                "q3_des",
-                "tau1",
-                "tau2",
-                "tau3",
-                "tau1_cmd",
-                "tau2_cmd",
-                "tau3_cmd",
-                "heel_fx",
-                "heel_fz",
-                "toe_fx",
-                "toe_fz",
-                "heel_contact",
-                "toe_contact",
-                "heel_depth",
-                "toe_depth",
-            )
-        }
-        pos = {name: k for k, name in enumerate(columns)}
-
-        def tree(fields):  # {"t": column, "L1": {group: {field: column}}, ...}
-            out = {"t": pos["t"]}
-            for i in range(n):
-                out[f"L{i + 1}"] = {
-                    group: {f: pos[f"L{i + 1}.{col}"] for f, col in items.items()}
-                    for group, items in fields.items()
-                }
-            return out
-
-        joint_fields = {
-            j: {"q": f"q{a + 1}", "q_des": f"q{a + 1}_des"} for a, j in enumerate(JOINTS)
-        }
-        torque_fields = {
-            j: {"tau": f"tau{a + 1}", "tau_cmd": f"tau{a + 1}_cmd"} for a, j in enumerate(JOINTS)
-        }
-        force_fields = {
-            p: {"fx": f"{p}_fx", "fz": f"{p}_fz", "contact": f"{p}_contact", "depth": f"{p}_depth"}
-            for p in ("heel", "toe")
-        }
-        hip_fields = {
-            "hip": {"x": "hip_x", "z": "hip_z", "x_des": "hip_x_des", "z_des": "hip_z_des"}
-        }
-        self.json_channels, index = [], []
-        for channel, fields in (
-            (self.joints, joint_fields),
-            (self.torques, torque_fields),
-            (self.forces, force_fields),
-            (self.hips, hip_fields),
-        ):
-            template, idx = _json_template(tree(fields))
-            self.json_channels.append((channel, template, len(idx)))
-            index += idx
-        self.json_index = np.array(index)
+        self.cols = {name: c(name) for name in ("hip_x", "hip_z", "q1", "q2", "q3")}
+        (self.path.parent / self.LAYOUT).write_text(json.dumps(foxglove_layout(n), indent=1))
+        self._last_ns = 0
+        self._buffer_start()
 
     def _log_robot(self, scenario, n):
+        """The static scene at t = 0: ground, planned toe paths (world frame), and the
+        links attached to their frames (frame_locked: they move with /tf)."""
         fm = self.fm
         l1, l2, l3 = self.lengths
         blue = fm.Color(r=0.3, g=0.45, b=0.7, a=1.0)
@@ -673,7 +710,27 @@ class McapSink:
                 ],
             )
 
-        entities = []
+        paths = _planned_toe_paths(scenario, scenario.output.rate_hz)
+        x0, x1 = paths[:, :, 0].min() - 1.0, paths[:, :, 0].max() + 1.0
+        zero_q = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+        ground = fm.SceneEntity(
+            frame_id="world",
+            id="ground",
+            cubes=[fm.CubePrimitive(
+                pose=fm.Pose(position=fm.Vector3(x=(x0 + x1) / 2, y=0.0, z=-0.005),
+                             orientation=zero_q),
+                size=fm.Vector3(x=x1 - x0, y=2.0, z=0.01),
+                color=fm.Color(r=0.59, g=0.47, b=0.35, a=1.0))],
+        )  # fmt: skip
+        planned = fm.SceneEntity(
+            frame_id="world",
+            id="planned_toe_paths",
+            lines=[fm.LinePrimitive(
+                type=fm.LinePrimitiveLineType.LineStrip, thickness=0.01,
+                points=[fm.Point3(x=float(x), y=float(y), z=float(z)) for x, y, z in leg],
+                color=fm.Color(r=0.35, g=0.35, b=0.8, a=1.0)) for leg in paths],
+        )  # fmt: skip
+        entities = [ground, planned]
         hx, hy, hz = SEGMENT_HALF_SIZE
         for i in range(n):
             p = f"L{i + 1}_"
@@ -692,25 +749,40 @@ class McapSink:
             entities.append(line(p + "foot", (0, 0, 0), (l3, 0, 0), p + "foot"))
         self.robot.log(fm.SceneUpdate(entities=entities), log_time=0)
 
-    def write(self, rows: np.ndarray) -> None:
+    def _send(self, rows: np.ndarray) -> None:
         g = self.g
-        scene = (g.sample + np.arange(rows.shape[0])) % g.scene_stride == 0
-        g.sample += rows.shape[0]
-        pts, forces, push = g.contacts(rows)
-        for k in range(rows.shape[0]):
-            row = rows[k]
-            ns = int(round(float(row[0]) * 1e9))
-            if scene[k]:
-                self._scene_row(row, ns, pts[k], forces[k], push[k])
-            self._log_json(row, ns)
-            self.power.log({"t": float(row[0]), "power_W": float(row[g.power])}, log_time=ns)
-        self._last_ns = int(round(float(rows[-1, 0]) * 1e9))
+        scene = g.scene_mask(rows)
+        ns = np.round(rows[:, 0] * 1e9).astype(np.int64).tolist()
+        if scene.any():
+            srows = rows[scene]
+            pts, forces, push = g.contacts(srows)
+            for k, row in enumerate(srows):
+                self._scene_row(row, int(round(row[0] * 1e9)), pts[k], forces[k], push[k])
+        err = {}
+        for a in ("x", "z"):
+            err[f"@hip_{a}_err"] = rows[:, g.col(f"hip_{a}")] - rows[:, g.col(f"hip_{a}_des")]
+        values = np.empty((rows.shape[0], len(self.json_index) + 3))
+        for k, (col, leg) in enumerate(self.json_index):
+            values[:, k] = rows[:, col] if leg is None else err[col][:, leg]
+        values[:, -3] = rows[:, 0]
+        values[:, -2] = rows[:, g.power]
+        values[:, -1] = rows[:, g.col("motor_power_W_mean")].sum(axis=1)
+        texts = _values_as_json(values)
+        channels = self.json_channels
+        power = self.power.base
+        for k, v in enumerate(texts):
+            t = ns[k]
+            for channel, template, a, b in channels:
+                channel.log(template % tuple(v[a:b]), t, None)
+            power.log(b'{"t":%s,"power_W":%s,"motor_power_W_mean":%s}' % tuple(v[-3:]), t,
+                      None)  # fmt: skip
+        self._last_ns = ns[-1]
 
     def _scene_row(self, row, ns, pts, forces, push):
         """One sample of the 3D scene: /tf frame transforms and /contacts markers."""
         fm, g, cols = self.fm, self.g, self.cols
         n = g.n
-        l1, l2, _ = self.lengths
+        l1, l2, l3 = self.lengths
         zero_q = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
         stamp = fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
         v = {name: row[idx] for name, idx in cols.items()}
@@ -741,21 +813,28 @@ class McapSink:
                         rotation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw),
                     )
                 )
+            transforms.append(  # the toe: the foot frame's origin is the heel (ankle)
+                fm.FrameTransform(
+                    timestamp=stamp,
+                    parent_frame_id=p + "foot",
+                    child_frame_id=p + "toe",
+                    translation=fm.Vector3(x=l3, y=0.0, z=0.0),
+                    rotation=zero_q,
+                )
+            )
         self.tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
         spheres, arrows = [], []
+        on_color = fm.Color(r=0.15, g=0.8, b=0.3, a=1.0)
+        off_color = fm.Color(r=0.6, g=0.6, b=0.6, a=1.0)
+        arrow_color = fm.Color(r=0.86, g=0.24, b=0.24, a=1.0)
+        size = fm.Vector3(x=0.04, y=0.04, z=0.04)
         for m in range(2 * n):
             x, y, z = pts[m]
-            on = bool(push[m])
-            color = (
-                fm.Color(r=0.15, g=0.8, b=0.3, a=1.0)
-                if on
-                else fm.Color(r=0.6, g=0.6, b=0.6, a=1.0)
-            )
             spheres.append(
                 fm.SpherePrimitive(
                     pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=zero_q),
-                    size=fm.Vector3(x=0.04, y=0.04, z=0.04),
-                    color=color,
+                    size=size,
+                    color=on_color if push[m] else off_color,
                 )
             )
             fx, _, fz = forces[m]
@@ -773,7 +852,7 @@ class McapSink:
                         shaft_diameter=0.01,
                         head_length=0.03,
                         head_diameter=0.025,
-                        color=fm.Color(r=0.86, g=0.24, b=0.24, a=1.0),
+                        color=arrow_color,
                     )
                 )
         self.contact_scene.log(
@@ -791,19 +870,12 @@ class McapSink:
             log_time=ns,
         )
 
-    def _log_json(self, row, ns):
-        values = row[self.json_index].tolist()
-        k = 0
-        for channel, template, count in self.json_channels:
-            channel.log(template % tuple(values[k : k + count]), log_time=ns)
-            k += count
-
     def close(self, metrics) -> None:
         if self.writer is None:
             return
-        self.metrics.log(
-            json.loads(json.dumps(metrics or {"status": "unfinished"}, default=float)),
-            log_time=getattr(self, "_last_ns", 0),
-        )
+        self._flush_blocks()
+        # orjson writes a non-finite float as null: the message stays valid JSON
+        body = orjson.dumps(metrics or {"status": "unfinished"}, option=orjson.OPT_SERIALIZE_NUMPY)
+        self.metrics.log(body, log_time=self._last_ns)
         self.writer.close()
         self.writer = None
