@@ -1,4 +1,4 @@
-"""Command line: ``hexapod run | compare | validate | schema | model | sweep | optimize``.
+"""Command line: ``hexapod run | compare | validate | view | recover | sweep | optimize ...``.
 
 Exit codes: 0 success; 1 a run's indices are out of tolerance of its ``--expect`` baseline;
 2 bad input (scenario, option, baseline, plan out of reach); 3 a simulation diverged
@@ -62,6 +62,11 @@ def _parser() -> argparse.ArgumentParser:
 
     view = sub.add_parser("view", help="open a run's recording in the Rerun viewer")
     view.add_argument("run", type=Path, help="run folder (or its run.rrd)")
+
+    rec = sub.add_parser(
+        "recover", help="rewrite a hard-killed run's run.rrd / run.mcap from its CSV"
+    )
+    rec.add_argument("run", type=Path, help="run folder")
 
     sch = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sch.add_argument("--out", type=Path, help="write it to this file instead")
@@ -306,6 +311,15 @@ def cmd_view(args) -> int:
     return subprocess.call([viewer, str(rrd)])
 
 
+def cmd_recover(args) -> int:
+    from hexapod.runner import recover
+
+    samples, t = recover(args.run)
+    print(f"{args.run}: run.rrd and run.mcap rewritten from timeseries.csv: {samples} "
+          f"samples, t = 0 .. {t:g} s")  # fmt: skip
+    return EXIT_OK
+
+
 def cmd_schema(args) -> int:
     import json
 
@@ -463,6 +477,7 @@ def main(argv: list[str] | None = None) -> int:
         "validate": cmd_validate,
         "schema": cmd_schema,
         "view": cmd_view,
+        "recover": cmd_recover,
         "model": cmd_model,
         "bench": cmd_bench,
         "sweep": cmd_sweep,

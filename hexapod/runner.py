@@ -139,3 +139,56 @@ def format_checks(checks: list[Check]) -> str:
         lines.append(f"  {c.name:<{w}}  {c.baseline:13.6g}  {run:>13}  "
                      f"{c.rel_diff * 100:+8.3f}%  {c.rtol:7.2g}{mark}")  # fmt: skip
     return "\n".join(lines)
+
+
+def read_complete_rows(path: Path, width: int):
+    """The rows of a ``timeseries.csv`` that were written whole: a run killed hard may
+    leave a last line cut short. Returns (columns, data)."""
+    import io
+
+    import numpy as np
+
+    text = Path(path).read_text()
+    header, _, body = text.partition("\n")
+    columns = tuple(header.strip().split(","))
+    if len(columns) != width:
+        raise ValueError(f"{path}: {len(columns)} columns, the scenario has {width}")
+    lines = body.split("\n")
+    if lines and not text.endswith("\n"):
+        lines = lines[:-1]  # cut short by the kill
+    lines = [ln for ln in lines if ln.count(",") == width - 1]
+    data = np.loadtxt(io.StringIO("\n".join(lines)), delimiter=",", ndmin=2)
+    return columns, data.reshape(-1, width)
+
+
+def recover(out: Path) -> tuple[int, float]:
+    """Rewrite ``run.rrd`` and ``run.mcap`` of a run folder whole, from its
+    ``scenario.yaml`` and ``timeseries.csv`` (after a hard kill, SIGKILL or power loss,
+    the recordings have no footer and miss their last seconds; the CSV is flushed every
+    250 samples). The values are the CSV's (10 significant digits). ``metrics.json`` is
+    written with status "killed" if the run left none. Returns (samples, last t [s])."""
+    from hexapod.observers.recording import McapSink, RerunSink
+    from hexapod.scenario import load_scenario
+    from hexapod.sim import timeseries_columns
+
+    out = Path(out)
+    for name in ("scenario.yaml", "timeseries.csv"):
+        if not (out / name).is_file():
+            raise ValueError(f"{out}: no {name}, not a run folder of `hexapod run`")
+    scenario = load_scenario(out / "scenario.yaml")
+    columns = timeseries_columns(scenario.robot.legs)
+    found, data = read_complete_rows(out / "timeseries.csv", len(columns))
+    if found != columns:
+        raise ValueError(f"{out / 'timeseries.csv'}: its columns are not this version's")
+    metrics_path = out / "metrics.json"
+    metrics = json.loads(metrics_path.read_text()) if metrics_path.is_file() else None
+    if metrics is None:
+        t = float(data[-1, 0]) if len(data) else 0.0
+        write_metrics(metrics_path, {"status": "killed", "simulated_s": t})
+    finished = metrics if metrics and metrics.get("status") == "ok" else None
+    for sink in (RerunSink(out / "run.rrd"), McapSink(out / "run.mcap")):
+        sink.start(columns, scenario)
+        if len(data):
+            sink.write(data)
+        sink.close(finished)
+    return len(data), float(data[-1, 0]) if len(data) else 0.0

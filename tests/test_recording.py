@@ -406,3 +406,32 @@ def test_rerun_tooling_verifies_the_recording(run_dir, tmp_path):
                          capture_output=True, text=True, env=env, timeout=120)  # fmt: skip
     assert out.returncode == 0, out.stdout + out.stderr
     assert "verified without error" in out.stdout + out.stderr
+
+
+def test_recover_rewrites_the_recordings_of_a_run_killed_hard(tmp_path):
+    """SIGKILL leaves recordings without footer; `hexapod recover` rewrites both whole
+    from the CSV, every complete row of it."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hexapod.cli", "run", "--set", "simulation.duration_s=6",
+         "--set", "simulation.dt_s=2e-5", "--quiet", "--out", str(out)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    csv = out / "timeseries.csv"
+    deadline = time.time() + 240
+    while time.time() < deadline and not (csv.is_file() and csv.stat().st_size > 1_500_000):
+        time.sleep(0.2)
+    proc.kill()
+    proc.wait(timeout=60)
+    assert not (out / "metrics.json").exists()
+    assert main(["recover", str(out)]) == 0
+    _, data = read_timeseries(csv)
+    n = data.shape[0]
+    assert 250 <= n < 6000
+    ent = _rrd(out / "run.rrd")
+    assert ent["/plots/power"]["rows"] == n and ent["/world/robot/legs"]["rows"] == (n + 9) // 10
+    assert len(RrdReader(out / "run.rrd").recordings()) == 1
+    _, counts, _, _ = _mcap(out / "run.mcap")  # the summary (footer) is there again
+    assert counts["/joints"] == n and counts["/tf"] == (n + 9) // 10
+    assert json.loads((out / "metrics.json").read_text())["status"] == "killed"
+    assert main(["recover", str(tmp_path / "nothing")]) == 2
