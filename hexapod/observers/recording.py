@@ -39,7 +39,7 @@ import orjson
 from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout
 
 JOINTS = ("hip", "knee", "ankle")
-ARROW_M_PER_N = 1e-3  # ground-reaction arrow length per newton [m/N]
+ARROW_M_PER_N = 2e-3  # ground-reaction arrow length per newton [m/N]
 FLUSH_EVERY_S = 2.0  # rows are handed to the writers at most this often [s of wall time]
 PUSH_RGBA = (40, 200, 80, 255)
 FREE_RGBA = (150, 150, 150, 255)
@@ -229,8 +229,8 @@ def blueprint(legs: int, x_range: tuple[float, float] = (-1.0, 5.0)):
 
     def eye():
         return rrb.EyeControls3D(
-            kind=rrb.Eye3DKind.Orbital, position=[mid - 0.1 * span, -0.38 * span - 0.6,
-                                                  0.12 * span + 0.6],
+            kind=rrb.Eye3DKind.Orbital, position=[mid - 0.2 * span, -0.42 * span - 0.8,
+                                                  0.2 * span + 0.6],
             look_target=[mid, 0.0, 0.25], eye_up=[0.0, 0.0, 1.0],
         )  # fmt: skip
 
@@ -381,10 +381,10 @@ class RerunSink(_Buffered):
         )
         leg_colors = [LEG_COLORS[i % len(LEG_COLORS)] for i in range(n)]
         static("/world/robot/legs", rr.LineStrips3D.from_fields(colors=leg_colors, radii=0.015))
-        static("/world/robot/contacts", rr.Points3D.from_fields(radii=0.025))
+        static("/world/robot/contacts", rr.Points3D.from_fields(radii=0.04))
         static(
             "/world/robot/ground_forces",
-            rr.Arrows3D.from_fields(colors=[[220, 60, 60]], radii=0.008),
+            rr.Arrows3D.from_fields(colors=[[230, 50, 50]], radii=0.015),
         )
         for part, color in (("hips", (200, 200, 200)), ("knees", (120, 160, 220)),
                             ("toes", (80, 200, 120))):  # fmt: skip
