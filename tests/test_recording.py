@@ -22,7 +22,7 @@ from rerun.chunk import RrdReader
 
 from hexapod.cli import main
 from hexapod.observers.outputs import read_timeseries
-from hexapod.observers.recording import McapSink, _values_as_json
+from hexapod.observers.recording import McapSink
 from hexapod.planner.kinematics import forward
 from hexapod.plant.model import hip_layout
 from hexapod.scenario import Scenario
@@ -178,7 +178,20 @@ def test_rerun_values_are_the_csv_values(run_dir):
     np.testing.assert_allclose(_times(ent["/plots/power"]["chunks"]), data[:, 0], atol=1e-9)
 
 
+def _decoder(schema):
+    """The message class of a protobuf schema, built from the schema's own descriptors."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+    pool = descriptor_pool.DescriptorPool()
+    for f in files.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+
+
 def _mcap(path, topics=("/joints", "/power", "/contact_forces")):
+    """channels, message counts, chunk compressions and the messages of ``topics``
+    (protobuf decoded; JSON as bytes)."""
     with open(path, "rb") as fh:
         reader = make_reader(fh)
         summary = reader.get_summary()
@@ -187,8 +200,15 @@ def _mcap(path, topics=("/joints", "/power", "/contact_forces")):
                   for c in summary.channels.values()}  # fmt: skip
         compressions = {ci.compression for ci in summary.chunk_indexes}
         messages: dict[str, list] = {}
-        for _schema, channel, message in reader.iter_messages(topics=list(topics)):
-            messages.setdefault(channel.topic, []).append(message)
+        classes = {}
+        for schema, channel, message in reader.iter_messages(topics=list(topics)):
+            if schema.encoding == "protobuf":
+                if schema.name not in classes:
+                    classes[schema.name] = _decoder(schema)
+                body = classes[schema.name].FromString(message.data)
+            else:
+                body = message.data
+            messages.setdefault(channel.topic, []).append((message.log_time, body))
     return channels, counts, compressions, messages
 
 
@@ -224,9 +244,9 @@ def test_interval_means_give_the_integral_means_of_the_metrics(run_dir):
               .sum(axis=1) for i in LEGS)  # fmt: skip
     assert rrd[w].mean() == pytest.approx(weight, rel=1e-9)
     _, _, _, messages = _mcap(run_dir / "run.mcap")
-    bodies = [_strict_json(m.data) for m in messages["/contact_forces"]]
-    mcap = np.array([sum(b[f"L{i}"][p]["fz_mean"] for i in LEGS for p in ("heel", "toe"))
-                     for b in bodies])  # fmt: skip
+    bodies = [b for _, b in messages["/contact_forces"]]
+    mcap = np.array([sum(getattr(getattr(b, f"L{i}"), p).fz_mean for i in LEGS
+                         for p in ("heel", "toe")) for b in bodies])  # fmt: skip
     assert mcap[w].mean() == pytest.approx(weight, rel=1e-12)
 
 
@@ -237,43 +257,31 @@ def test_mcap_channels_schemas_counts_and_values(run_dir):
     assert topics["/robot"][0].name == topics["/contacts"][0].name == "foxglove.SceneUpdate"
     for topic in ("/joints", "/torques", "/contact_forces", "/hips", "/power"):
         schema, channel = topics[topic]
-        assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+        assert schema.encoding == "protobuf" and channel.message_encoding == "protobuf"
         assert counts[topic] == SAMPLES, topic
+    for topic in ("/scenario", "/metrics"):
+        assert topics[topic][1].message_encoding == "json"
     assert counts["/tf"] == counts["/contacts"] == SCENE
     assert counts["/robot"] == counts["/scenario"] == counts["/metrics"] == 1
-    joints_schema = json.loads(topics["/joints"][0].data)
-    assert set(joints_schema["properties"]["L1"]["properties"]) == {"hip", "knee", "ankle"}
+    leg = _decoder(topics["/joints"][0]).DESCRIPTOR.fields_by_name["L1"].message_type
+    assert [f.name for f in leg.fields] == ["hip", "knee", "ankle"]
     columns, data = read_timeseries(run_dir / "timeseries.csv")
     for k in (0, 123, SAMPLES - 1):
-        msg = messages["/joints"][k]
-        body = _strict_json(msg.data)
-        assert msg.log_time == round(data[k, 0] * 1e9)
+        log_time, body = messages["/joints"][k]
+        assert log_time == round(data[k, 0] * 1e9) and body.t == pytest.approx(
+            data[k, 0], abs=1e-12
+        )
         # the CSV holds 10 significant digits, the recordings the full double
-        assert body["L4"]["ankle"]["q"] == pytest.approx(data[k, columns.index("L4.q3")], 1e-9)
-        q_des = data[k, columns.index("L6.q1_des")]
-        assert body["L6"]["hip"]["q_des"] == pytest.approx(q_des, rel=1e-9)
-        power = _strict_json(messages["/power"][k].data)
-        assert power["power_W"] == pytest.approx(data[k, columns.index("power_W")], rel=1e-9)
+        assert body.L4.ankle.q == pytest.approx(data[k, columns.index("L4.q3")], rel=1e-9)
+        assert body.L6.hip.q_des == pytest.approx(data[k, columns.index("L6.q1_des")], rel=1e-9)
+        _, power = messages["/power"][k]
+        assert power.power_W == pytest.approx(data[k, columns.index("power_W")], rel=1e-9)
 
 
 def _frame_transforms(path, samples):
     """The decoded /tf messages at the given scene samples (protobuf, from the schema)."""
-    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-
-    with open(path, "rb") as fh:
-        out = []
-        for k, (schema, _channel, message) in enumerate(
-            make_reader(fh).iter_messages(topics=["/tf"])
-        ):
-            if k == 0:
-                files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
-                pool = descriptor_pool.DescriptorPool()
-                for f in files.file:
-                    pool.Add(f)
-                cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
-            if k in samples:
-                out.append(cls.FromString(message.data))
-    return out
+    _, _, _, messages = _mcap(path, ("/tf",))
+    return [messages["/tf"][k][1] for k in samples]
 
 
 def _apply(frames, child, point=(0.0, 0.0, 0.0)):
@@ -315,9 +323,9 @@ def test_foxglove_layout_names_topics_and_fields_that_exist(run_dir):
     for path in paths:
         topic, *fields = path[1:].split(".")
         assert "/" + topic in topics, path
-        body = _strict_json(messages["/" + topic][5].data)
+        body = messages["/" + topic][5][1]
         for f in fields:
-            body = body[f]
+            body = getattr(body, f)
         assert isinstance(body, float), path
 
     def panels(node):  # every panel the mosaic (and its tabs) places
@@ -331,8 +339,6 @@ def test_foxglove_layout_names_topics_and_fields_that_exist(run_dir):
 
 
 def test_mcap_json_stays_valid_with_non_finite_values(tmp_path):
-    text = _values_as_json(np.array([[1.5, np.nan], [np.inf, -0.1]]))
-    assert text == [[b"1.5", b"null"], [b"null", b"-0.1"]]
     sink = McapSink(tmp_path / "run.mcap")
     scn = Scenario.model_validate({"simulation": {"duration_s": 0.01}})
     from hexapod.sim import timeseries_columns
@@ -341,14 +347,15 @@ def test_mcap_json_stays_valid_with_non_finite_values(tmp_path):
     sink.start(columns, scn)
     rows = np.zeros((3, len(columns)))
     rows[:, 0] = [0.0, 0.001, 0.002]
-    rows[1, 5] = np.nan
+    rows[1, columns.index("L1.q1")] = np.nan
     sink.write(rows)
     sink.close({"energy_per_distance_J_m": float("inf"), "distance_m": float("nan")})
-    _, counts, _, messages = _mcap(tmp_path / "run.mcap", ("/joints", "/metrics"))
+    _, counts, _, messages = _mcap(tmp_path / "run.mcap", ("/joints", "/metrics", "/scenario"))
     assert counts["/joints"] == 3
-    for m in messages["/joints"] + messages["/metrics"]:
-        _strict_json(m.data)
-    assert _strict_json(messages["/metrics"][0].data)["distance_m"] is None
+    assert np.isnan(messages["/joints"][1][1].L1.hip.q)  # protobuf carries NaN as it is
+    metrics = _strict_json(messages["/metrics"][0][1])
+    assert metrics == {"energy_per_distance_J_m": None, "distance_m": None}
+    assert _strict_json(messages["/scenario"][0][1])["name"] == scn.name
 
 
 def test_no_record_writes_only_csv_and_json(tmp_path):

@@ -46,7 +46,7 @@ def _jsonable(x: Any) -> Any:
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, np.generic):
-        return x.item()
+        return _jsonable(x.item())
     return x
 
 

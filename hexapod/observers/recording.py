@@ -2,28 +2,35 @@
 
 Both are observers of the timeseries (:class:`hexapod.sim.Sink`): they receive the same
 rows as ``timeseries.csv`` (same samples, same SI units; time is simulated time) chunk by
-chunk while the run goes, and write them at once, so an interrupted or diverged run leaves
-a recording that opens and holds everything up to that moment.
+chunk while the run goes and hand them to their writers in large blocks (at most every
+``FLUSH_EVERY_S`` of wall time, and at the end), so an interrupted or diverged run leaves a
+recording that opens and holds everything up to that moment. What costs is the number of
+calls per block, not the rows: Rerun gets one ``send_columns`` per entity and block, the
+MCAP messages of a block are encoded with a few numpy operations (fixed-layout protobuf).
 
 Geometry is rebuilt from the logged columns: hip (hip_x, hip_z), knee from the thigh angle
 q1 and the thigh length, heel and toe from their logged positions; each leg is drawn at its
 lateral offset (``robot.lateral_offset_m``, drawing only: the model is planar).
 
 - Rerun: a 3D scene on the ``sim_time`` timeline (z up): ground, body segments, legs, heel
-  and toe points coloured by contact, ground-reaction arrows, the planned toe paths and the
-  traces of hips, knees and toes; time series per joint (planned vs actual angle; applied
-  vs commanded torque with +-tau_max), per foot (heel/toe forces and penetration), per hip
-  (planned vs actual x, z), the gait diagram and the power; a text panel with the scenario
-  and, at the end, the metrics; a default blueprint. Everything is sent in columns, one
-  ``send_columns`` per entity and chunk.
+  and toe points coloured by contact, ground-reaction arrows (interval means), the planned
+  toe paths and the traces of hips, knees and toes; plot tabs with one quantity and unit
+  each and one plot per leg (joint angles, torques, ground forces, penetration, hip
+  errors), one colour per joint or foot point and a colour key above each tab; the gait
+  diagram and the power; the metrics as a table and the scenario; a default blueprint.
+  Static data only for what never changes (a static component would shadow the
+  time-varying data of the same entity and component in the viewer). One recording per
+  run: a new recording id, named after the scenario and the time.
 - MCAP (written with the Foxglove SDK, Foxglove's own writer, so that the well-known
   schemas are exactly what Foxglove and Lichtblick expect): ``/tf`` ``foxglove.FrameTransforms``
-  (hip, thigh, shank and foot frames of every leg), ``/robot`` ``foxglove.SceneUpdate`` (the
-  links and segments, once, attached to their frames), ``/contacts`` ``foxglove.SceneUpdate``
-  (heel/toe markers and force arrows), and JSON-schema channels ``/joints``, ``/torques``,
-  ``/contact_forces``, ``/hips``, ``/power`` with one field per leg and joint (e.g.
-  ``/joints.L1.hip.q``), ``/scenario`` and ``/metrics``. Log time = simulated time [ns].
-  Chunked, zstd-compressed.
+  (hip, thigh, shank, foot and toe frames of every leg), ``/robot`` ``foxglove.SceneUpdate``
+  (ground, planned toe paths, and the links and segments attached to their frames, once),
+  ``/contacts`` ``foxglove.SceneUpdate`` (heel/toe markers and force arrows), protobuf
+  channels ``/joints``, ``/torques``, ``/contact_forces``, ``/hips``, ``/power`` with one
+  field per leg and joint (e.g. ``/joints.L1.hip.q``; the schema is in the file), JSON
+  ``/scenario`` and ``/metrics`` (null where a value is not finite). Log time = simulated
+  time [ns]. Chunked, zstd-compressed. A Foxglove / Lichtblick layout
+  (:func:`foxglove_layout`) is written beside it.
 """
 
 from __future__ import annotations
@@ -34,8 +41,8 @@ import uuid
 from pathlib import Path
 
 import numpy as np
-import orjson
 
+from hexapod.observers.outputs import _jsonable
 from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout
 
 JOINTS = ("hip", "knee", "ankle")
@@ -489,20 +496,10 @@ def _quat_about_lateral(angle):
     return 0.0, -np.sin(angle / 2.0), 0.0, np.cos(angle / 2.0)
 
 
-def _json_schema(fields_by_leg: dict[str, list[str]], legs: int, title: str) -> dict:
-    group = {
-        k: {"type": "object", "properties": {f: {"type": ["number", "null"]} for f in v}}
-        for k, v in fields_by_leg.items()
-    }
-    leg = {"type": "object", "properties": group}
-    props = {f"L{i + 1}": leg for i in range(legs)}
-    props["t"] = {"type": "number", "description": "simulated time [s]"}
-    return {"title": title, "type": "object", "properties": props}
-
-
-#: The JSON channels: topic -> (schema title, {group: {field: column}}) per leg; a column
-#: is a per-leg timeseries column (``L<i>.`` prefix added) or a derived one (``@``).
-MCAP_JSON = {
+#: The sample-rate channels: topic -> (protobuf message name, {group: {field: column}})
+#: per leg; a column is a per-leg timeseries column (``L<i>.`` prefix added) or a derived
+#: one (``@``). Every message: ``t`` [s], then ``L1`` .. ``Ln``, each with its groups.
+MCAP_CHANNELS = {
     "/joints": ("hexapod.JointAngles", {
         j: {"q": f"q{a + 1}", "q_des": f"q{a + 1}_des"} for a, j in enumerate(JOINTS)}),
     "/torques": ("hexapod.JointTorques", {
@@ -516,21 +513,124 @@ MCAP_JSON = {
         "x": "hip_x", "z": "hip_z", "x_des": "hip_x_des", "z_des": "hip_z_des",
         "x_error": "@hip_x_err", "z_error": "@hip_z_err"}}),
 }  # fmt: skip
+POWER_FIELDS = ("t", "power_W", "motor_power_W_mean")
 
 
-def _template(fields: dict, legs: int) -> bytes:
-    """JSON text with ``%s`` where each value goes: t, then leg by leg, in field order."""
-    body = {"t": "@@"}
-    for i in range(legs):
-        body[f"L{i + 1}"] = {g: dict.fromkeys(items, "@@") for g, items in fields.items()}
-    return json.dumps(body, separators=(",", ":")).replace('"@@"', "%s").encode()
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        low, n = n & 0x7F, n >> 7
+        out.append(low | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
 
 
-def _values_as_json(values: np.ndarray) -> list[list[bytes]]:
-    """Each row's values as JSON numbers (shortest exact decimal form; null where not
-    finite), formatted in one call of orjson for the whole block."""
-    text = orjson.dumps(np.ascontiguousarray(values), option=orjson.OPT_SERIALIZE_NUMPY)
-    return [row.split(b",") for row in text[2:-2].split(b"],[")]
+def _field(number: int, wire: int) -> bytes:
+    return _varint(number << 3 | wire)
+
+
+def _delimited(number: int, body: bytes) -> bytes:
+    return _field(number, 2) + _varint(len(body)) + body
+
+
+def _descriptor_set(full_name: str, tree: list) -> bytes:
+    """A protobuf ``FileDescriptorSet`` (proto3) for the message ``full_name``: ``tree`` is
+    a list of (field name, None) for a double or (field name, subtree) for a message;
+    every message type is nested in the top one. Written by hand (descriptor.proto's
+    field numbers) so that the writer needs no protobuf runtime; the tests read it back
+    with google.protobuf."""
+    package, name = full_name.rsplit(".", 1)
+    nested: dict[str, bytes] = {}
+
+    def message(type_name, node):
+        fields = b""
+        for number, (fname, sub) in enumerate(node, start=1):
+            f = _delimited(1, fname.encode()) + _field(3, 0) + _varint(number)
+            f += _field(4, 0) + _varint(1)  # LABEL_OPTIONAL
+            if sub is None:
+                f += _field(5, 0) + _varint(1)  # TYPE_DOUBLE
+            else:
+                child = sub[0]
+                f += _field(5, 0) + _varint(11)  # TYPE_MESSAGE
+                f += _delimited(6, f".{full_name}.{child}".encode())
+                if child not in nested:
+                    nested[child] = b""
+                    nested[child] = message(child, sub[1])
+            fields += _delimited(2, f)
+        return _delimited(1, type_name.encode()) + fields
+
+    top = message(name, tree)
+    top += b"".join(_delimited(3, body) for body in nested.values())
+    proto = (_delimited(1, f"{full_name.replace('.', '/')}.proto".encode())
+             + _delimited(2, package.encode()) + _delimited(4, top)
+             + _delimited(12, b"proto3"))  # fmt: skip
+    return _delimited(1, proto)
+
+
+def _wire_layout(tree: list) -> tuple[list[tuple[int, bytes]], list[int], int]:
+    """The fixed byte layout of a message of ``tree`` with every field set: constant
+    pieces (keys and lengths) at their offsets, the offsets of the doubles in field order,
+    the size [bytes]. Every message of a channel has this layout, so a block of rows is
+    encoded with a few numpy assignments."""
+
+    def encode(node):  # -> list of bytes (constant) or None (an 8-byte double)
+        out = []
+        for number, (_, sub) in enumerate(node, start=1):
+            if sub is None:
+                out += [_field(number, 1), None]
+            else:
+                inner = encode(sub[1])
+                size = sum(8 if x is None else len(x) for x in inner)
+                out += [_field(number, 2) + _varint(size), *inner]
+        return out
+
+    consts, slots, offset = [], [], 0
+    for piece in encode(tree):
+        if piece is None:
+            slots.append(offset)
+            offset += 8
+        else:
+            consts.append((offset, piece))
+            offset += len(piece)
+    return consts, slots, offset
+
+
+def _strict_json(value) -> bytes:
+    """JSON text that stays valid: a non-finite float is written as null."""
+    return json.dumps(_jsonable(value), allow_nan=False).encode()
+
+
+class _ProtoChannel:
+    """A protobuf channel whose messages are all of one fixed layout (see _wire_layout)."""
+
+    def __init__(self, foxglove, ctx, topic: str, full_name: str, tree: list):
+        schema = foxglove.Schema(
+            name=full_name, encoding="protobuf", data=_descriptor_set(full_name, tree)
+        )
+        self.channel = foxglove.Channel(
+            topic, schema=schema, message_encoding="protobuf", context=ctx
+        ).base
+        self.consts, slots, self.size = _wire_layout(tree)
+        self.slots = np.array(slots)
+
+    def log(self, values: np.ndarray, log_ns: list[int]) -> None:
+        """One message per row of ``values`` (rows, doubles in field order)."""
+        r = values.shape[0]
+        buf = np.empty((r, self.size), dtype=np.uint8)
+        for offset, piece in self.consts:
+            buf[:, offset : offset + len(piece)] = np.frombuffer(piece, dtype=np.uint8)
+        le = np.ascontiguousarray(values, dtype="<f8").view(np.uint8).reshape(r, -1, 8)
+        for k, offset in enumerate(self.slots):
+            buf[:, offset : offset + 8] = le[:, k]
+        data, size, log = buf.tobytes(), self.size, self.channel.log
+        for k in range(r):
+            log(data[k * size : (k + 1) * size], log_ns[k], None)
+
+
+def _channel_tree(fields: dict, legs: int) -> list:
+    group = [(f, None) for f in next(iter(fields.values()))]
+    leg = [(g, ("Group", group)) for g in fields]
+    return [("t", None)] + [(f"L{i + 1}", ("Leg", leg)) for i in range(legs)]
 
 
 def _layout_tree(panels: list[str], direction: str):
@@ -655,12 +755,11 @@ class McapSink(_Buffered):
             )
 
         pos = self.g.pos
-        # what goes into the JSON messages: (timeseries column, None) or (derived, leg)
+        # what goes into the messages: (timeseries column, None) or (derived column, leg)
         index: list[tuple] = []
-        self.json_channels = []
-        for topic, (title, fields) in MCAP_JSON.items():
-            schema = _json_schema({g: list(f) for g, f in fields.items()}, n, title)
-            channel = named(topic, title, {k: v for k, v in schema.items() if k != "title"})
+        self.sample_channels = []
+        for topic, (full_name, fields) in MCAP_CHANNELS.items():
+            channel = _ProtoChannel(foxglove, ctx, topic, full_name, _channel_tree(fields, n))
             first = len(index)
             index.append((pos["t"], None))
             for i in range(n):
@@ -668,15 +767,14 @@ class McapSink(_Buffered):
                     for col in items.values():
                         derived = col.startswith("@")
                         index.append((col, i) if derived else (pos[f"L{i + 1}.{col}"], None))
-            self.json_channels.append((channel.base, _template(fields, n), first, len(index)))
-        self.json_index = index
-        number = {"type": ["number", "null"]}
-        power = {"type": "object", "properties": {
-            "t": number, "power_W": number, "motor_power_W_mean": number}}  # fmt: skip
-        self.power = named("/power", "hexapod.Power", power)
+            self.sample_channels.append((channel, first, len(index)))
+        self.index = index
+        self.power = _ProtoChannel(
+            foxglove, ctx, "/power", "hexapod.Power", [(f, None) for f in POWER_FIELDS]
+        )
         self.metrics = named("/metrics", "hexapod.Metrics", {"type": "object"})
         scen = named("/scenario", "hexapod.Scenario", {"type": "object"})
-        scen.log(orjson.dumps(scenario.to_dict()), log_time=0)
+        scen.log(_strict_json(scenario.to_dict()), log_time=0)
         self._log_robot(scenario, n)
         c = self.g.col
         self.cols = {name: c(name) for name in ("hip_x", "hip_z", "q1", "q2", "q3")}
@@ -761,21 +859,15 @@ class McapSink(_Buffered):
         err = {}
         for a in ("x", "z"):
             err[f"@hip_{a}_err"] = rows[:, g.col(f"hip_{a}")] - rows[:, g.col(f"hip_{a}_des")]
-        values = np.empty((rows.shape[0], len(self.json_index) + 3))
-        for k, (col, leg) in enumerate(self.json_index):
+        values = np.empty((rows.shape[0], len(self.index) + 3))
+        for k, (col, leg) in enumerate(self.index):
             values[:, k] = rows[:, col] if leg is None else err[col][:, leg]
         values[:, -3] = rows[:, 0]
         values[:, -2] = rows[:, g.power]
         values[:, -1] = rows[:, g.col("motor_power_W_mean")].sum(axis=1)
-        texts = _values_as_json(values)
-        channels = self.json_channels
-        power = self.power.base
-        for k, v in enumerate(texts):
-            t = ns[k]
-            for channel, template, a, b in channels:
-                channel.log(template % tuple(v[a:b]), t, None)
-            power.log(b'{"t":%s,"power_W":%s,"motor_power_W_mean":%s}' % tuple(v[-3:]), t,
-                      None)  # fmt: skip
+        for channel, first, last in self.sample_channels:
+            channel.log(values[:, first:last], ns)
+        self.power.log(values[:, -3:], ns)
         self._last_ns = ns[-1]
 
     def _scene_row(self, row, ns, pts, forces, push):
@@ -874,8 +966,7 @@ class McapSink(_Buffered):
         if self.writer is None:
             return
         self._flush_blocks()
-        # orjson writes a non-finite float as null: the message stays valid JSON
-        body = orjson.dumps(metrics or {"status": "unfinished"}, option=orjson.OPT_SERIALIZE_NUMPY)
+        body = _strict_json(metrics or {"status": "unfinished"})
         self.metrics.log(body, log_time=self._last_ns)
         self.writer.close()
         self.writer = None
