@@ -72,7 +72,7 @@ def whole_command(duration: float, repeats: int, work: Path) -> dict[str, list[f
 def table(title: str, r: dict[str, list[float]]) -> list[str]:
     med = {k: statistics.median(v) for k, v in r.items()}
     return [
-        f"### {title}",
+        f"{title}:",
         "",
         "| | no recordings [s] | Rerun + MCAP [s] | ratio |",
         "|---|---|---|---|",
@@ -98,8 +98,8 @@ def main() -> None:
         f"## Recording overhead: default walk, {args.duration:g} s simulated "
         f"(medians of interleaved repeats; {time.strftime('%Y-%m-%d')})",
         "",
-        *table(f"in one process ({args.repeats} repeats)", proc),
-        *table("the whole `hexapod run` command", cmd),
+        *table(f"In one process ({args.repeats} repeats)", proc),
+        *table("The whole `hexapod run` command", cmd),
     ]
     text = "\n".join(lines)
     print(text)

@@ -738,7 +738,7 @@ class McapSink(_Buffered):
             str(self.path),
             allow_overwrite=True,
             context=self.ctx,
-            writer_options=MCAPWriteOptions(chunk_size=1 << 20),
+            writer_options=MCAPWriteOptions(chunk_size=1 << 20, compression_level=1),
         )
         ctx = self.ctx
         self.tf = ch.FrameTransformsChannel("/tf", context=ctx)
