@@ -567,32 +567,51 @@ def _descriptor_set(full_name: str, tree: list) -> bytes:
     return _delimited(1, proto)
 
 
-def _wire_layout(tree: list) -> tuple[list[tuple[int, bytes]], list[int], int]:
-    """The fixed byte layout of a message of ``tree`` with every field set: constant
-    pieces (keys and lengths) at their offsets, the offsets of the doubles in field order,
-    the size [bytes]. Every message of a channel has this layout, so a block of rows is
-    encoded with a few numpy assignments."""
+VARINT_WIDTH = 5  # bytes of a fixed-width varint slot (values < 2**35)
 
-    def encode(node):  # -> list of bytes (constant) or None (an 8-byte double)
+
+def _numbered(tree: list) -> list:
+    """A named tree (see _descriptor_set) as a wire tree: [(field number, spec)], spec
+    "d" (a double), "v" (a fixed-width varint), bytes (a constant string) or a subtree."""
+    return [(k, "d" if sub is None else _numbered(sub[1])) for k, (_, sub) in enumerate(tree, 1)]
+
+
+def _wire_layout(node: list):
+    """The fixed byte layout of a message of wire tree ``node`` with every field set:
+    constant pieces (keys, lengths, strings) at their offsets, the offsets of the doubles
+    and of the varints in field order, the size [bytes]. Every message of a channel has
+    this layout, so a block of rows is encoded with a few numpy assignments. Varints are
+    written VARINT_WIDTH bytes wide (continuation bits set): a valid, non-minimal encoding
+    that protobuf parsers accept."""
+
+    def encode(node):  # -> list of bytes (constant), "d" (8 bytes) or "v" (a varint)
         out = []
-        for number, (_, sub) in enumerate(node, start=1):
-            if sub is None:
-                out += [_field(number, 1), None]
+        for number, spec in node:
+            if spec == "d":
+                out += [_field(number, 1), "d"]
+            elif spec == "v":
+                out += [_field(number, 0), "v"]
+            elif isinstance(spec, bytes):
+                out.append(_delimited(number, spec))
             else:
-                inner = encode(sub[1])
-                size = sum(8 if x is None else len(x) for x in inner)
+                inner = encode(spec)
+                size = sum({"d": 8, "v": VARINT_WIDTH}.get(x, 0) if isinstance(x, str)
+                           else len(x) for x in inner)  # fmt: skip
                 out += [_field(number, 2) + _varint(size), *inner]
         return out
 
-    consts, slots, offset = [], [], 0
-    for piece in encode(tree):
-        if piece is None:
-            slots.append(offset)
+    consts, doubles, varints, offset = [], [], [], 0
+    for piece in encode(node):
+        if piece == "d":
+            doubles.append(offset)
             offset += 8
+        elif piece == "v":
+            varints.append(offset)
+            offset += VARINT_WIDTH
         else:
             consts.append((offset, piece))
             offset += len(piece)
-    return consts, slots, offset
+    return consts, np.array(doubles, dtype=np.int64), np.array(varints, dtype=np.int64), offset
 
 
 def _strict_json(value) -> bytes:
@@ -601,27 +620,37 @@ def _strict_json(value) -> bytes:
 
 
 class _ProtoChannel:
-    """A protobuf channel whose messages are all of one fixed layout (see _wire_layout)."""
+    """A protobuf channel whose messages are all of one fixed layout (see _wire_layout):
+    either a message of a named tree (its schema written here) or of a given schema and
+    wire tree (a Foxglove schema)."""
 
-    def __init__(self, foxglove, ctx, topic: str, full_name: str, tree: list):
-        schema = foxglove.Schema(
-            name=full_name, encoding="protobuf", data=_descriptor_set(full_name, tree)
-        )
+    def __init__(self, foxglove, ctx, topic, full_name, tree=None, *, schema=None, wire=None):
+        if schema is None:
+            data = _descriptor_set(full_name, tree)
+            schema = foxglove.Schema(name=full_name, encoding="protobuf", data=data)
+            wire = _numbered(tree)
         self.channel = foxglove.Channel(
             topic, schema=schema, message_encoding="protobuf", context=ctx
         ).base
-        self.consts, slots, self.size = _wire_layout(tree)
-        self.slots = np.array(slots)
+        self.consts, self.doubles, self.varints, self.size = _wire_layout(wire)
 
-    def log(self, values: np.ndarray, log_ns: list[int]) -> None:
-        """One message per row of ``values`` (rows, doubles in field order)."""
+    def log(self, values: np.ndarray, log_ns: list[int], ints: np.ndarray | None = None):
+        """One message per row of ``values`` (rows, doubles in field order) and ``ints``
+        (rows, varints in field order; >= 0)."""
         r = values.shape[0]
         buf = np.empty((r, self.size), dtype=np.uint8)
         for offset, piece in self.consts:
             buf[:, offset : offset + len(piece)] = np.frombuffer(piece, dtype=np.uint8)
         le = np.ascontiguousarray(values, dtype="<f8").view(np.uint8).reshape(r, -1, 8)
-        for k, offset in enumerate(self.slots):
+        for k, offset in enumerate(self.doubles):
             buf[:, offset : offset + 8] = le[:, k]
+        if len(self.varints):
+            v = np.asarray(ints, dtype=np.int64)
+            shifts = 7 * np.arange(VARINT_WIDTH)
+            groups = ((v[:, :, None] >> shifts) & 0x7F).astype(np.uint8)
+            groups[:, :, :-1] |= 0x80
+            for k, offset in enumerate(self.varints):
+                buf[:, offset : offset + VARINT_WIDTH] = groups[:, k]
         data, size, log = buf.tobytes(), self.size, self.channel.log
         for k in range(r):
             log(data[k * size : (k + 1) * size], log_ns[k], None)
@@ -741,7 +770,11 @@ class McapSink(_Buffered):
             writer_options=MCAPWriteOptions(chunk_size=1 << 20, compression_level=1),
         )
         ctx = self.ctx
-        self.tf = ch.FrameTransformsChannel("/tf", context=ctx)
+        # /tf: Foxglove's own FrameTransforms schema (taken from the SDK's typed channel in
+        # a context of its own), messages encoded in blocks (_ProtoChannel, _tf_wire)
+        tf_schema = ch.FrameTransformsChannel("/tf", context=foxglove.Context()).schema()
+        self.tf = _ProtoChannel(foxglove, ctx, "/tf", tf_schema.name, schema=tf_schema,
+                                wire=self._tf_wire(n))  # fmt: skip
         self.robot = ch.SceneUpdateChannel("/robot", context=ctx)
         self.contact_scene = ch.SceneUpdateChannel("/contacts", context=ctx)
 
@@ -776,11 +809,50 @@ class McapSink(_Buffered):
         scen = named("/scenario", "hexapod.Scenario", {"type": "object"})
         scen.log(_strict_json(scenario.to_dict()), log_time=0)
         self._log_robot(scenario, n)
-        c = self.g.col
-        self.cols = {name: c(name) for name in ("hip_x", "hip_z", "q1", "q2", "q3")}
         (self.path.parent / self.LAYOUT).write_text(json.dumps(foxglove_layout(n), indent=1))
         self._last_ns = 0
         self._buffer_start()
+
+    @staticmethod
+    def _tf_wire(n: int) -> list:
+        """foxglove.FrameTransforms with the hip, thigh, shank, foot and toe frames of each
+        leg: FrameTransform {1 timestamp {1 seconds, 2 nanos}, 2 parent_frame_id,
+        3 child_frame_id, 4 translation {x, y, z}, 5 rotation {x, y, z, w}} (field numbers
+        of Foxglove's schema; the tests decode /tf with it)."""
+        stamp = [(1, "v"), (2, "v")]
+        xyz, xyzw = [(1, "d"), (2, "d"), (3, "d")], [(1, "d"), (2, "d"), (3, "d"), (4, "d")]
+        out = []
+        for i in range(n):
+            p = f"L{i + 1}_"
+            for parent, child in (("world", p + "hip"), (p + "hip", p + "thigh"),
+                                  (p + "thigh", p + "shank"), (p + "shank", p + "foot"),
+                                  (p + "foot", p + "toe")):  # fmt: skip
+                out.append((1, [(1, stamp), (2, parent.encode()), (3, child.encode()),
+                                (4, xyz), (5, xyzw)]))  # fmt: skip
+        return out
+
+    def _log_tf(self, rows: np.ndarray, ns: list[int]) -> None:
+        """The /tf messages of the scene rows, in one block: per leg the hip in the world,
+        thigh, shank and foot turned by q1, q2, q3 about the lateral axis (0, -1, 0) at the
+        hip, knee and ankle, the toe at (l3, 0, 0) in the foot frame (heel = foot origin)."""
+        g = self.g
+        l1, l2, l3 = self.lengths
+        r, n = rows.shape[0], g.n
+        zeros, ones = np.zeros((r, n)), np.ones((r, n))
+        q = [rows[:, g.col(f"q{k}")] for k in (1, 2, 3)]
+        half = [(-np.sin(a / 2.0), np.cos(a / 2.0)) for a in q]
+        y = np.broadcast_to(g.y, (r, n))
+        per_frame = [  # translation x, y, z, rotation x, y, z, w: (r, n) each
+            (rows[:, g.col("hip_x")], y, rows[:, g.col("hip_z")], zeros, zeros, zeros, ones),
+            (zeros, zeros, zeros, zeros, half[0][0], zeros, half[0][1]),
+            (zeros, zeros, -l1 * ones, zeros, half[1][0], zeros, half[1][1]),
+            (zeros, zeros, -l2 * ones, zeros, half[2][0], zeros, half[2][1]),
+            (l3 * ones, zeros, zeros, zeros, zeros, zeros, ones),
+        ]
+        values = np.stack([np.stack(f, axis=-1) for f in per_frame], axis=2)  # r, n, 5, 7
+        stamp = np.stack([np.array(ns) // 1_000_000_000, np.array(ns) % 1_000_000_000], 1)
+        ints = np.repeat(stamp, 5 * n, axis=0).reshape(r, 5 * n * 2)
+        self.tf.log(values.reshape(r, -1), ns, ints)
 
     def _log_robot(self, scenario, n):
         """The static scene at t = 0: ground, planned toe paths (world frame), and the
@@ -853,9 +925,11 @@ class McapSink(_Buffered):
         ns = np.round(rows[:, 0] * 1e9).astype(np.int64).tolist()
         if scene.any():
             srows = rows[scene]
+            sns = np.round(srows[:, 0] * 1e9).astype(np.int64).tolist()
+            self._log_tf(srows, sns)
             pts, forces, push = g.contacts(srows)
-            for k, row in enumerate(srows):
-                self._scene_row(row, int(round(row[0] * 1e9)), pts[k], forces[k], push[k])
+            for k in range(srows.shape[0]):
+                self._contacts(sns[k], pts[k], forces[k], push[k])
         err = {}
         for a in ("x", "z"):
             err[f"@hip_{a}_err"] = rows[:, g.col(f"hip_{a}")] - rows[:, g.col(f"hip_{a}_des")]
@@ -870,51 +944,11 @@ class McapSink(_Buffered):
         self.power.log(values[:, -3:], ns)
         self._last_ns = ns[-1]
 
-    def _scene_row(self, row, ns, pts, forces, push):
-        """One sample of the 3D scene: /tf frame transforms and /contacts markers."""
-        fm, g, cols = self.fm, self.g, self.cols
-        n = g.n
-        l1, l2, l3 = self.lengths
+    def _contacts(self, ns, pts, forces, push):
+        """One sample of /contacts: heel and toe markers and force arrows."""
+        fm, n = self.fm, self.g.n
         zero_q = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
         stamp = fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
-        v = {name: row[idx] for name, idx in cols.items()}
-        transforms = []
-        for i in range(n):
-            p = f"L{i + 1}_"
-            transforms.append(
-                fm.FrameTransform(
-                    timestamp=stamp,
-                    parent_frame_id="world",
-                    child_frame_id=p + "hip",
-                    translation=fm.Vector3(x=v["hip_x"][i], y=g.y[i], z=v["hip_z"][i]),
-                    rotation=zero_q,
-                )
-            )
-            for parent, child, offset, q in (
-                ("hip", "thigh", 0.0, v["q1"][i]),
-                ("thigh", "shank", -l1, v["q2"][i]),
-                ("shank", "foot", -l2, v["q3"][i]),
-            ):
-                qx, qy, qz, qw = _quat_about_lateral(q)
-                transforms.append(
-                    fm.FrameTransform(
-                        timestamp=stamp,
-                        parent_frame_id=p + parent,
-                        child_frame_id=p + child,
-                        translation=fm.Vector3(x=0.0, y=0.0, z=offset),
-                        rotation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw),
-                    )
-                )
-            transforms.append(  # the toe: the foot frame's origin is the heel (ankle)
-                fm.FrameTransform(
-                    timestamp=stamp,
-                    parent_frame_id=p + "foot",
-                    child_frame_id=p + "toe",
-                    translation=fm.Vector3(x=l3, y=0.0, z=0.0),
-                    rotation=zero_q,
-                )
-            )
-        self.tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
         spheres, arrows = [], []
         on_color = fm.Color(r=0.15, g=0.8, b=0.3, a=1.0)
         off_color = fm.Color(r=0.6, g=0.6, b=0.6, a=1.0)
