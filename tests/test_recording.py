@@ -312,6 +312,32 @@ def test_chaining_tf_gives_the_logged_heel_and_toe(run_dir):
                 assert yy == pytest.approx(y[i - 1], abs=1e-12)
 
 
+def test_contact_markers_are_at_the_logged_heel_and_toe(run_dir):
+    columns, data = read_timeseries(run_dir / "timeseries.csv")
+    col = columns.index
+    _, _, _, messages = _mcap(run_dir / "run.mcap", ("/contacts",))
+    assert len(messages["/contacts"]) == SCENE
+    for k in (0, 13, SCENE - 1):
+        log_time, update = messages["/contacts"][k]
+        row = data[10 * k]
+        (entity,) = update.entities
+        assert entity.frame_id == "world" and entity.id == "contacts"
+        stamp = entity.timestamp.seconds * 10**9 + entity.timestamp.nanos
+        assert stamp == log_time == round(row[0] * 1e9)
+        assert len(entity.spheres) == len(entity.arrows) == 12
+        for i in LEGS:
+            for p, point in enumerate(("heel", "toe")):
+                sphere = entity.spheres[2 * (i - 1) + p]
+                arrow = entity.arrows[2 * (i - 1) + p]
+                x, z = row[col(f"L{i}.{point}_x")], row[col(f"L{i}.{point}_z")]
+                assert sphere.pose.position.x == pytest.approx(x, abs=1e-8)
+                assert sphere.pose.position.z == pytest.approx(z, abs=1e-8)
+                pushing = row[col(f"L{i}.{point}_contact")] > 0.5
+                assert (sphere.color.g > 0.7) == pushing
+                f = np.hypot(row[col(f"L{i}.{point}_fx_mean")], row[col(f"L{i}.{point}_fz_mean")])
+                assert arrow.shaft_length == pytest.approx(2e-3 * f, rel=1e-8, abs=1e-12)
+
+
 def test_foxglove_layout_names_topics_and_fields_that_exist(run_dir):
     layout = json.loads((run_dir / "foxglove_layout.json").read_text())
     topics, _, _, messages = _mcap(run_dir / "run.mcap", ("/joints", "/torques",

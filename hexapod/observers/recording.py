@@ -776,7 +776,11 @@ class McapSink(_Buffered):
         self.tf = _ProtoChannel(foxglove, ctx, "/tf", tf_schema.name, schema=tf_schema,
                                 wire=self._tf_wire(n))  # fmt: skip
         self.robot = ch.SceneUpdateChannel("/robot", context=ctx)
-        self.contact_scene = ch.SceneUpdateChannel("/contacts", context=ctx)
+        scene_schema = ch.SceneUpdateChannel("/contacts", context=foxglove.Context()).schema()
+        self.contact_scene = _ProtoChannel(
+            foxglove, ctx, "/contacts", scene_schema.name, schema=scene_schema,
+            wire=self._contacts_wire(n),
+        )  # fmt: skip
 
         def named(topic, name, schema):
             data = json.dumps({"title": name, **schema}).encode()
@@ -927,9 +931,7 @@ class McapSink(_Buffered):
             srows = rows[scene]
             sns = np.round(srows[:, 0] * 1e9).astype(np.int64).tolist()
             self._log_tf(srows, sns)
-            pts, forces, push = g.contacts(srows)
-            for k in range(srows.shape[0]):
-                self._contacts(sns[k], pts[k], forces[k], push[k])
+            self._log_contacts(srows, sns)
         err = {}
         for a in ("x", "z"):
             err[f"@hip_{a}_err"] = rows[:, g.col(f"hip_{a}")] - rows[:, g.col(f"hip_{a}_des")]
@@ -944,57 +946,46 @@ class McapSink(_Buffered):
         self.power.log(values[:, -3:], ns)
         self._last_ns = ns[-1]
 
-    def _contacts(self, ns, pts, forces, push):
-        """One sample of /contacts: heel and toe markers and force arrows."""
-        fm, n = self.fm, self.g.n
-        zero_q = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
-        stamp = fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
-        spheres, arrows = [], []
-        on_color = fm.Color(r=0.15, g=0.8, b=0.3, a=1.0)
-        off_color = fm.Color(r=0.6, g=0.6, b=0.6, a=1.0)
-        arrow_color = fm.Color(r=0.86, g=0.24, b=0.24, a=1.0)
-        size = fm.Vector3(x=0.04, y=0.04, z=0.04)
-        for m in range(2 * n):
-            x, y, z = pts[m]
-            spheres.append(
-                fm.SpherePrimitive(
-                    pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=zero_q),
-                    size=size,
-                    color=on_color if push[m] else off_color,
-                )
-            )
-            fx, _, fz = forces[m]
-            mag = float(np.hypot(fx, fz))
-            if mag > 0.0:
-                ang = float(np.arctan2(fz, fx))  # arrow along +x rotated about -y
-                qx, qy, qz, qw = _quat_about_lateral(ang)
-                arrows.append(
-                    fm.ArrowPrimitive(
-                        pose=fm.Pose(
-                            position=fm.Vector3(x=x, y=y, z=z),
-                            orientation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw),
-                        ),
-                        shaft_length=ARROW_M_PER_N * mag,
-                        shaft_diameter=0.01,
-                        head_length=0.03,
-                        head_diameter=0.025,
-                        color=arrow_color,
-                    )
-                )
-        self.contact_scene.log(
-            fm.SceneUpdate(
-                entities=[
-                    fm.SceneEntity(
-                        timestamp=stamp,
-                        frame_id="world",
-                        id="contacts",
-                        spheres=spheres,
-                        arrows=arrows,
-                    )
-                ]
-            ),
-            log_time=ns,
-        )
+    @staticmethod
+    def _contacts_wire(n: int) -> list:
+        """foxglove.SceneUpdate with one entity "contacts" (world frame): 2n arrows (heel
+        and toe of each leg; zero-sized where there is no force) and 2n spheres. Field
+        numbers of Foxglove's schema: SceneUpdate {2 entities}; SceneEntity {1 timestamp,
+        2 frame_id, 3 id, 7 arrows, 9 spheres}; ArrowPrimitive {1 pose, 2 shaft_length,
+        3 shaft_diameter, 4 head_length, 5 head_diameter, 6 color}; SpherePrimitive {1 pose,
+        2 size, 3 color}; Pose {1 position, 2 orientation}."""
+        d3, d4 = [(k, "d") for k in (1, 2, 3)], [(k, "d") for k in (1, 2, 3, 4)]
+        pose = [(1, d3), (2, d4)]
+        arrow = [(1, pose), (2, "d"), (3, "d"), (4, "d"), (5, "d"), (6, d4)]
+        sphere = [(1, pose), (2, d3), (3, d4)]
+        entity = [(1, [(1, "v"), (2, "v")]), (2, b"world"), (3, b"contacts")]
+        entity += [(7, arrow)] * (2 * n) + [(9, sphere)] * (2 * n)
+        return [(2, entity)]
+
+    def _log_contacts(self, rows: np.ndarray, ns: list[int]) -> None:
+        """The /contacts messages of the scene rows, in one block: heel and toe markers
+        (green while pushing) and ground-force arrows (interval means, ARROW_M_PER_N)."""
+        r = rows.shape[0]
+        pts, forces, push = self.g.contacts(rows)
+        m = pts.shape[1]
+        fx, fz = forces[:, :, 0], forces[:, :, 2]
+        mag = np.hypot(fx, fz)
+        on = (mag > 0.0).astype(float)
+        ang = np.arctan2(fz, fx)  # the arrow is +x turned about (0, -1, 0)
+        zeros, ones = np.zeros((r, m)), np.ones((r, m))
+        arrows = np.stack([pts[:, :, 0], pts[:, :, 1], pts[:, :, 2],
+                           zeros, -np.sin(ang / 2.0), zeros, np.cos(ang / 2.0),
+                           ARROW_M_PER_N * mag, 0.01 * on, 0.03 * on, 0.025 * on,
+                           0.86 * ones, 0.24 * ones, 0.24 * ones, ones], axis=-1)  # fmt: skip
+        green = push.astype(float)
+        spheres = np.stack([pts[:, :, 0], pts[:, :, 1], pts[:, :, 2],
+                            zeros, zeros, zeros, ones, 0.04 * ones, 0.04 * ones, 0.04 * ones,
+                            0.6 - 0.45 * green, 0.6 + 0.2 * green, 0.6 - 0.3 * green,
+                            ones], axis=-1)  # fmt: skip
+        values = np.concatenate([arrows.reshape(r, -1), spheres.reshape(r, -1)], axis=1)
+        nsa = np.array(ns)
+        stamp = np.stack([nsa // 1_000_000_000, nsa % 1_000_000_000], axis=1)
+        self.contact_scene.log(values, ns, stamp)
 
     def close(self, metrics) -> None:
         if self.writer is None:
