@@ -60,8 +60,9 @@ def _parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="check scenario files without running them")
     val.add_argument("files", nargs="+", type=Path, help="scenario YAML files")
 
-    view = sub.add_parser("view", help="open a run's recording in the Rerun viewer")
-    view.add_argument("run", type=Path, help="run folder (or its run.rrd)")
+    view = sub.add_parser("view", help="open runs' recordings in the Rerun viewer")
+    view.add_argument("run", type=Path, nargs="+",
+                      help="run folder (or its run.rrd); several open side by side")  # fmt: skip
 
     rec = sub.add_parser(
         "recover", help="rewrite a hard-killed run's run.rrd / run.mcap from its CSV"
@@ -297,18 +298,20 @@ def cmd_view(args) -> int:
     import shutil
     import subprocess
 
-    rrd = args.run if args.run.suffix == ".rrd" else args.run / "run.rrd"
-    if not rrd.is_file():
-        _error(f"no recording at {rrd}: run `hexapod run` (without --no-record) first")
-        return EXIT_USAGE
+    rrds = [run if run.suffix == ".rrd" else run / "run.rrd" for run in args.run]
+    for rrd in rrds:
+        if not rrd.is_file():
+            _error(f"no recording at {rrd}: run `hexapod run` (without --no-record) first")
+            return EXIT_USAGE
+    rrd = rrds[0]
     viewer = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     if not Path(viewer).is_file():
         _error("the Rerun viewer is not installed: `pip install rerun-sdk` provides the "
                f"`rerun` command; or open {rrd} at https://app.rerun.io, or "
                f"{rrd.with_suffix('.mcap')} in Foxglove or Lichtblick")  # fmt: skip
         return EXIT_USAGE
-    print(f"opening {rrd} in the Rerun viewer ({viewer})", file=sys.stderr)
-    return subprocess.call([viewer, str(rrd)])
+    print(f"opening {', '.join(map(str, rrds))} in the Rerun viewer ({viewer})", file=sys.stderr)
+    return subprocess.call([viewer, *map(str, rrds)])
 
 
 def cmd_recover(args) -> int:

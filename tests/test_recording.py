@@ -250,6 +250,19 @@ def test_interval_means_give_the_integral_means_of_the_metrics(run_dir):
     assert mcap[w].mean() == pytest.approx(weight, rel=1e-12)
 
 
+def test_interval_power_of_a_passive_ankle_leaves_the_ankle_out():
+    """The passive ankle draws no energy (E_av); its interval-mean power column agrees."""
+    from hexapod.sim import simulate
+
+    scn = Scenario.model_validate(
+        {"ankle": {"mode": "passive"}, "simulation": {"duration_s": 0.2, "skip_cycles": 0}}
+    )
+    res = simulate(scn)
+    power = sum(res[f"L{i}.motor_power_W_mean"] for i in LEGS)
+    assert power.mean() == pytest.approx(res.metrics["mean_abs_power_W"], rel=1e-10)
+    assert abs(res["power_W"].mean() / power.mean() - 1) > 1e-3  # all joints, sampled
+
+
 def test_mcap_channels_schemas_counts_and_values(run_dir):
     topics, counts, compressions, messages = _mcap(run_dir / "run.mcap")
     assert compressions == {"zstd"}
@@ -428,6 +441,8 @@ def test_view_opens_the_recording_in_the_viewer(tmp_path, run_dir, monkeypatch):
     assert main(["view", str(run_dir)]) == 0
     assert log.read_text().strip() == str(run_dir / "run.rrd")
     assert main(["view", str(tmp_path)]) == 2  # no recording there
+    assert main(["view", str(run_dir), str(run_dir / "run.rrd")]) == 0  # side by side
+    assert log.read_text().split() == [str(run_dir / "run.rrd")] * 2
 
 
 def test_rerun_tooling_verifies_the_recording(run_dir, tmp_path):
