@@ -176,6 +176,10 @@ def test_rerun_values_are_the_csv_values(run_dir):
     want = data[:, col("L1.hip_z")] - data[:, col("L1.hip_z_des")]
     np.testing.assert_allclose(err[:, 1], want, atol=1e-9)
     np.testing.assert_allclose(_times(ent["/plots/power"]["chunks"]), data[:, 0], atol=1e-9)
+    depth = np.array(_column(ent["/plots/depth/L2"]["chunks"], "scalars"))  # L2 swings
+    want = np.maximum(data[:, col("L2.toe_depth")], 0.0)  # in the soil; 0 above it
+    np.testing.assert_allclose(depth[:, 1], want, rtol=1e-9, atol=1e-15)
+    assert depth.max() < 1e-3 < data[:, col("L2.toe_z")].max()  # um, not the swing height
 
 
 def _decoder(schema):

@@ -221,7 +221,8 @@ PLOT_TABS = (
      "heel **yellow**, toe **pink**; bright: vertical fz, pale: horizontal fx; means over "
      "each sample interval (eq. 10)."),
     ("depth", "penetration", "m",
-     "heel **yellow**, toe **pink**: depth below the ground surface at the sample."),
+     "heel **yellow**, toe **pink**: depth in the soil at the sample (0 while above the "
+     "ground)."),
     ("hip_error", "hip error", "m",
      "hip position minus its planned position (eq. 1): x **blue**, z **orange**."),
 )  # fmt: skip
@@ -330,7 +331,7 @@ def _series_styles(n: int):
         out.append((f"/plots/forces/{leg}", names, colors, widths, cols))
         out.append((f"/plots/depth/{leg}", ["heel", "toe"],
                     [(*POINT_RGB["heel"], 255), (*POINT_RGB["toe"], 255)], [2.0, 2.0],
-                    [f"{leg}.heel_depth", f"{leg}.toe_depth"]))  # fmt: skip
+                    [f"{leg}.heel_penetration", f"{leg}.toe_penetration"]))  # fmt: skip
         out.append((f"/plots/hip_error/{leg}", ["x - x planned", "z - z planned"],
                     [(*AXIS_RGB["x"], 255), (*AXIS_RGB["z"], 255)], [2.0, 2.0],
                     [f"{leg}.hip_x_err", f"{leg}.hip_z_err"]))  # fmt: skip
@@ -430,6 +431,9 @@ class RerunSink(_Buffered):
             for a in ("x", "z"):
                 extra[f"{leg}.hip_{a}_err"] = rows[:, pos[f"{leg}.hip_{a}"]] - rows[
                     :, pos[f"{leg}.hip_{a}_des"]]  # fmt: skip
+            for point in ("heel", "toe"):  # depth in the soil; 0 above it (not its height)
+                depth = rows[:, pos[f"{leg}.{point}_depth"]]
+                extra[f"{leg}.{point}_penetration"] = np.maximum(depth, 0.0)
         return extra
 
     def _send(self, rows: np.ndarray) -> None:
