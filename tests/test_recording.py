@@ -487,3 +487,19 @@ def test_recover_rewrites_the_recordings_of_a_run_killed_hard(tmp_path):
     assert counts["/joints"] == n and counts["/tf"] == (n + 9) // 10
     assert json.loads((out / "metrics.json").read_text())["status"] == "killed"
     assert main(["recover", str(tmp_path / "nothing")]) == 2
+
+
+def test_recordings_written_in_many_blocks_hold_every_sample(tmp_path, monkeypatch):
+    """The sinks hand rows over in blocks (FLUSH_ROWS, FLUSH_EVERY_S); the scene samples and
+    the counts do not depend on where the blocks are cut."""
+    from hexapod.observers import recording
+
+    monkeypatch.setattr(recording, "FLUSH_ROWS", 7)
+    assert main(["run", *SHORT, "--quiet", "--out", str(tmp_path)]) == 0
+    ent = _rrd(tmp_path / "run.rrd")
+    assert ent["/plots/power"]["rows"] == SAMPLES and len(ent["/plots/power"]["chunks"]) > 1
+    for path in SCENE_ENTITIES:
+        assert ent[path]["rows"] == SCENE, path
+    np.testing.assert_allclose(_times(ent["/world/robot/legs"]["chunks"]), np.arange(SCENE) / 100)
+    _, counts, _, _ = _mcap(tmp_path / "run.mcap")
+    assert counts["/joints"] == SAMPLES and counts["/tf"] == counts["/contacts"] == SCENE

@@ -47,7 +47,9 @@ from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout
 
 JOINTS = ("hip", "knee", "ankle")
 ARROW_M_PER_N = 2e-3  # ground-reaction arrow length per newton [m/N]
+VIEW_SPAN_M = 6.0  # the 3D views' default framing: at most this much of the walk [m]
 FLUSH_EVERY_S = 2.0  # rows are handed to the writers at most this often [s of wall time]
+FLUSH_ROWS = 20_000  # ... or when this many rows are waiting (bounds the memory held)
 PUSH_RGBA = (40, 200, 80, 255)
 FREE_RGBA = (150, 150, 150, 255)
 # One colour per joint and per foot point (Okabe-Ito, readable on the viewer's dark
@@ -124,23 +126,26 @@ class _Geometry:
 
 
 class _Buffered:
-    """Collects the rows and hands them to :meth:`_send` in large blocks: at most every
-    ``FLUSH_EVERY_S`` of wall time and at the end (one call per entity per block is what
-    costs, not the number of rows)."""
+    """Collects the rows and hands them to :meth:`_send` in large blocks: every
+    ``FLUSH_EVERY_S`` of wall time or ``FLUSH_ROWS`` rows, and at the end (one call per
+    entity per block is what costs, not the number of rows)."""
 
     def _buffer_start(self):
         self._blocks: list[np.ndarray] = []
+        self._waiting = 0
         self._last_flush = time.perf_counter()
 
     def write(self, rows: np.ndarray) -> None:
         self._blocks.append(rows)
-        if time.perf_counter() - self._last_flush >= FLUSH_EVERY_S:
+        self._waiting += rows.shape[0]
+        if (self._waiting >= FLUSH_ROWS
+                or time.perf_counter() - self._last_flush >= FLUSH_EVERY_S):  # fmt: skip
             self._flush_blocks()
 
     def _flush_blocks(self) -> None:
         if self._blocks:
             rows = np.concatenate(self._blocks) if len(self._blocks) > 1 else self._blocks[0]
-            self._blocks = []
+            self._blocks, self._waiting = [], 0
             self._send(rows)
         self._last_flush = time.perf_counter()
 
@@ -361,7 +366,9 @@ class RerunSink(_Buffered):
         rec = rr.RecordingStream("hexapod", recording_id=self.recording_id)
         paths = _planned_toe_paths(scenario, scenario.output.rate_hz)
         x0, x1 = paths[:, :, 0].min() - 1.0, paths[:, :, 0].max() + 1.0
-        rec.save(str(self.path), default_blueprint=blueprint(n, (x0 + 1.0, x1 - 1.0)))
+        # the 3D views frame the first VIEW_SPAN_M of the walk (all of a short one)
+        framed = (x0 + 1.0, min(x1 - 1.0, x0 + 1.0 + VIEW_SPAN_M))
+        rec.save(str(self.path), default_blueprint=blueprint(n, framed))
         rec.send_recording_name(f"{scenario.name} {time.strftime('%Y-%m-%d %H:%M:%S')}")
         self.rec = rec
         rec.log(
