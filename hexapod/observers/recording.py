@@ -502,11 +502,6 @@ class RerunSink(_Buffered):
 # ------------------------------------------------------------------------------ MCAP
 
 
-def _quat_about_lateral(angle):
-    """Quaternion (x, y, z, w) of a rotation by ``angle`` about (0, -1, 0): the hinge axis."""
-    return 0.0, -np.sin(angle / 2.0), 0.0, np.cos(angle / 2.0)
-
-
 #: The sample-rate channels: topic -> (protobuf message name, {group: {field: column}})
 #: per leg; a column is a per-leg timeseries column (``L<i>.`` prefix added) or a derived
 #: one (``@``). Every message: ``t`` [s], then ``L1`` .. ``Ln``, each with its groups.
