@@ -119,9 +119,11 @@ class IntervalMeans:
         if self.pending is None:
             return None
         row, self.pending = self.pending[None, :].copy(), None
-        ivl = acc[:, kernel.ACC_IVL : kernel.ACC_IVL_T]
+        ivl = acc[:, kernel.ACC_IVL : kernel.ACC_IVL_T].copy()
         span = acc[:, kernel.ACC_IVL_T : kernel.ACC_IVL_T + 1]
-        means = np.divide(ivl, span, out=np.zeros_like(ivl), where=span > 0)
+        means = ivl  # the integrals' means, the peaks as they are (kernel.interval_leg)
+        k = kernel.NIVL_INT
+        means[:, :k] = np.divide(ivl[:, :k], span, out=np.zeros_like(ivl[:, :k]), where=span > 0)
         means[:, 7:10] = np.sqrt(means[:, 7:10])  # the RMS torques
         row[0, self.cols] = means.ravel()
         return row

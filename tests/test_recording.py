@@ -243,6 +243,10 @@ def test_interval_means_give_the_integral_means_of_the_metrics(run_dir):
     for j, joint in enumerate(("hip", "knee", "ankle")):
         ms = np.mean([col(f"L{i}.tau{j + 1}_rms") ** 2 for i in LEGS])
         assert np.sqrt(ms) == pytest.approx(metrics["torque_rms_Nm"][joint], rel=1e-8)
+        peak = max(col(f"L{i}.tau{j + 1}_peak").max() for i in LEGS)  # a max, not a mean
+        assert peak == pytest.approx(metrics["torque_peak_Nm"][joint], rel=1e-9)
+        sampled = max(np.abs(col(f"L{i}.tau{j + 1}")).max() for i in LEGS)
+        assert sampled <= peak * (1 + 1e-9)
     ent = _rrd(run_dir / "run.rrd")  # the same from the recordings
     rrd = sum(np.array(_column(ent[f"/plots/forces/L{i}"]["chunks"], "scalars"))[:, [0, 2]]
               .sum(axis=1) for i in LEGS)  # fmt: skip

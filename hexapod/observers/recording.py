@@ -510,7 +510,8 @@ MCAP_CHANNELS = {
         j: {"q": f"q{a + 1}", "q_des": f"q{a + 1}_des"} for a, j in enumerate(JOINTS)}),
     "/torques": ("hexapod.JointTorques", {
         j: {"tau": f"tau{a + 1}", "tau_cmd": f"tau{a + 1}_cmd", "tau_mean": f"tau{a + 1}_mean",
-            "tau_rms": f"tau{a + 1}_rms"} for a, j in enumerate(JOINTS)}),
+            "tau_rms": f"tau{a + 1}_rms", "tau_peak": f"tau{a + 1}_peak"}
+        for a, j in enumerate(JOINTS)}),
     "/contact_forces": ("hexapod.ContactForces", {
         p: {"fx": f"{p}_fx", "fz": f"{p}_fz", "fx_mean": f"{p}_fx_mean",
             "fz_mean": f"{p}_fz_mean", "contact": f"{p}_contact", "depth": f"{p}_depth"}

@@ -73,14 +73,15 @@ LEG_COLUMNS = (
     # interval means over the sample interval [t, t + 1/rate_hz) (see IVL_COLUMNS)
     "heel_fx_mean", "heel_fz_mean", "toe_fx_mean", "toe_fz_mean",
     "tau1_mean", "tau2_mean", "tau3_mean", "tau1_rms", "tau2_rms", "tau3_rms",
-    "motor_power_W_mean",
+    "motor_power_W_mean", "tau1_peak", "tau2_peak", "tau3_peak",
 )  # fmt: skip
 NLEGCOL = len(LEG_COLUMNS)
 GLOBAL_COLUMNS = ("power_W",)
 #: The per-leg columns that are averages over a sample interval, not instantaneous values:
 #: the integral of the quantity over the physics steps of the interval divided by its
 #: length (``*_rms``: the square root of the mean square; ``motor_power_W_mean``: the sum
-#: of |tau_m qdot| over the motor-driven joints, as ``mean_abs_power_W``). The kernel
+#: of |tau_m qdot| over the motor-driven joints, as ``mean_abs_power_W``; ``*_peak``: the
+#: largest |tau_m| of the interval's steps, a maximum, not a mean). The kernel
 #: writes into each sample row the means over the interval that *ends* there (written at
 #: the sample step, when that interval is complete, :func:`interval_leg`) and
 #: :class:`hexapod.sim.IntervalMeans` moves them one row up, so that a row at t holds the
@@ -144,10 +145,12 @@ ACC_FALLBACK = 20  # leg-steps where the contact solve used its fallback rule or
 # saturated set of the force loop did not settle in four solves
 # Integrals over the current sample interval (every step, not only the window's), in the
 # order of IVL_COLUMNS: heel fx, fz, toe fx, fz [N s], tau_m [Nm s] and tau_m^2
-# [N^2 m^2 s] of the three joints, motor |tau_m qdot| [J]; then the interval's elapsed
-# time [s]. Reset at each sample step (interval_leg).
+# [N^2 m^2 s] of the three joints, motor |tau_m qdot| [J] (NIVL_INT integrals); then the
+# largest |tau_m| [Nm] of the three joints; then the interval's elapsed time [s]. Reset at
+# each sample step (interval_leg).
 ACC_IVL = 21
-NIVL = 11
+NIVL_INT = 11
+NIVL = NIVL_INT + 3
 ACC_IVL_T = ACC_IVL + NIVL
 NACC = ACC_IVL_T + 1
 
@@ -613,15 +616,18 @@ def accumulate_leg(i, h, depth_max, fb, pushing_before, mj, legs, par, st):
 @nb.njit(cache=True, inline="always")
 def interval_leg(i, h, par, st, log, log_row):
     """7c. Leg i's interval means (IVL_COLUMNS): on a sample step the interval that ends at
-    t is complete, its means go into ``log_row`` and the integrals restart; then this
-    step's force, torques and motor power are added, times h."""
+    t is complete, its means and peaks go into ``log_row`` and the integrals restart; then
+    this step's force, torques and motor power are added, times h (peaks: the max)."""
     acc, meas = st.acc, st.meas
     if log_row >= 0:
         out = 1 + i * NLEGCOL + LOG_IVL
         span = acc[i, ACC_IVL_T]
         for k in range(NIVL):
-            v = acc[i, ACC_IVL + k] / span if span > 0.0 else 0.0
-            log[log_row, out + k] = np.sqrt(v) if 7 <= k < 10 else v  # the RMS torques
+            v = acc[i, ACC_IVL + k]
+            if k < NIVL_INT:  # an integral: its mean (the RMS torques: the root of it)
+                v = v / span if span > 0.0 else 0.0
+                v = np.sqrt(v) if 7 <= k < 10 else v
+            log[log_row, out + k] = v
             acc[i, ACC_IVL + k] = 0.0
         acc[i, ACC_IVL_T] = 0.0
     fr, fc = S.W_F
@@ -633,6 +639,8 @@ def interval_leg(i, h, par, st, log, log_row):
         tau = meas[i, MS_TAU + j]
         acc[i, ACC_IVL + 4 + j] += tau * h
         acc[i, ACC_IVL + 7 + j] += tau * tau * h
+        if abs(tau) > acc[i, ACC_IVL + NIVL_INT + j]:
+            acc[i, ACC_IVL + NIVL_INT + j] = abs(tau)
         if not (j == 2 and passive):
             motor_power += abs(tau * meas[i, MS_QD + j])
     acc[i, ACC_IVL + 10] += motor_power * h
