@@ -2,43 +2,62 @@
 
 Both are observers of the timeseries (:class:`hexapod.sim.Sink`): they receive the same
 rows as ``timeseries.csv`` (same samples, same SI units; time is simulated time) chunk by
-chunk while the run goes, and write them at once, so an interrupted or diverged run leaves
-a recording that opens and holds everything up to that moment.
+chunk while the run goes and hand them to their writers in large blocks (at most every
+``FLUSH_EVERY_S`` of wall time, and at the end), so an interrupted or diverged run leaves a
+recording that opens and holds everything up to that moment. What costs is the number of
+calls per block, not the rows: Rerun gets one ``send_columns`` per entity and block, the
+MCAP messages of a block are encoded with a few numpy operations (fixed-layout protobuf).
 
 Geometry is rebuilt from the logged columns: hip (hip_x, hip_z), knee from the thigh angle
 q1 and the thigh length, heel and toe from their logged positions; each leg is drawn at its
 lateral offset (``robot.lateral_offset_m``, drawing only: the model is planar).
 
 - Rerun: a 3D scene on the ``sim_time`` timeline (z up): ground, body segments, legs, heel
-  and toe points coloured by contact, ground-reaction arrows, the planned toe paths and the
-  traces of hips, knees and toes; time series per joint (planned vs actual angle; applied
-  vs commanded torque with +-tau_max), per foot (heel/toe forces and penetration), per hip
-  (planned vs actual x, z), the gait diagram and the power; a text panel with the scenario
-  and, at the end, the metrics; a default blueprint. Everything is sent in columns, one
-  ``send_columns`` per entity and chunk.
+  and toe points coloured by contact, ground-reaction arrows (interval means), the planned
+  toe paths and the traces of hips, knees and toes; plot tabs with one quantity and unit
+  each and one plot per leg (joint angles, torques, ground forces, penetration, hip
+  errors), one colour per joint or foot point and a colour key above each tab; the gait
+  diagram and the power; the metrics as a table and the scenario; a default blueprint.
+  Static data only for what never changes (a static component would shadow the
+  time-varying data of the same entity and component in the viewer). One recording per
+  run: a new recording id, named after the scenario and the time.
 - MCAP (written with the Foxglove SDK, Foxglove's own writer, so that the well-known
   schemas are exactly what Foxglove and Lichtblick expect): ``/tf`` ``foxglove.FrameTransforms``
-  (hip, thigh, shank and foot frames of every leg), ``/robot`` ``foxglove.SceneUpdate`` (the
-  links and segments, once, attached to their frames), ``/contacts`` ``foxglove.SceneUpdate``
-  (heel/toe markers and force arrows), and JSON-schema channels ``/joints``, ``/torques``,
-  ``/contact_forces``, ``/hips``, ``/power`` with one field per leg and joint (e.g.
-  ``/joints.L1.hip.q``), ``/scenario`` and ``/metrics``. Log time = simulated time [ns].
-  Chunked, zstd-compressed.
+  (hip, thigh, shank, foot and toe frames of every leg), ``/robot`` ``foxglove.SceneUpdate``
+  (ground, planned toe paths, and the links and segments attached to their frames, once),
+  ``/contacts`` ``foxglove.SceneUpdate`` (heel/toe markers and force arrows), protobuf
+  channels ``/joints``, ``/torques``, ``/contact_forces``, ``/hips``, ``/power`` with one
+  field per leg and joint (e.g. ``/joints.L1.hip.q``; the schema is in the file), JSON
+  ``/scenario`` and ``/metrics`` (null where a value is not finite). Log time = simulated
+  time [ns]. Chunked, zstd-compressed. A Foxglove / Lichtblick layout
+  (:func:`foxglove_layout`) is written beside it.
 """
 
 from __future__ import annotations
 
 import json
+import time
+import uuid
 from pathlib import Path
 
 import numpy as np
 
+from hexapod.observers.outputs import _jsonable
 from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout
 
 JOINTS = ("hip", "knee", "ankle")
-ARROW_M_PER_N = 1e-3  # ground-reaction arrow length per newton [m/N]
+ARROW_M_PER_N = 2e-3  # ground-reaction arrow length per newton [m/N]
+VIEW_SPAN_M = 6.0  # the 3D views' default framing: at most this much of the walk [m]
+FLUSH_EVERY_S = 2.0  # rows are handed to the writers at most this often [s of wall time]
+FLUSH_ROWS = 20_000  # ... or when this many rows are waiting (bounds the memory held)
 PUSH_RGBA = (40, 200, 80, 255)
 FREE_RGBA = (150, 150, 150, 255)
+# One colour per joint and per foot point (Okabe-Ito, readable on the viewer's dark
+# background); a planned or commanded value is the same colour, thinner and paler.
+JOINT_RGB = {"hip": (86, 180, 233), "knee": (230, 159, 0), "ankle": (0, 200, 140)}
+POINT_RGB = {"heel": (240, 228, 66), "toe": (204, 121, 167)}
+AXIS_RGB = {"x": (86, 180, 233), "z": (230, 159, 0)}
+LIMIT_RGB = (255, 70, 70)
 LEG_COLORS = (
     (31, 119, 180),
     (255, 127, 14),
@@ -53,6 +72,10 @@ LEG_COLORS = (
 )
 
 
+def _pale(rgb, alpha=150):
+    return (*rgb, alpha)
+
+
 class _Geometry:
     """Column indices and the per-row 3D geometry of the robot (vectorised over rows)."""
 
@@ -62,20 +85,22 @@ class _Geometry:
         self.l1 = rob.thigh_length_m
         self.y = hip_layout(rob.legs, rob.stroke_pitch_m, rob.lateral_offset_m)[:, 1]
         pos = {c: k for k, c in enumerate(columns)}
+        self.pos = pos
         self.col = lambda name: np.array([pos[f"L{i + 1}.{name}"] for i in range(self.n)])
         self.power = pos["power_W"]
         out = scenario.output
         self.scene_stride = int(round(out.rate_hz / out.scene_rate_hz))
         self.sample = 0  # index of the next row's sample
 
-    def scene_rows(self, rows):
-        """The rows of the 3D scene (every ``scene_stride``-th sample), then advance."""
+    def scene_mask(self, rows):
+        """Which rows are scene samples (every ``scene_stride``-th sample), then advance."""
         k = self.sample + np.arange(rows.shape[0])
         self.sample += rows.shape[0]
-        return rows[k % self.scene_stride == 0]
+        return k % self.scene_stride == 0
 
     def points(self, rows):
-        """hip, knee, heel, toe: arrays (rows, n, 3)."""
+        """hip, knee, heel (ankle), toe: arrays (rows, n, 3). The knee from the thigh angle
+        q1 and the thigh length, heel and toe as logged (MuJoCo's site positions)."""
         c = self.col
         r = rows.shape[0]
         y = np.broadcast_to(self.y, (r, self.n))
@@ -87,16 +112,42 @@ class _Geometry:
         return hip, knee, heel, toe
 
     def contacts(self, rows):
-        """Contact points (rows, 2n, 3), forces (rows, 2n, 3), pushing flags (rows, 2n)."""
+        """Contact points (rows, 2n, 3), interval-mean forces (rows, 2n, 3), pushing flags
+        (rows, 2n); heel and toe of leg 1, then of leg 2, ..."""
         c = self.col
         _, _, heel, toe = self.points(rows)
         pts = np.stack([heel, toe], axis=2).reshape(rows.shape[0], 2 * self.n, 3)
         zeros = np.zeros((rows.shape[0], self.n))
-        f_heel = np.stack([rows[:, c("heel_fx")], zeros, rows[:, c("heel_fz")]], axis=-1)
-        f_toe = np.stack([rows[:, c("toe_fx")], zeros, rows[:, c("toe_fz")]], axis=-1)
+        f_heel = np.stack([rows[:, c("heel_fx_mean")], zeros, rows[:, c("heel_fz_mean")]], -1)
+        f_toe = np.stack([rows[:, c("toe_fx_mean")], zeros, rows[:, c("toe_fz_mean")]], -1)
         forces = np.stack([f_heel, f_toe], axis=2).reshape(rows.shape[0], 2 * self.n, 3)
         push = np.stack([rows[:, c("heel_contact")], rows[:, c("toe_contact")]], axis=2)
         return pts, forces, push.reshape(rows.shape[0], 2 * self.n) > 0.5
+
+
+class _Buffered:
+    """Collects the rows and hands them to :meth:`_send` in large blocks: every
+    ``FLUSH_EVERY_S`` of wall time or ``FLUSH_ROWS`` rows, and at the end (one call per
+    entity per block is what costs, not the number of rows)."""
+
+    def _buffer_start(self):
+        self._blocks: list[np.ndarray] = []
+        self._waiting = 0
+        self._last_flush = time.perf_counter()
+
+    def write(self, rows: np.ndarray) -> None:
+        self._blocks.append(rows)
+        self._waiting += rows.shape[0]
+        if (self._waiting >= FLUSH_ROWS
+                or time.perf_counter() - self._last_flush >= FLUSH_EVERY_S):  # fmt: skip
+            self._flush_blocks()
+
+    def _flush_blocks(self) -> None:
+        if self._blocks:
+            rows = np.concatenate(self._blocks) if len(self._blocks) > 1 else self._blocks[0]
+            self._blocks, self._waiting = [], 0
+            self._send(rows)
+        self._last_flush = time.perf_counter()
 
 
 def _planned_toe_paths(scenario, rate_hz: float) -> np.ndarray:
@@ -120,35 +171,106 @@ def scenario_markdown(scenario) -> str:
     )
 
 
+#: unit of a metric from the end of its name (SI, as in metrics.json)
+_UNITS = (("_J_m", "J/m"), ("_m_s", "m/s"), ("_Nm", "N m"), ("_W", "W"), ("_N", "N"),
+          ("_us", "us"), ("_m", "m"), ("_s", "s"))  # fmt: skip
+_PER_STEP = {"us_per_step": "us"}
+
+
+def _unit(name: str) -> str:
+    if name in _PER_STEP:
+        return _PER_STEP[name]
+    for suffix, unit in _UNITS:
+        if name.endswith(suffix):
+            return unit
+    return ""
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool) or v is None:
+        return str(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
 def metrics_markdown(metrics) -> str:
+    """The metrics as a table: name, value(s) with 4 significant digits, unit."""
     if not metrics:
         return "# Metrics\n\nThe run did not finish (diverged or interrupted).\n"
-    return f"# Metrics\n\n```json\n{json.dumps(metrics, indent=2)}\n```\n"
+    lines = ["# Metrics", "", "| metric | value | unit |", "|---|---|---|"]
+    for name, value in metrics.items():
+        if isinstance(value, dict):
+            text = ", ".join(f"{k} {_fmt(v)}" for k, v in value.items())
+        elif isinstance(value, list | tuple):
+            text = " ".join(_fmt(v) for v in value)
+        else:
+            text = _fmt(value)
+        lines.append(f"| {name} | {text} | {_unit(name)} |")
+    return "\n".join(lines) + "\n\nPer-joint values hip, knee, ankle; per-leg lists L1, L2, ...\n"
 
 
 # ----------------------------------------------------------------------------- Rerun
 
+#: The plot tabs: (entity kind, tab title, unit, the colour key shown above the plots).
+_J = "hip **blue**, knee **orange**, ankle **green**"
+PLOT_TABS = (
+    ("angles", "joint angles", "rad",
+     f"{_J}. Thin line: measured angle; wide pale band: planned angle (IK of the plan)."),
+    ("torques", "joint torques", "N m",
+     f"{_J}. Thin line: applied torque tau_m, mean over each sample interval; pale "
+     "line under it: commanded tau_C at the sample; **red**: +-tau_max (eq. 7)."),
+    ("forces", "ground forces", "N",
+     "heel **yellow**, toe **pink**; bright: vertical fz, pale: horizontal fx; means over "
+     "each sample interval (eq. 10)."),
+    ("depth", "penetration", "m",
+     "heel **yellow**, toe **pink**: depth in the soil at the sample (0 while above the "
+     "ground)."),
+    ("hip_error", "hip error", "m",
+     "hip position minus its planned position (eq. 1): x **blue**, z **orange**."),
+)  # fmt: skip
 
-def blueprint(legs: int):
-    """The default layout: 3D scene left; plots in tabs right; parameters and metrics."""
+
+def blueprint(legs: int, x_range: tuple[float, float] = (-1.0, 5.0)):
+    """The default layout: 3D scene left; plots in tabs right; parameters and metrics.
+    ``x_range``: where the robot walks [m] (the 3D views look at it from the side)."""
     import rerun.blueprint as rrb
 
-    def per_leg(kind, title):
-        return rrb.Grid(
-            *[
-                rrb.TimeSeriesView(origin=f"/plots/{kind}/L{i + 1}", name=f"L{i + 1} {title}")
-                for i in range(legs)
-            ],
-            name=title,
-        )
+    mid, span = 0.5 * (x_range[0] + x_range[1]), x_range[1] - x_range[0]
+
+    def eye():
+        return rrb.EyeControls3D(
+            kind=rrb.Eye3DKind.Orbital, position=[mid - 0.2 * span, -0.42 * span - 0.8,
+                                                  0.2 * span + 0.6],
+            look_target=[mid, 0.0, 0.25], eye_up=[0.0, 0.0, 1.0],
+        )  # fmt: skip
+
+    def per_leg(kind, title, unit, _key):
+        views = [
+            rrb.TimeSeriesView(
+                origin=f"/plots/{kind}/L{i + 1}",
+                name=f"L{i + 1} {title} [{unit}]",
+                plot_legend=rrb.PlotLegend(visible=False),  # the key is above the grid
+            )
+            for i in range(legs)
+        ]
+        key = rrb.TextDocumentView(origin=f"/info/key/{kind}", name="key", titlebar=False)
+        grid = rrb.Grid(*views, grid_columns=2)
+        return rrb.Vertical(key, grid, row_shares=[1, 14], name=f"{title} [{unit}]")
 
     scene = rrb.Spatial3DView(
-        origin="/world", name="robot", contents=["+ /world/**", "- /world/traces/**"]
+        origin="/world",
+        name="robot",
+        contents=["+ /world/**", "- /world/traces/**"],
+        eye_controls=eye(),
     )
     traces = rrb.Spatial3DView(
         origin="/world",
         name="traces of hips, knees and toes (Fig. 4)",
         contents=["+ /world/ground", "+ /world/planned_toe_paths", "+ /world/traces/**"],
+        eye_controls=eye(),
         time_ranges=[
             rrb.VisibleTimeRange(
                 "sim_time",
@@ -158,30 +280,76 @@ def blueprint(legs: int):
         ],
     )
     plots = rrb.Tabs(
-        per_leg("joints", "joint angles"),
-        per_leg("torques", "joint torques"),
-        per_leg("feet", "foot forces and penetration"),
-        per_leg("hips", "hip path"),
+        *[per_leg(*tab) for tab in PLOT_TABS],
         rrb.Vertical(
-            rrb.TimeSeriesView(origin="/plots/gait", name="gait diagram"),
-            rrb.TimeSeriesView(origin="/plots/power", name="power"),
+            rrb.TimeSeriesView(
+                origin="/plots/gait",
+                name="gait diagram (bar: leg pushing on the ground)",
+                plot_legend=rrb.PlotLegend(visible=False),
+            ),
+            rrb.TimeSeriesView(origin="/plots/power", name="power [W]"),
             name="gait, power",
         ),
         rrb.Horizontal(
-            rrb.TextDocumentView(origin="/info/scenario", name="scenario"),
             rrb.TextDocumentView(origin="/info/metrics", name="metrics"),
-            name="info",
+            rrb.TextDocumentView(origin="/info/scenario", name="scenario"),
+            name="metrics, scenario",
         ),
     )
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(scene, traces), plots, column_shares=[2, 3]),
-        rrb.TimePanel(state="expanded"),
-        collapse_panels=False,
+        rrb.TimePanel(state="collapsed"),
+        collapse_panels=True,
     )
 
 
-class RerunSink:
-    """Streams the run to ``path`` (.rrd) for the Rerun viewer."""
+def _series_styles(n: int):
+    """(entity, names, colours, widths) of every time series, and the columns they plot
+    (a column name per series, or a callable of the rows)."""
+    out = []
+    for i in range(n):
+        leg = f"L{i + 1}"
+        names, colors, widths, cols = [], [], [], []
+        for k, j in enumerate(JOINTS):  # planned: a wide pale band under the actual line
+            names += [f"{j} planned", j]
+            colors += [_pale(JOINT_RGB[j], 90), (*JOINT_RGB[j], 255)]
+            widths += [4.0, 1.5]  # (a wider line draws miter spikes at sharp corners)
+            cols += [f"{leg}.q{k + 1}_des", f"{leg}.q{k + 1}"]
+        out.append((f"/plots/angles/{leg}", names, colors, widths, cols))
+        names, colors, widths, cols = [], [], [], []
+        for k, j in enumerate(JOINTS):  # commanded: a thin pale line under the applied
+            names += [f"{j} commanded", f"{j} applied"]
+            colors += [_pale(JOINT_RGB[j], 120), (*JOINT_RGB[j], 255)]
+            widths += [1.0, 1.5]
+            cols += [f"{leg}.tau{k + 1}_cmd", f"{leg}.tau{k + 1}_mean"]
+        names += ["+tau_max", "-tau_max"]
+        colors += [(*LIMIT_RGB, 255)] * 2
+        widths += [1.5, 1.5]
+        cols += ["+tau_max", "-tau_max"]
+        out.append((f"/plots/torques/{leg}", names, colors, widths, cols))
+        names, colors, widths, cols = [], [], [], []
+        for p in ("heel", "toe"):
+            names += [f"{p} fz", f"{p} fx"]
+            colors += [(*POINT_RGB[p], 255), _pale(POINT_RGB[p], 140)]
+            widths += [2.0, 1.0]
+            cols += [f"{leg}.{p}_fz_mean", f"{leg}.{p}_fx_mean"]
+        out.append((f"/plots/forces/{leg}", names, colors, widths, cols))
+        out.append((f"/plots/depth/{leg}", ["heel", "toe"],
+                    [(*POINT_RGB["heel"], 255), (*POINT_RGB["toe"], 255)], [2.0, 2.0],
+                    [f"{leg}.heel_penetration", f"{leg}.toe_penetration"]))  # fmt: skip
+        out.append((f"/plots/hip_error/{leg}", ["x - x planned", "z - z planned"],
+                    [(*AXIS_RGB["x"], 255), (*AXIS_RGB["z"], 255)], [2.0, 2.0],
+                    [f"{leg}.hip_x_err", f"{leg}.hip_z_err"]))  # fmt: skip
+    return out
+
+
+class RerunSink(_Buffered):
+    """Streams the run to ``path`` (.rrd) for the Rerun viewer.
+
+    Static data (logged once, ``static=True``) only for what never changes: the ground,
+    the planned toe paths, the segments' size, colours, radii, the series' names and
+    styles, the scenario text. Everything that moves is time-varying on ``sim_time``.
+    """
 
     def __init__(self, path: Path):
         self.path = Path(path)
@@ -194,11 +362,15 @@ class RerunSink:
         self.g = _Geometry(columns, scenario)
         self.tmax = scenario.control.torque_max_Nm
         n = self.g.n
-        rec = rr.RecordingStream("hexapod", recording_id=f"{scenario.name}")
-        rec.save(str(self.path), default_blueprint=blueprint(n))
-        self.rec = rec
+        self.recording_id = str(uuid.uuid4())
+        rec = rr.RecordingStream("hexapod", recording_id=self.recording_id)
         paths = _planned_toe_paths(scenario, scenario.output.rate_hz)
         x0, x1 = paths[:, :, 0].min() - 1.0, paths[:, :, 0].max() + 1.0
+        # the 3D views frame the first VIEW_SPAN_M of the walk (all of a short one)
+        framed = (x0 + 1.0, min(x1 - 1.0, x0 + 1.0 + VIEW_SPAN_M))
+        rec.save(str(self.path), default_blueprint=blueprint(n, framed))
+        rec.send_recording_name(f"{scenario.name} {time.strftime('%Y-%m-%d %H:%M:%S')}")
+        self.rec = rec
         rec.log(
             "/world/ground",
             rr.Boxes3D(
@@ -214,128 +386,82 @@ class RerunSink:
             rr.LineStrips3D(paths, colors=[[90, 90, 200]], radii=0.003),
             static=True,
         )
-        rec.log(
+        # static: only components that never change (no placeholder of a moving one)
+        static = lambda path, *comps: rec.log(path, *comps, static=True)  # noqa: E731
+        static(
             "/world/robot/segments",
-            rr.Boxes3D(half_sizes=[SEGMENT_HALF_SIZE] * n, colors=[[170, 170, 180]]),
-            static=True,
+            rr.Boxes3D.from_fields(
+                half_sizes=[SEGMENT_HALF_SIZE] * n, colors=[[170, 170, 180]], fill_mode="solid"
+            ),
         )
         leg_colors = [LEG_COLORS[i % len(LEG_COLORS)] for i in range(n)]
-        rec.log(
-            "/world/robot/legs",
-            rr.LineStrips3D([[[0, 0, 0]]] * n, colors=leg_colors, radii=0.015),
-            static=True,
-        )
-        rec.log("/world/robot/contacts", rr.Points3D([[0, 0, 0]], radii=0.02), static=True)
-        rec.log(
+        static("/world/robot/legs", rr.LineStrips3D.from_fields(colors=leg_colors, radii=0.015))
+        static("/world/robot/contacts", rr.Points3D.from_fields(radii=0.04))
+        static(
             "/world/robot/ground_forces",
-            rr.Arrows3D(origins=[[0, 0, 0]], vectors=[[0, 0, 0]], colors=[[220, 60, 60]]),
-            static=True,
+            rr.Arrows3D.from_fields(colors=[[230, 50, 50]], radii=0.015),
         )
-        for part, color in (
-            ("hips", (200, 200, 200)),
-            ("knees", (120, 160, 220)),
-            ("toes", (80, 200, 120)),
-        ):
-            rec.log(
-                f"/world/traces/{part}",
-                rr.Points3D([[0, 0, 0]], colors=[color], radii=0.004),
-                static=True,
-            )
-        series = rr.SeriesLines
-        for i in range(n):
-            p = f"/plots/%s/L{i + 1}"
-            for j in JOINTS:
-                rec.log(
-                    p % "joints" + f"/{j}",
-                    series(
-                        names=[f"L{i + 1} {j} actual [rad]", f"L{i + 1} {j} planned [rad]"],
-                        colors=[[31, 119, 180], [255, 127, 14]],
-                        widths=[1.5, 1.0],
-                    ),
-                    static=True,
-                )
-                rec.log(
-                    p % "torques" + f"/{j}",
-                    series(
-                        names=[
-                            f"L{i + 1} {j} applied [Nm]",
-                            f"L{i + 1} {j} commanded [Nm]",
-                            "+tau_max",
-                            "-tau_max",
-                        ],
-                        colors=[[31, 119, 180], [255, 127, 14], [0, 0, 0], [0, 0, 0]],
-                        widths=[1.5, 1.0, 0.5, 0.5],
-                    ),
-                    static=True,
-                )
-            for q, unit in (("fz", "N"), ("fx", "N"), ("depth", "m")):
-                rec.log(
-                    p % "feet" + f"/{q}",
-                    series(
-                        names=[f"L{i + 1} heel {q} [{unit}]", f"L{i + 1} toe {q} [{unit}]"],
-                        colors=[[214, 39, 40], [44, 160, 44]],
-                    ),
-                    static=True,
-                )
-            for axis in ("x", "z"):
-                rec.log(
-                    p % "hips" + f"/{axis}",
-                    series(
-                        names=[
-                            f"L{i + 1} hip {axis} actual [m]",
-                            f"L{i + 1} hip {axis} planned [m]",
-                        ],
-                        colors=[[31, 119, 180], [255, 127, 14]],
-                    ),
-                    static=True,
-                )
-        rec.log(
-            "/plots/gait",
-            series(names=[f"L{i + 1} support" for i in range(n)], colors=leg_colors),
-            static=True,
+        for part, color in (("hips", (200, 200, 200)), ("knees", (120, 160, 220)),
+                            ("toes", (80, 200, 120))):  # fmt: skip
+            static(f"/world/traces/{part}", rr.Points3D.from_fields(colors=[color], radii=0.004))
+        self.series = _series_styles(n)
+        for entity, names, colors, widths, _ in self.series:
+            static(entity, rr.SeriesLines(names=names, colors=colors, widths=widths))
+        static("/plots/gait", rr.SeriesLines(names=[f"L{i + 1}" for i in range(n)],
+                                             colors=leg_colors, widths=[6.0] * n))  # fmt: skip
+        static(
+            "/plots/power",
+            rr.SeriesLines(
+                names=["motor joints, interval mean", "all joints, at the sample"],
+                colors=[(240, 228, 66, 255), (86, 180, 233, 150)],
+                widths=[2.0, 1.0],
+            ),
         )
-        rec.log("/plots/power", series(names=["sum |tau qdot| [W]"]), static=True)
-        rec.log(
+        for kind, title, unit, key in PLOT_TABS:
+            static(f"/info/key/{kind}", rr.TextDocument(
+                f"**{title} [{unit}]**: {key}", media_type="text/markdown"))  # fmt: skip
+        static(
             "/info/scenario",
             rr.TextDocument(scenario_markdown(scenario), media_type="text/markdown"),
-            static=True,
         )
-        rec.log(
-            "/info/metrics",
-            rr.TextDocument(metrics_markdown(None), media_type="text/markdown"),
-            static=True,
-        )
+        static("/info/metrics",
+               rr.TextDocument(metrics_markdown(None), media_type="text/markdown"))  # fmt: skip
+        self._buffer_start()
 
-    def write(self, rows: np.ndarray) -> None:
+    def _columns(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        pos = self.g.pos
+        r = rows.shape[0]
+        lim = np.full(r, self.tmax)
+        extra = {"+tau_max": lim, "-tau_max": -lim}
+        for i in range(self.g.n):
+            leg = f"L{i + 1}"
+            for a in ("x", "z"):
+                extra[f"{leg}.hip_{a}_err"] = rows[:, pos[f"{leg}.hip_{a}"]] - rows[
+                    :, pos[f"{leg}.hip_{a}_des"]]  # fmt: skip
+            for point in ("heel", "toe"):  # depth in the soil; 0 above it (not its height)
+                depth = rows[:, pos[f"{leg}.{point}_depth"]]
+                extra[f"{leg}.{point}_penetration"] = np.maximum(depth, 0.0)
+        return extra
+
+    def _send(self, rows: np.ndarray) -> None:
         rr, rec, g = self.rr, self.rec, self.g
-        n, r = g.n, rows.shape[0]
+        n = g.n
         send = rec.send_columns
-        scene = g.scene_rows(rows)
+        scene = rows[g.scene_mask(rows)]
         if scene.shape[0]:
             self._scene(scene)
         idx = [rr.TimeColumn("sim_time", duration=rows[:, 0])]
-        c = g.col
         scalars = rr.Scalars.columns
-        lim = np.full(r, self.tmax)
-        for i in range(n):
-            for k, j in enumerate(JOINTS):
-                q = np.stack([rows[:, c(f"q{k + 1}")[i]], rows[:, c(f"q{k + 1}_des")[i]]], 1)
-                send(f"/plots/joints/L{i + 1}/{j}", idx, scalars(scalars=q))
-                t = np.stack(
-                    [rows[:, c(f"tau{k + 1}")[i]], rows[:, c(f"tau{k + 1}_cmd")[i]], lim, -lim], 1
-                )
-                send(f"/plots/torques/L{i + 1}/{j}", idx, scalars(scalars=t))
-            for q in ("fz", "fx", "depth"):
-                name = "_depth" if q == "depth" else f"_{q}"
-                v = np.stack([rows[:, c("heel" + name)[i]], rows[:, c("toe" + name)[i]]], 1)
-                send(f"/plots/feet/L{i + 1}/{q}", idx, scalars(scalars=v))
-            for axis in ("x", "z"):
-                v = np.stack([rows[:, c(f"hip_{axis}")[i]], rows[:, c(f"hip_{axis}_des")[i]]], 1)
-                send(f"/plots/hips/L{i + 1}/{axis}", idx, scalars(scalars=v))
-        contact = np.maximum(rows[:, c("heel_contact")], rows[:, c("toe_contact")])
-        gait = (n - np.arange(n))[None, :] + 0.8 * contact  # leg 1 on top, bar = support
+        extra = self._columns(rows)
+        pos = g.pos
+        for entity, _, _, _, cols in self.series:
+            v = np.stack([extra[c] if c in extra else rows[:, pos[c]] for c in cols], 1)
+            send(entity, idx, scalars(scalars=v))
+        contact = np.maximum(rows[:, g.col("heel_contact")], rows[:, g.col("toe_contact")])
+        gait = np.where(contact > 0.5, (n - np.arange(n))[None, :], np.nan)  # leg 1 on top
         send("/plots/gait", idx, scalars(scalars=gait))
-        send("/plots/power", idx, scalars(scalars=rows[:, g.power]))
+        motor = rows[:, g.col("motor_power_W_mean")].sum(axis=1)
+        send("/plots/power", idx, scalars(scalars=np.stack([motor, rows[:, g.power]], 1)))
 
     def _scene(self, rows: np.ndarray) -> None:
         rr, g = self.rr, self.g
@@ -362,6 +488,7 @@ class RerunSink:
     def close(self, metrics) -> None:
         if self.rec is None:
             return
+        self._flush_blocks()
         self.rec.log(
             "/info/metrics",
             self.rr.TextDocument(metrics_markdown(metrics), media_type="text/markdown"),
@@ -375,41 +502,257 @@ class RerunSink:
 # ------------------------------------------------------------------------------ MCAP
 
 
-def _quat_about_lateral(angle):
-    """Quaternion (x, y, z, w) of a rotation by ``angle`` about (0, -1, 0): the hinge axis."""
-    return 0.0, -np.sin(angle / 2.0), 0.0, np.cos(angle / 2.0)
+#: The sample-rate channels: topic -> (protobuf message name, {group: {field: column}})
+#: per leg; a column is a per-leg timeseries column (``L<i>.`` prefix added) or a derived
+#: one (``@``). Every message: ``t`` [s], then ``L1`` .. ``Ln``, each with its groups.
+MCAP_CHANNELS = {
+    "/joints": ("hexapod.JointAngles", {
+        j: {"q": f"q{a + 1}", "q_des": f"q{a + 1}_des"} for a, j in enumerate(JOINTS)}),
+    "/torques": ("hexapod.JointTorques", {
+        j: {"tau": f"tau{a + 1}", "tau_cmd": f"tau{a + 1}_cmd", "tau_mean": f"tau{a + 1}_mean",
+            "tau_rms": f"tau{a + 1}_rms", "tau_peak": f"tau{a + 1}_peak"}
+        for a, j in enumerate(JOINTS)}),
+    "/contact_forces": ("hexapod.ContactForces", {
+        p: {"fx": f"{p}_fx", "fz": f"{p}_fz", "fx_mean": f"{p}_fx_mean",
+            "fz_mean": f"{p}_fz_mean", "contact": f"{p}_contact", "depth": f"{p}_depth"}
+        for p in ("heel", "toe")}),
+    "/hips": ("hexapod.Hips", {"hip": {
+        "x": "hip_x", "z": "hip_z", "x_des": "hip_x_des", "z_des": "hip_z_des",
+        "x_error": "@hip_x_err", "z_error": "@hip_z_err"}}),
+}  # fmt: skip
+POWER_FIELDS = ("t", "power_W", "motor_power_W_mean")
 
 
-def _json_template(tree) -> tuple[str, list[int]]:
-    """JSON text with ``%r`` where each leaf (a column index) goes, and those indices.
-
-    Formatting one row's values into it is far cheaper than building and encoding nested
-    dicts per message; ``repr`` of a float is its shortest exact decimal form.
-    """
-    index: list[int] = []
-
-    def walk(node):
-        if isinstance(node, dict):
-            return {k: walk(v) for k, v in node.items()}
-        index.append(int(node))
-        return "@@value@@"
-
-    return json.dumps(walk(tree)).replace('"@@value@@"', "%r"), index
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        low, n = n & 0x7F, n >> 7
+        out.append(low | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
 
 
-def _json_schema(fields_by_leg: dict[str, list[str]], legs: int, title: str) -> dict:
-    group = {
-        k: {"type": "object", "properties": {f: {"type": "number"} for f in v}}
-        for k, v in fields_by_leg.items()
+def _field(number: int, wire: int) -> bytes:
+    return _varint(number << 3 | wire)
+
+
+def _delimited(number: int, body: bytes) -> bytes:
+    return _field(number, 2) + _varint(len(body)) + body
+
+
+def _descriptor_set(full_name: str, tree: list) -> bytes:
+    """A protobuf ``FileDescriptorSet`` (proto3) for the message ``full_name``: ``tree`` is
+    a list of (field name, None) for a double or (field name, subtree) for a message;
+    every message type is nested in the top one. Written by hand (descriptor.proto's
+    field numbers) so that the writer needs no protobuf runtime; the tests read it back
+    with google.protobuf."""
+    package, name = full_name.rsplit(".", 1)
+    nested: dict[str, bytes] = {}
+
+    def message(type_name, node):
+        fields = b""
+        for number, (fname, sub) in enumerate(node, start=1):
+            f = _delimited(1, fname.encode()) + _field(3, 0) + _varint(number)
+            f += _field(4, 0) + _varint(1)  # LABEL_OPTIONAL
+            if sub is None:
+                f += _field(5, 0) + _varint(1)  # TYPE_DOUBLE
+            else:
+                child = sub[0]
+                f += _field(5, 0) + _varint(11)  # TYPE_MESSAGE
+                f += _delimited(6, f".{full_name}.{child}".encode())
+                if child not in nested:
+                    nested[child] = b""
+                    nested[child] = message(child, sub[1])
+            fields += _delimited(2, f)
+        return _delimited(1, type_name.encode()) + fields
+
+    top = message(name, tree)
+    top += b"".join(_delimited(3, body) for body in nested.values())
+    proto = (_delimited(1, f"{full_name.replace('.', '/')}.proto".encode())
+             + _delimited(2, package.encode()) + _delimited(4, top)
+             + _delimited(12, b"proto3"))  # fmt: skip
+    return _delimited(1, proto)
+
+
+VARINT_WIDTH = 5  # bytes of a fixed-width varint slot (values < 2**35)
+
+
+def _numbered(tree: list) -> list:
+    """A named tree (see _descriptor_set) as a wire tree: [(field number, spec)], spec
+    "d" (a double), "v" (a fixed-width varint), bytes (a constant string) or a subtree."""
+    return [(k, "d" if sub is None else _numbered(sub[1])) for k, (_, sub) in enumerate(tree, 1)]
+
+
+def _wire_layout(node: list):
+    """The fixed byte layout of a message of wire tree ``node`` with every field set:
+    constant pieces (keys, lengths, strings) at their offsets, the offsets of the doubles
+    and of the varints in field order, the size [bytes]. Every message of a channel has
+    this layout, so a block of rows is encoded with a few numpy assignments. Varints are
+    written VARINT_WIDTH bytes wide (continuation bits set): a valid, non-minimal encoding
+    that protobuf parsers accept."""
+
+    def encode(node):  # -> list of bytes (constant), "d" (8 bytes) or "v" (a varint)
+        out = []
+        for number, spec in node:
+            if spec == "d":
+                out += [_field(number, 1), "d"]
+            elif spec == "v":
+                out += [_field(number, 0), "v"]
+            elif isinstance(spec, bytes):
+                out.append(_delimited(number, spec))
+            else:
+                inner = encode(spec)
+                size = sum({"d": 8, "v": VARINT_WIDTH}.get(x, 0) if isinstance(x, str)
+                           else len(x) for x in inner)  # fmt: skip
+                out += [_field(number, 2) + _varint(size), *inner]
+        return out
+
+    consts, doubles, varints, offset = [], [], [], 0
+    for piece in encode(node):
+        if piece == "d":
+            doubles.append(offset)
+            offset += 8
+        elif piece == "v":
+            varints.append(offset)
+            offset += VARINT_WIDTH
+        else:
+            consts.append((offset, piece))
+            offset += len(piece)
+    return consts, np.array(doubles, dtype=np.int64), np.array(varints, dtype=np.int64), offset
+
+
+def _strict_json(value) -> bytes:
+    """JSON text that stays valid: a non-finite float is written as null."""
+    return json.dumps(_jsonable(value), allow_nan=False).encode()
+
+
+class _ProtoChannel:
+    """A protobuf channel whose messages are all of one fixed layout (see _wire_layout):
+    either a message of a named tree (its schema written here) or of a given schema and
+    wire tree (a Foxglove schema)."""
+
+    def __init__(self, foxglove, ctx, topic, full_name, tree=None, *, schema=None, wire=None):
+        if schema is None:
+            data = _descriptor_set(full_name, tree)
+            schema = foxglove.Schema(name=full_name, encoding="protobuf", data=data)
+            wire = _numbered(tree)
+        self.channel = foxglove.Channel(
+            topic, schema=schema, message_encoding="protobuf", context=ctx
+        ).base
+        self.consts, self.doubles, self.varints, self.size = _wire_layout(wire)
+
+    def log(self, values: np.ndarray, log_ns: list[int], ints: np.ndarray | None = None):
+        """One message per row of ``values`` (rows, doubles in field order) and ``ints``
+        (rows, varints in field order; >= 0)."""
+        r = values.shape[0]
+        buf = np.empty((r, self.size), dtype=np.uint8)
+        for offset, piece in self.consts:
+            buf[:, offset : offset + len(piece)] = np.frombuffer(piece, dtype=np.uint8)
+        le = np.ascontiguousarray(values, dtype="<f8").view(np.uint8).reshape(r, -1, 8)
+        for k, offset in enumerate(self.doubles):
+            buf[:, offset : offset + 8] = le[:, k]
+        if len(self.varints):
+            v = np.asarray(ints, dtype=np.int64)
+            shifts = 7 * np.arange(VARINT_WIDTH)
+            groups = ((v[:, :, None] >> shifts) & 0x7F).astype(np.uint8)
+            groups[:, :, :-1] |= 0x80
+            for k, offset in enumerate(self.varints):
+                buf[:, offset : offset + VARINT_WIDTH] = groups[:, k]
+        data, size, log = buf.tobytes(), self.size, self.channel.log
+        for k in range(r):
+            log(data[k * size : (k + 1) * size], log_ns[k], None)
+
+
+def _channel_tree(fields: dict, legs: int) -> list:
+    group = [(f, None) for f in next(iter(fields.values()))]
+    leg = [(g, ("Group", group)) for g in fields]
+    return [("t", None)] + [(f"L{i + 1}", ("Leg", leg)) for i in range(legs)]
+
+
+def _layout_tree(panels: list[str], direction: str):
+    """A Foxglove mosaic: panels split evenly along ``direction``."""
+    if len(panels) == 1:
+        return panels[0]
+    half = len(panels) // 2
+    return {
+        "first": _layout_tree(panels[:half], direction),
+        "second": _layout_tree(panels[half:], direction),
+        "direction": direction,
+        "splitPercentage": 100.0 * half / len(panels),
     }
-    leg = {"type": "object", "properties": group}
-    props = {f"L{i + 1}": leg for i in range(legs)}
-    props["t"] = {"type": "number", "description": "simulated time [s]"}
-    return {"title": title, "type": "object", "properties": props}
 
 
-class McapSink:
-    """Streams the run to ``path`` (.mcap) for Foxglove and Lichtblick."""
+def foxglove_layout(legs: int) -> dict:
+    """A Foxglove / Lichtblick layout for run.mcap: the 3D robot (/robot, /contacts,
+    /tf) left; tabs of plots right (angles, torques, forces, hip errors per leg; power)."""
+    config: dict = {
+        "3D!robot": {
+            "followTf": f"L{(legs + 1) // 2}_hip",
+            "followMode": "follow-position",
+            "topics": {"/robot": {"visible": True}, "/contacts": {"visible": True}},
+            "cameraState": {"distance": 5.0, "perspective": True, "phi": 70.0,
+                            "thetaOffset": 0.0, "target": [0, 0, 0],
+                            "targetOffset": [0, 0, 0], "targetOrientation": [0, 0, 0, 1],
+                            "fovy": 45.0, "near": 0.01, "far": 1000.0},
+            "scene": {"transforms": {"showLabel": False, "axisScale": 0.3}},
+        }
+    }  # fmt: skip
+    tabs = []
+
+    def plot(pid, title, paths):
+        config[pid] = {
+            "title": title,
+            "paths": [{"value": v, "enabled": True, "timestampMethod": "receiveTime",
+                       "label": label} for v, label in paths],
+            "showLegend": True, "legendDisplay": "top", "showXAxisLabels": True,
+            "showYAxisLabels": True, "isSynced": True, "xAxisVal": "timestamp",
+        }  # fmt: skip
+        return pid
+
+    kinds = (
+        ("joint angles [rad]", "/joints", [(f"{j}.{f}", f"{j} {f}") for j in JOINTS
+                                           for f in ("q", "q_des")]),
+        ("joint torques, interval means [N m]", "/torques",
+         [(f"{j}.tau_mean", f"{j} tau") for j in JOINTS]),
+        ("ground forces, interval means [N]", "/contact_forces",
+         [(f"{p}.{f}", f"{p} {f}") for p in ("heel", "toe") for f in ("fz_mean", "fx_mean")]),
+        ("hip error [m]", "/hips", [("hip.x_error", "x error"), ("hip.z_error", "z error")]),
+    )  # fmt: skip
+    for k, (title, topic, fields) in enumerate(kinds):
+        ids = [
+            plot(f"Plot!{k}L{i + 1}", f"L{i + 1} {title}",
+                 [(f"{topic}.L{i + 1}.{f}", label) for f, label in fields])
+            for i in range(legs)
+        ]  # fmt: skip
+        tabs.append({"title": title, "layout": _layout_tree(ids, "column")})
+    power = plot(
+        "Plot!power",
+        "power [W]",
+        [("/power.power_W", "all joints"), ("/power.motor_power_W_mean", "motor, mean")],
+    )
+    tabs.append({"title": "power", "layout": power})
+    config["Tab!plots"] = {"activeTabIdx": 0, "tabs": tabs}
+    config["RawMessages!metrics"] = {"topicPath": "/metrics", "expansion": "all"}
+    return {
+        "configById": config,
+        "globalVariables": {},
+        "userNodes": {},
+        "playbackConfig": {"speed": 1.0},
+        "layout": {
+            "first": {"first": "3D!robot", "second": "RawMessages!metrics",
+                      "direction": "column", "splitPercentage": 75.0},
+            "second": "Tab!plots",
+            "direction": "row",
+            "splitPercentage": 45.0,
+        },
+    }  # fmt: skip
+
+
+class McapSink(_Buffered):
+    """Streams the run to ``path`` (.mcap) for Foxglove and Lichtblick, and writes the
+    layout ``foxglove_layout.json`` beside it."""
+
+    LAYOUT = "foxglove_layout.json"
 
     def __init__(self, path: Path):
         self.path = Path(path)
@@ -431,33 +774,20 @@ class McapSink:
             str(self.path),
             allow_overwrite=True,
             context=self.ctx,
-            writer_options=MCAPWriteOptions(chunk_size=1 << 20),
+            writer_options=MCAPWriteOptions(chunk_size=1 << 20, compression_level=1),
         )
         ctx = self.ctx
-        self.tf = ch.FrameTransformsChannel("/tf", context=ctx)
+        # /tf: Foxglove's own FrameTransforms schema (taken from the SDK's typed channel in
+        # a context of its own), messages encoded in blocks (_ProtoChannel, _tf_wire)
+        tf_schema = ch.FrameTransformsChannel("/tf", context=foxglove.Context()).schema()
+        self.tf = _ProtoChannel(foxglove, ctx, "/tf", tf_schema.name, schema=tf_schema,
+                                wire=self._tf_wire(n))  # fmt: skip
         self.robot = ch.SceneUpdateChannel("/robot", context=ctx)
-        self.contact_scene = ch.SceneUpdateChannel("/contacts", context=ctx)
-
-        def json_channel(topic, fields, title):
-            schema = foxglove.Schema(
-                name=title,
-                encoding="jsonschema",
-                data=json.dumps(_json_schema(fields, n, title)).encode(),
-            )
-            return foxglove.Channel(topic, schema=schema, message_encoding="json", context=ctx)
-
-        self.joints = json_channel(
-            "/joints", {j: ["q", "q_des"] for j in JOINTS}, "hexapod.JointAngles"
-        )
-        self.torques = json_channel(
-            "/torques", {j: ["tau", "tau_cmd"] for j in JOINTS}, "hexapod.JointTorques"
-        )
-        self.forces = json_channel(
-            "/contact_forces",
-            {p: ["fx", "fz", "contact", "depth"] for p in ("heel", "toe")},
-            "hexapod.ContactForces",
-        )
-        self.hips = json_channel("/hips", {"hip": ["x", "z", "x_des", "z_des"]}, "hexapod.Hips")
+        scene_schema = ch.SceneUpdateChannel("/contacts", context=foxglove.Context()).schema()
+        self.contact_scene = _ProtoChannel(
+            foxglove, ctx, "/contacts", scene_schema.name, schema=scene_schema,
+            wire=self._contacts_wire(n),
+        )  # fmt: skip
 
         def named(topic, name, schema):
             data = json.dumps({"title": name, **schema}).encode()
@@ -468,80 +798,76 @@ class McapSink:
                 context=ctx,
             )
 
-        number = {"type": "number"}
-        power = {"type": "object", "properties": {"t": number, "power_W": number}}
-        self.power = named("/power", "hexapod.Power", power)
+        pos = self.g.pos
+        # what goes into the messages: (timeseries column, None) or (derived column, leg)
+        index: list[tuple] = []
+        self.sample_channels = []
+        for topic, (full_name, fields) in MCAP_CHANNELS.items():
+            channel = _ProtoChannel(foxglove, ctx, topic, full_name, _channel_tree(fields, n))
+            first = len(index)
+            index.append((pos["t"], None))
+            for i in range(n):
+                for items in fields.values():
+                    for col in items.values():
+                        derived = col.startswith("@")
+                        index.append((col, i) if derived else (pos[f"L{i + 1}.{col}"], None))
+            self.sample_channels.append((channel, first, len(index)))
+        self.index = index
+        self.power = _ProtoChannel(
+            foxglove, ctx, "/power", "hexapod.Power", [(f, None) for f in POWER_FIELDS]
+        )
         self.metrics = named("/metrics", "hexapod.Metrics", {"type": "object"})
         scen = named("/scenario", "hexapod.Scenario", {"type": "object"})
-        scen.log(scenario.to_dict(), log_time=0)
+        scen.log(_strict_json(scenario.to_dict()), log_time=0)
         self._log_robot(scenario, n)
-        c = self.g.col
-        self.cols = {
-            name: c(name)
-            for name in (
-                "hip_x",
-                "hip_z",
-                "hip_x_des",
-                "hip_z_des",
-                "q1",
-                "q2",
-                "q3",
-                "q1_des",
-                "q2_des",
-                "q3_des",
-                "tau1",
-                "tau2",
-                "tau3",
-                "tau1_cmd",
-                "tau2_cmd",
-                "tau3_cmd",
-                "heel_fx",
-                "heel_fz",
-                "toe_fx",
-                "toe_fz",
-                "heel_contact",
-                "toe_contact",
-                "heel_depth",
-                "toe_depth",
-            )
-        }
-        pos = {name: k for k, name in enumerate(columns)}
+        (self.path.parent / self.LAYOUT).write_text(json.dumps(foxglove_layout(n), indent=1))
+        self._last_ns = 0
+        self._buffer_start()
 
-        def tree(fields):  # {"t": column, "L1": {group: {field: column}}, ...}
-            out = {"t": pos["t"]}
-            for i in range(n):
-                out[f"L{i + 1}"] = {
-                    group: {f: pos[f"L{i + 1}.{col}"] for f, col in items.items()}
-                    for group, items in fields.items()
-                }
-            return out
+    @staticmethod
+    def _tf_wire(n: int) -> list:
+        """foxglove.FrameTransforms with the hip, thigh, shank, foot and toe frames of each
+        leg: FrameTransform {1 timestamp {1 seconds, 2 nanos}, 2 parent_frame_id,
+        3 child_frame_id, 4 translation {x, y, z}, 5 rotation {x, y, z, w}} (field numbers
+        of Foxglove's schema; the tests decode /tf with it)."""
+        stamp = [(1, "v"), (2, "v")]
+        xyz, xyzw = [(1, "d"), (2, "d"), (3, "d")], [(1, "d"), (2, "d"), (3, "d"), (4, "d")]
+        out = []
+        for i in range(n):
+            p = f"L{i + 1}_"
+            for parent, child in (("world", p + "hip"), (p + "hip", p + "thigh"),
+                                  (p + "thigh", p + "shank"), (p + "shank", p + "foot"),
+                                  (p + "foot", p + "toe")):  # fmt: skip
+                out.append((1, [(1, stamp), (2, parent.encode()), (3, child.encode()),
+                                (4, xyz), (5, xyzw)]))  # fmt: skip
+        return out
 
-        joint_fields = {
-            j: {"q": f"q{a + 1}", "q_des": f"q{a + 1}_des"} for a, j in enumerate(JOINTS)
-        }
-        torque_fields = {
-            j: {"tau": f"tau{a + 1}", "tau_cmd": f"tau{a + 1}_cmd"} for a, j in enumerate(JOINTS)
-        }
-        force_fields = {
-            p: {"fx": f"{p}_fx", "fz": f"{p}_fz", "contact": f"{p}_contact", "depth": f"{p}_depth"}
-            for p in ("heel", "toe")
-        }
-        hip_fields = {
-            "hip": {"x": "hip_x", "z": "hip_z", "x_des": "hip_x_des", "z_des": "hip_z_des"}
-        }
-        self.json_channels, index = [], []
-        for channel, fields in (
-            (self.joints, joint_fields),
-            (self.torques, torque_fields),
-            (self.forces, force_fields),
-            (self.hips, hip_fields),
-        ):
-            template, idx = _json_template(tree(fields))
-            self.json_channels.append((channel, template, len(idx)))
-            index += idx
-        self.json_index = np.array(index)
+    def _log_tf(self, rows: np.ndarray, ns: list[int]) -> None:
+        """The /tf messages of the scene rows, in one block: per leg the hip in the world,
+        thigh, shank and foot turned by q1, q2, q3 about the lateral axis (0, -1, 0) at the
+        hip, knee and ankle, the toe at (l3, 0, 0) in the foot frame (heel = foot origin)."""
+        g = self.g
+        l1, l2, l3 = self.lengths
+        r, n = rows.shape[0], g.n
+        zeros, ones = np.zeros((r, n)), np.ones((r, n))
+        q = [rows[:, g.col(f"q{k}")] for k in (1, 2, 3)]
+        half = [(-np.sin(a / 2.0), np.cos(a / 2.0)) for a in q]
+        y = np.broadcast_to(g.y, (r, n))
+        per_frame = [  # translation x, y, z, rotation x, y, z, w: (r, n) each
+            (rows[:, g.col("hip_x")], y, rows[:, g.col("hip_z")], zeros, zeros, zeros, ones),
+            (zeros, zeros, zeros, zeros, half[0][0], zeros, half[0][1]),
+            (zeros, zeros, -l1 * ones, zeros, half[1][0], zeros, half[1][1]),
+            (zeros, zeros, -l2 * ones, zeros, half[2][0], zeros, half[2][1]),
+            (l3 * ones, zeros, zeros, zeros, zeros, zeros, ones),
+        ]
+        values = np.stack([np.stack(f, axis=-1) for f in per_frame], axis=2)  # r, n, 5, 7
+        stamp = np.stack([np.array(ns) // 1_000_000_000, np.array(ns) % 1_000_000_000], 1)
+        ints = np.repeat(stamp, 5 * n, axis=0).reshape(r, 5 * n * 2)
+        self.tf.log(values.reshape(r, -1), ns, ints)
 
     def _log_robot(self, scenario, n):
+        """The static scene at t = 0: ground, planned toe paths (world frame), and the
+        links attached to their frames (frame_locked: they move with /tf)."""
         fm = self.fm
         l1, l2, l3 = self.lengths
         blue = fm.Color(r=0.3, g=0.45, b=0.7, a=1.0)
@@ -565,7 +891,27 @@ class McapSink:
                 ],
             )
 
-        entities = []
+        paths = _planned_toe_paths(scenario, scenario.output.rate_hz)
+        x0, x1 = paths[:, :, 0].min() - 1.0, paths[:, :, 0].max() + 1.0
+        zero_q = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+        ground = fm.SceneEntity(
+            frame_id="world",
+            id="ground",
+            cubes=[fm.CubePrimitive(
+                pose=fm.Pose(position=fm.Vector3(x=(x0 + x1) / 2, y=0.0, z=-0.005),
+                             orientation=zero_q),
+                size=fm.Vector3(x=x1 - x0, y=2.0, z=0.01),
+                color=fm.Color(r=0.59, g=0.47, b=0.35, a=1.0))],
+        )  # fmt: skip
+        planned = fm.SceneEntity(
+            frame_id="world",
+            id="planned_toe_paths",
+            lines=[fm.LinePrimitive(
+                type=fm.LinePrimitiveLineType.LineStrip, thickness=0.01,
+                points=[fm.Point3(x=float(x), y=float(y), z=float(z)) for x, y, z in leg],
+                color=fm.Color(r=0.35, g=0.35, b=0.8, a=1.0)) for leg in paths],
+        )  # fmt: skip
+        entities = [ground, planned]
         hx, hy, hz = SEGMENT_HALF_SIZE
         for i in range(n):
             p = f"L{i + 1}_"
@@ -584,118 +930,75 @@ class McapSink:
             entities.append(line(p + "foot", (0, 0, 0), (l3, 0, 0), p + "foot"))
         self.robot.log(fm.SceneUpdate(entities=entities), log_time=0)
 
-    def write(self, rows: np.ndarray) -> None:
+    def _send(self, rows: np.ndarray) -> None:
         g = self.g
-        scene = (g.sample + np.arange(rows.shape[0])) % g.scene_stride == 0
-        g.sample += rows.shape[0]
-        pts, forces, push = g.contacts(rows)
-        for k in range(rows.shape[0]):
-            row = rows[k]
-            ns = int(round(float(row[0]) * 1e9))
-            if scene[k]:
-                self._scene_row(row, ns, pts[k], forces[k], push[k])
-            self._log_json(row, ns)
-            self.power.log({"t": float(row[0]), "power_W": float(row[g.power])}, log_time=ns)
-        self._last_ns = int(round(float(rows[-1, 0]) * 1e9))
+        scene = g.scene_mask(rows)
+        ns = np.round(rows[:, 0] * 1e9).astype(np.int64).tolist()
+        if scene.any():
+            srows = rows[scene]
+            sns = np.round(srows[:, 0] * 1e9).astype(np.int64).tolist()
+            self._log_tf(srows, sns)
+            self._log_contacts(srows, sns)
+        err = {}
+        for a in ("x", "z"):
+            err[f"@hip_{a}_err"] = rows[:, g.col(f"hip_{a}")] - rows[:, g.col(f"hip_{a}_des")]
+        values = np.empty((rows.shape[0], len(self.index) + 3))
+        for k, (col, leg) in enumerate(self.index):
+            values[:, k] = rows[:, col] if leg is None else err[col][:, leg]
+        values[:, -3] = rows[:, 0]
+        values[:, -2] = rows[:, g.power]
+        values[:, -1] = rows[:, g.col("motor_power_W_mean")].sum(axis=1)
+        for channel, first, last in self.sample_channels:
+            channel.log(values[:, first:last], ns)
+        self.power.log(values[:, -3:], ns)
+        self._last_ns = ns[-1]
 
-    def _scene_row(self, row, ns, pts, forces, push):
-        """One sample of the 3D scene: /tf frame transforms and /contacts markers."""
-        fm, g, cols = self.fm, self.g, self.cols
-        n = g.n
-        l1, l2, _ = self.lengths
-        zero_q = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
-        stamp = fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
-        v = {name: row[idx] for name, idx in cols.items()}
-        transforms = []
-        for i in range(n):
-            p = f"L{i + 1}_"
-            transforms.append(
-                fm.FrameTransform(
-                    timestamp=stamp,
-                    parent_frame_id="world",
-                    child_frame_id=p + "hip",
-                    translation=fm.Vector3(x=v["hip_x"][i], y=g.y[i], z=v["hip_z"][i]),
-                    rotation=zero_q,
-                )
-            )
-            for parent, child, offset, q in (
-                ("hip", "thigh", 0.0, v["q1"][i]),
-                ("thigh", "shank", -l1, v["q2"][i]),
-                ("shank", "foot", -l2, v["q3"][i]),
-            ):
-                qx, qy, qz, qw = _quat_about_lateral(q)
-                transforms.append(
-                    fm.FrameTransform(
-                        timestamp=stamp,
-                        parent_frame_id=p + parent,
-                        child_frame_id=p + child,
-                        translation=fm.Vector3(x=0.0, y=0.0, z=offset),
-                        rotation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw),
-                    )
-                )
-        self.tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
-        spheres, arrows = [], []
-        for m in range(2 * n):
-            x, y, z = pts[m]
-            on = bool(push[m])
-            color = (
-                fm.Color(r=0.15, g=0.8, b=0.3, a=1.0)
-                if on
-                else fm.Color(r=0.6, g=0.6, b=0.6, a=1.0)
-            )
-            spheres.append(
-                fm.SpherePrimitive(
-                    pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=zero_q),
-                    size=fm.Vector3(x=0.04, y=0.04, z=0.04),
-                    color=color,
-                )
-            )
-            fx, _, fz = forces[m]
-            mag = float(np.hypot(fx, fz))
-            if mag > 0.0:
-                ang = float(np.arctan2(fz, fx))  # arrow along +x rotated about -y
-                qx, qy, qz, qw = _quat_about_lateral(ang)
-                arrows.append(
-                    fm.ArrowPrimitive(
-                        pose=fm.Pose(
-                            position=fm.Vector3(x=x, y=y, z=z),
-                            orientation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw),
-                        ),
-                        shaft_length=ARROW_M_PER_N * mag,
-                        shaft_diameter=0.01,
-                        head_length=0.03,
-                        head_diameter=0.025,
-                        color=fm.Color(r=0.86, g=0.24, b=0.24, a=1.0),
-                    )
-                )
-        self.contact_scene.log(
-            fm.SceneUpdate(
-                entities=[
-                    fm.SceneEntity(
-                        timestamp=stamp,
-                        frame_id="world",
-                        id="contacts",
-                        spheres=spheres,
-                        arrows=arrows,
-                    )
-                ]
-            ),
-            log_time=ns,
-        )
+    @staticmethod
+    def _contacts_wire(n: int) -> list:
+        """foxglove.SceneUpdate with one entity "contacts" (world frame): 2n arrows (heel
+        and toe of each leg; zero-sized where there is no force) and 2n spheres. Field
+        numbers of Foxglove's schema: SceneUpdate {2 entities}; SceneEntity {1 timestamp,
+        2 frame_id, 3 id, 7 arrows, 9 spheres}; ArrowPrimitive {1 pose, 2 shaft_length,
+        3 shaft_diameter, 4 head_length, 5 head_diameter, 6 color}; SpherePrimitive {1 pose,
+        2 size, 3 color}; Pose {1 position, 2 orientation}."""
+        d3, d4 = [(k, "d") for k in (1, 2, 3)], [(k, "d") for k in (1, 2, 3, 4)]
+        pose = [(1, d3), (2, d4)]
+        arrow = [(1, pose), (2, "d"), (3, "d"), (4, "d"), (5, "d"), (6, d4)]
+        sphere = [(1, pose), (2, d3), (3, d4)]
+        entity = [(1, [(1, "v"), (2, "v")]), (2, b"world"), (3, b"contacts")]
+        entity += [(7, arrow)] * (2 * n) + [(9, sphere)] * (2 * n)
+        return [(2, entity)]
 
-    def _log_json(self, row, ns):
-        values = row[self.json_index].tolist()
-        k = 0
-        for channel, template, count in self.json_channels:
-            channel.log(template % tuple(values[k : k + count]), log_time=ns)
-            k += count
+    def _log_contacts(self, rows: np.ndarray, ns: list[int]) -> None:
+        """The /contacts messages of the scene rows, in one block: heel and toe markers
+        (green while pushing) and ground-force arrows (interval means, ARROW_M_PER_N)."""
+        r = rows.shape[0]
+        pts, forces, push = self.g.contacts(rows)
+        m = pts.shape[1]
+        fx, fz = forces[:, :, 0], forces[:, :, 2]
+        mag = np.hypot(fx, fz)
+        on = (mag > 0.0).astype(float)
+        ang = np.arctan2(fz, fx)  # the arrow is +x turned about (0, -1, 0)
+        zeros, ones = np.zeros((r, m)), np.ones((r, m))
+        arrows = np.stack([pts[:, :, 0], pts[:, :, 1], pts[:, :, 2],
+                           zeros, -np.sin(ang / 2.0), zeros, np.cos(ang / 2.0),
+                           ARROW_M_PER_N * mag, 0.01 * on, 0.03 * on, 0.025 * on,
+                           0.86 * ones, 0.24 * ones, 0.24 * ones, ones], axis=-1)  # fmt: skip
+        green = push.astype(float)
+        spheres = np.stack([pts[:, :, 0], pts[:, :, 1], pts[:, :, 2],
+                            zeros, zeros, zeros, ones, 0.04 * ones, 0.04 * ones, 0.04 * ones,
+                            0.6 - 0.45 * green, 0.6 + 0.2 * green, 0.6 - 0.3 * green,
+                            ones], axis=-1)  # fmt: skip
+        values = np.concatenate([arrows.reshape(r, -1), spheres.reshape(r, -1)], axis=1)
+        nsa = np.array(ns)
+        stamp = np.stack([nsa // 1_000_000_000, nsa % 1_000_000_000], axis=1)
+        self.contact_scene.log(values, ns, stamp)
 
     def close(self, metrics) -> None:
         if self.writer is None:
             return
-        self.metrics.log(
-            json.loads(json.dumps(metrics or {"status": "unfinished"}, default=float)),
-            log_time=getattr(self, "_last_ns", 0),
-        )
+        self._flush_blocks()
+        body = _strict_json(metrics or {"status": "unfinished"})
+        self.metrics.log(body, log_time=self._last_ns)
         self.writer.close()
         self.writer = None
