@@ -471,9 +471,16 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+SECTIONS = ("per_step", "realtime", "legs", "memory", "convergence")
+
+
 def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
-        command: str = "hexapod bench") -> dict[str, Any]:  # fmt: skip
-    """Run every section and write bench.json, bench.md, accuracy_speed.png into ``out``."""
+        command: str = "hexapod bench", only: tuple[str, ...] = ()) -> dict[str, Any]:  # fmt: skip
+    """Run every section (or ``only`` those, keeping the others of ``out``/bench.json) and
+    write bench.json, bench.md, accuracy_speed.png into ``out``."""
+    unknown = [x for x in only if x not in SECTIONS]
+    if unknown:
+        raise ValueError(f"bench --only: unknown section(s) {unknown}; choose from {SECTIONS}")
     out.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="hexapod-bench-"))
     say = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
@@ -487,17 +494,31 @@ def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
         sizes = {"per_step": 0.2, "realtime": 4.0, "legs": 0.05, "memory": (10.0, 60.0),
                  "repeats": repeats}  # fmt: skip
         cases, durations, schemes = CONVERGENCE_CASES, None, SCHEMES
-    report: dict[str, Any] = {"command": command, "quick": quick, "machine": machine()}
-    say("per step: floor, full, recorded ...")
-    report["per_step"] = per_step_section(sizes["per_step"], sizes["repeats"], work)
-    say("real time, default settings ...")
-    report["realtime"] = realtime_section(sizes["realtime"], 1 if quick else 5)
-    say("legs ...")
-    report["legs"] = legs_section(sizes["legs"])
-    say("memory ...")
-    report["memory"] = memory_section(sizes["memory"])
-    say("convergence: accuracy against speed ...")
-    report["convergence"] = convergence_section(workers, cases, schemes, durations)
+    report: dict[str, Any] = {}
+    if only:
+        previous = out / "bench.json"
+        if not previous.is_file():
+            raise ValueError(f"bench --only needs an earlier full report at {previous}")
+        report = json.loads(previous.read_text())
+        if report.get("quick") != quick:
+            raise ValueError(f"bench --only: {previous} was made with quick={report.get('quick')}")
+        command = f"{report.get('command', 'hexapod bench')}; then {command}"
+    report.update({"command": command, "quick": quick, "machine": machine()})
+    todo = only or SECTIONS
+    jobs = {
+        "per_step": ("per step: floor, full, recorded, user laws ...",
+                     lambda: per_step_section(sizes["per_step"], sizes["repeats"], work)),
+        "realtime": ("real time, default settings ...",
+                     lambda: realtime_section(sizes["realtime"], 1 if quick else 5)),
+        "legs": ("legs ...", lambda: legs_section(sizes["legs"])),
+        "memory": ("memory ...", lambda: memory_section(sizes["memory"])),
+        "convergence": ("convergence: accuracy against speed ...",
+                        lambda: convergence_section(workers, cases, schemes, durations)),
+    }  # fmt: skip
+    for name in SECTIONS:
+        if name in todo:
+            say(jobs[name][0])
+            report[name] = jobs[name][1]()
     (out / "bench.json").write_text(json.dumps(report, indent=2) + "\n")
     plot_accuracy(report["convergence"], out / "accuracy_speed.png")
     (out / "bench.md").write_text(markdown(report))

@@ -117,6 +117,10 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="tiny sizes (CI: checks it runs)")
     bench.add_argument("--workers", type=int, default=2, help="parallel accuracy runs (2)")
     bench.add_argument("--repeats", type=int, default=3, help="repeats of the per-step timing")
+    bench.add_argument(
+        "--only", default="", help="comma-separated sections to rerun (per_step, realtime, legs, "
+        "memory, convergence), keeping the others of OUT/bench.json",
+    )  # fmt: skip
 
     model = sub.add_parser("model", help="write the MJCF model of a scenario")
     scenario_args(model)
@@ -447,8 +451,10 @@ def cmd_bench(args) -> int:
         return EXIT_USAGE
     from hexapod import bench
 
+    only = tuple(x.strip() for x in args.only.split(",") if x.strip())
     report = bench.run(args.out, quick=args.quick, workers=args.workers, repeats=args.repeats,
-                       command="hexapod bench" + (" --quick" if args.quick else ""))  # fmt: skip
+                       command="hexapod bench" + (" --quick" if args.quick else "")
+                       + (f" --only {','.join(only)}" if only else ""), only=only)  # fmt: skip
     ps = report["per_step"]
     print(
         f"per step at dt {ps['dt_s']:g} s: floor {ps['floor_us_per_step']:.2f} us, full "

@@ -49,3 +49,10 @@ def test_quick_benchmark_writes_every_section(tmp_path):
         for spread in sec["spread"].values():
             assert all(math.isfinite(v) and v >= 0 for v in spread.values())
     assert "### motor ankle" in md and "spread at default" in md
+
+    # --only reruns one section and keeps the others of the report on disk
+    again = bench.run(tmp_path, quick=True, workers=1, command="again", only=("legs",))
+    assert again["convergence"] == on_disk["convergence"]
+    assert again["per_step"] == on_disk["per_step"] and "then again" in again["command"]
+    assert [r["legs"] for r in again["legs"].values()] == list(bench.LEGS)
+    assert ps["user_laws_us_per_step"] > 0  # row (4): the built-in laws as user laws
