@@ -237,9 +237,10 @@ def memory_section(durations: tuple[float, ...]) -> dict[str, Any]:
     return out
 
 
-def perturbed(overrides: list[str], which: str) -> list[str]:
-    """``overrides`` with one of the PERTURBATIONS applied to the scenario they make."""
-    scn = _scenario(overrides)
+def perturbed(overrides: list[str], which: str, scenario=None) -> list[str]:
+    """``overrides`` with one of the PERTURBATIONS applied to the scenario they make (or to
+    ``scenario``, the one they make from a file: :mod:`hexapod.study`)."""
+    scn = scenario if scenario is not None else _scenario(overrides)
     if which == "body height +1 um":
         return [*overrides, f"locomotion.body_height_m={scn.locomotion.body_height_m + 1e-6!r}"]
     kp = list(scn.control.kp)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import (
@@ -130,11 +130,11 @@ class Ground(_Section):
     damping_z_Ns_m: float | None = Field(None, ge=0, description="B_yF [Ns/m]")
     exponent_x: float | None = Field(None, ge=0, description="v_x of eq. (11)")
     exponent_z: float | None = Field(None, ge=0, description="v_y of eq. (11)")
-    max_penetration_m: float | None = Field(
+    max_penetration_m: Annotated[float, Field(gt=0)] | Literal["self_consistent"] | None = Field(
         None,
-        gt=0,
         description="Delta_iyFMax of eq. (11) [m]; default: static penetration of the "
-        "standing robot, weight / (2 n K_yF)",
+        "standing robot, weight / (2 n K_yF); 'self_consistent': the run's own maximum "
+        "penetration, found by fixed-point iteration (hexapod.sim.self_consistent_scenario)",
     )
 
     law: str = Field(
@@ -148,6 +148,19 @@ class Ground(_Section):
         default_factory=dict,
         description="a user contact law's parameters, by the names it declares",
     )
+
+    @field_validator("max_penetration_m", mode="before")
+    @classmethod
+    def _depth_or_self_consistent(cls, v: Any) -> Any:
+        if v is None or v == "self_consistent":
+            return v
+        try:
+            depth = float(v)
+        except (TypeError, ValueError):
+            depth = math.nan
+        if isinstance(v, bool) or not depth > 0 or math.isinf(depth):
+            raise ValueError("must be a depth > 0 [m], 'self_consistent' or null (the default)")
+        return depth
 
     def value(self, name: str) -> float:
         own = getattr(self, name)
@@ -345,9 +358,18 @@ class Scenario(_Section):
 
     @property
     def max_penetration_m(self) -> float:
-        """Delta_iyFMax of eq. (11): scenario value or the static standing penetration."""
-        if self.ground.max_penetration_m is not None:
+        """Delta_iyFMax of eq. (11): scenario value or the static standing penetration.
+
+        'self_consistent' has no value of its own: :class:`hexapod.sim.Simulation` resolves it
+        (:func:`hexapod.sim.self_consistent_scenario`) into a scenario with a number; here it
+        is the iteration's start, the static value."""
+        if isinstance(self.ground.max_penetration_m, float):
             return self.ground.max_penetration_m
+        return self.static_max_penetration_m
+
+    @property
+    def static_max_penetration_m(self) -> float:
+        """W / (2 n K_yF): the static penetration of the robot standing on all 2n points."""
         return self.robot.weight_N / (2 * self.robot.legs * self.ground.value("stiffness_z_N_m"))
 
     def to_dict(self) -> dict[str, Any]:

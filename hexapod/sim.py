@@ -91,6 +91,10 @@ class Simulation:
     """A compiled model and its initial state, ready to :meth:`run`."""
 
     def __init__(self, scenario: Scenario):
+        #: the fixed-point iteration of ``ground.max_penetration_m: self_consistent`` (or None)
+        self.self_consistent: dict[str, Any] | None = None
+        if scenario.ground.max_penetration_m == "self_consistent":
+            scenario, self.self_consistent, _ = self_consistent_scenario(scenario)
         self.scenario = scenario
         self.model = mujoco.MjModel.from_xml_string(build_mjcf(scenario))
         self.data = mujoco.MjData(self.model)
@@ -239,6 +243,8 @@ class Simulation:
                 window=(t0_win, t1_win), window_ticks=int(clock[loop.CK_WIN_TICKS]),
                 body_x=(float(marks[0]), float(marks[1])),
             )  # fmt: skip
+            if self.self_consistent is not None:
+                result.metrics["max_penetration_iteration"] = self.self_consistent
         for s in sinks:
             s.close(result.metrics if error is None else None)
         if error is not None:
@@ -318,6 +324,42 @@ def _user_laws(scenario: Scenario) -> dict[int, _BoundLaw]:
             law = laws.resolve(sec.law, kind)
             out[kind] = _BoundLaw(law, laws.law_vector(law, sec.law_params))
     return out
+
+
+#: Relative tolerance and iteration limit of the self-consistent Delta_max.
+SELF_CONSISTENT_RTOL = 0.01
+SELF_CONSISTENT_MAX_ITER = 10
+
+
+def self_consistent_scenario(
+    scenario: Scenario, rtol: float = SELF_CONSISTENT_RTOL, max_iter: int = SELF_CONSISTENT_MAX_ITER
+) -> tuple[Scenario, dict[str, Any], SimResult]:
+    """Delta_max of eq. (11) equal to the run's own maximum penetration (the paper's
+    definition: "the maximum depth that the robot feet penetrate the ground").
+
+    Fixed-point iteration Delta_{k+1} = P(Delta_k), P = the ``max_penetration_m`` index of the
+    whole run with Delta_k, from Delta_0 = W / (2 n K_yF); it stops at the first Delta_k with
+    |P(Delta_k) - Delta_k| <= rtol Delta_k. Returns the scenario with that Delta_k as a number,
+    the report (``value_m``, ``converged``, ``rtol``, ``iterations``, and ``iterates``: each
+    [Delta_k, P(Delta_k)] in m) and the result of the run with that Delta_k. When it does not
+    converge in ``max_iter`` runs, the last Delta_k is kept and ``converged`` is false.
+    """
+    tree = scenario.to_dict()
+    delta = scenario.static_max_penetration_m
+    iterates: list[list[float]] = []
+    for _ in range(max_iter):
+        tree["ground"]["max_penetration_m"] = delta
+        scn = Scenario.model_validate(tree)
+        result = Simulation(scn).run()
+        got = float(result.metrics["max_penetration_m"])
+        iterates.append([delta, got])
+        if abs(got - delta) <= rtol * delta:
+            break
+        delta = got
+    converged = abs(iterates[-1][1] - iterates[-1][0]) <= rtol * iterates[-1][0]
+    report = {"value_m": iterates[-1][0], "converged": bool(converged), "rtol": rtol,
+              "iterations": len(iterates), "iterates": iterates}  # fmt: skip
+    return scn, report, result
 
 
 def simulate(scenario: Scenario | None = None, sinks: list[Sink] = (), progress=None) -> SimResult:

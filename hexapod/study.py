@@ -10,8 +10,14 @@ CSV behind each table):
 3. the six gaits at the same speed, and the cascade against plain PD;
 4. model checks: convergence (from ``docs/bench.json``), momentum balance, dynamics.
 
-Each of the paper's findings gets a verdict computed from the numbers (reproduced, partly,
-not), with the reason where it is not.
+Every finding is evaluated under the readings of the model's two open points
+(:data:`READINGS`: the force sensor, 1 ms lag or instantaneous, times Delta_max of eq. (11),
+static on all points, static on the support legs' points, or self-consistent) and gets a
+verdict per reading computed from the numbers: reproduced, partly, tie or not reproduced.
+A difference between the ankles counts only when it exceeds its margin (:func:`compare`):
+the larger of the index's convergence tolerance and the spread of the tiny perturbations,
+both from :mod:`hexapod.bench` (``INDICES``, ``PERTURBATIONS``). The K_3 x B_3 section runs
+with the 1 ms sensor under the three Delta_max readings (:data:`K3_READINGS`).
 """
 
 from __future__ import annotations
@@ -153,48 +159,187 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+# -- readings of the model's open points ---------------------------------------------------
+
+#: The readings of the model's two open points every finding is evaluated under: the force
+#: sensor (the default first-order lag of 1 ms, or an ideal instantaneous one) and Delta_max
+#: of eq. (11) (the static penetration on all 2n points W / (2 n K_z), the default; static on
+#: the points of the legs in support, W / (2 n_s K_z), which for every run of the study equals
+#: W / (2 n beta K_z): beta = 0.5 and three legs always in support; the run's own maximum
+#: penetration, :func:`hexapod.sim.self_consistent_scenario`). name -> (sensor, Delta_max).
+READINGS = {
+    "lag, all points": ("lag", "all"),
+    "lag, support": ("lag", "support"),
+    "lag, self-consistent": ("lag", "self"),
+    "instant, all points": ("instant", "all"),
+    "instant, support": ("instant", "support"),
+    "instant, self-consistent": ("instant", "self"),
+}
+DEFAULT_READING = "lag, all points"
+SENSOR_OVERRIDES = {
+    "lag": ["control.force_sensor.time_constant_s=0.001"],
+    "instant": ["control.force_sensor.time_constant_s=0"],
+}
+#: The K_3 x B_3 section is run with the default sensor only (the instantaneous sensor's
+#: touchdown is not converged, docs/bench.md, and touchdown is what its descriptions are
+#: about), under the three Delta_max readings.
+K3_READINGS = ("lag, all points", "lag, support", "lag, self-consistent")
+QUICK_READINGS = ("lag, all points", "lag, self-consistent")
+QUICK_K3_READINGS = ("lag, all points",)
+
+
+def support_legs(scenario) -> tuple[int, float]:
+    """(the fewest legs in support at any time of the cycle, the mean number = n beta), from
+    the planned support intervals of :func:`hexapod.planner.support_intervals`."""
+    from hexapod.planner import gait_phases, support_intervals
+
+    loc = scenario.locomotion
+    cycle, beta = loc.cycle_time_s, loc.duty_factor
+    phases = (
+        np.asarray(loc.phases)
+        if loc.phases is not None
+        else gait_phases(loc.gait, beta, scenario.robot.legs)
+    )
+    t = (10.0 + (np.arange(2000) + 0.5) / 2000) * cycle  # one cycle, away from the start
+    count = np.zeros_like(t)
+    for phase in phases:
+        for td, lo in support_intervals(float(phase), cycle, beta, float(t[-1]) + cycle):
+            count += (t >= td) & (t < lo)
+    return int(count.min()), float(count.mean())
+
+
+def reading_overrides(reading: str, scenario) -> list[str]:
+    """The overrides that put ``scenario`` in ``reading`` (after its own overrides)."""
+    sensor, delta = READINGS[reading]
+    out = list(SENSOR_OVERRIDES[sensor])
+    if delta == "support":
+        n_s, _ = support_legs(scenario)
+        kz = scenario.ground.value("stiffness_z_N_m")
+        out.append(f"ground.max_penetration_m={scenario.robot.weight_N / (2 * n_s * kz)!r}")
+    elif delta == "self":
+        out.append("ground.max_penetration_m=self_consistent")
+    else:
+        out.append("ground.max_penetration_m=null")
+    return out
+
+
+# -- verdicts with a margin ------------------------------------------------------------------
+
+
+def compare(a: float, b: float, spread_a: float, spread_b: float, tol: float) -> dict[str, Any]:
+    """Is ``a`` lower than ``b`` by more than the margin?
+
+    The margin is the larger of the index's convergence tolerance ``tol`` (relative, taken at
+    the larger of |a|, |b|) and the perturbation spread of the difference (``spread_a`` +
+    ``spread_b``: each the largest minus the smallest value of the index over the run and its
+    tiny perturbations). ``outcome``: 'lower' (b - a > margin), 'higher' (a - b > margin) or
+    'tie'."""
+    diff = b - a
+    tol_margin = tol * max(abs(a), abs(b))
+    margin = max(tol_margin, spread_a + spread_b)
+    outcome = "lower" if diff > margin else ("higher" if -diff > margin else "tie")
+    return {"a": a, "b": b, "difference": diff, "tolerance_margin": tol_margin,
+            "spread_margin": spread_a + spread_b, "margin": margin, "outcome": outcome}  # fmt: skip
+
+
+def combine(outcomes: list[str]) -> str:
+    """One reading's verdict on a finding 'a is lower than b in every index' from the
+    indices' outcomes: reproduced (all lower), partly (some lower), tie (all ties), not
+    reproduced (none lower, some higher: the reverse)."""
+    lower = sum(o == "lower" for o in outcomes)
+    if outcomes and lower == len(outcomes):
+        return "reproduced"
+    if lower:
+        return "partly"
+    return "tie" if all(o == "tie" for o in outcomes) else "not reproduced"
+
+
+def across(verdicts: dict[str, str]) -> str:
+    """The verdict over readings (reading -> verdict; 'n/a' readings left out):
+    'reproduced in 2 of 6 readings (a; b), tie in c; d, ...'."""
+    done = {r: v for r, v in verdicts.items() if v != "n/a"}
+    kinds = list(dict.fromkeys(done.values()))
+    if len(done) == 1:
+        return f"{kinds[0]} (one reading run: {next(iter(done))})"
+    if len(kinds) == 1:
+        return f"{kinds[0]} in all {len(done)} readings"
+    rep = [r for r, v in done.items() if v == "reproduced"]
+    head = f"reproduced in {len(rep)} of {len(done)} readings"
+    if rep:
+        head += " (" + "; ".join(rep) + ")"
+    rest = [
+        f"{k} in " + "; ".join(r for r, v in done.items() if v == k)
+        for k in kinds
+        if k != "reproduced"
+    ]
+    return head + ", " + ", ".join(rest)
+
+
 # -- runs (in workers) ----------------------------------------------------------------------
 
 
 def execute(job: dict[str, Any]) -> dict[str, Any]:
-    """A study run: metrics, foot behaviour, and leg 1's torques for the Fig. 6 cases."""
+    """A study run: metrics, foot behaviour, and leg 1's torques for the Fig. 6 cases.
+    ``ground.max_penetration_m: self_consistent`` runs the fixed-point iteration and keeps
+    the run of its fixed point."""
     from hexapod.runner import flatten
     from hexapod.scenario import Scenario
-    from hexapod.sim import SimulationDiverged, simulate
+    from hexapod.sim import SimulationDiverged, self_consistent_scenario, simulate
 
-    row = {"index": job["index"], "key": job["key"], "label": job["label"]}
+    row = {k: job[k] for k in ("index", "key", "label", "info")}
+    scn = Scenario.model_validate(job["scenario"])
     try:
-        res = simulate(Scenario.model_validate(job["scenario"]))
+        if scn.ground.max_penetration_m == "self_consistent":
+            scn, row["iteration"], res = self_consistent_scenario(scn)
+        else:
+            res = simulate(scn)
     except SimulationDiverged as err:
         return row | {"status": "diverged", "error": str(err)}
-    row |= {"status": "ok", "metrics": flatten(res.metrics), "behaviour": foot_behaviour(res)}
+    row |= {"status": "ok", "metrics": flatten(res.metrics), "tree": res.metrics,
+            "delta_m": scn.max_penetration_m}  # fmt: skip
+    if job.get("behaviour"):
+        row["behaviour"] = foot_behaviour(res)
     if job.get("traces"):
         row["traces"] = {k: res[k].tolist() for k in ("t", "L1.tau1", "L1.tau2", "L1.tau3")}
     return row
 
 
+def run_label(case: str, reading: str, perturbation: str | None = None) -> str:
+    return f"{case} | {reading}" + (f" | {perturbation}" if perturbation else "")
+
+
 def _jobs(quick: bool) -> list[dict[str, Any]]:
+    from hexapod.bench import PERTURBATIONS, perturbed
     from hexapod.scenario import load_scenario
     from hexapod.sim import Simulation
 
-    dur = ["simulation.duration_s=3.0"] if quick else []
+    dur = ["simulation.duration_s=2.0"] if quick else []
+    off = ["output.rerun=false", "output.mcap=false"]
     sc = ROOT / "scenarios"
+    readings = QUICK_READINGS if quick else tuple(READINGS)
     jobs: list[dict[str, Any]] = []
 
-    def add(label, path, overrides=(), traces=False):
-        scn = load_scenario(path, [*dur, *overrides, "output.rerun=false", "output.mcap=false"])
-        jobs.append(
-            {
-                "index": len(jobs),
-                "key": label,
-                "label": label,
-                "scenario": scn.to_dict(),
-                "traces": traces,
-            }
-        )
+    def add(case, reading, path, overrides=(), perturb=(None,), **flags):
+        base = load_scenario(path, [*dur, *overrides, *off])
+        own = [*dur, *overrides, *reading_overrides(reading, base), *off]
+        scn = load_scenario(path, own)
+        for which in perturb:
+            if which is not None:
+                scn_p = load_scenario(path, perturbed(own, which, scn))
+            else:
+                scn_p = scn
+            jobs.append({
+                "index": len(jobs), "key": run_label(case, reading, which),
+                "label": run_label(case, reading, which), "scenario": scn_p.to_dict(),
+                "info": {"case": case, "reading": reading, "perturbation": which},
+                "cost": 5 if READINGS[reading][1] == "self" else 1, **flags,
+            })  # fmt: skip
 
-    add("motor ankle", sc / "paper_motor_ankle.yaml", traces=True)
-    add("passive ankle", sc / "paper_passive_ankle.yaml", traces=True)
+    for reading in readings:
+        for case, path in (("motor ankle", "paper_motor_ankle.yaml"),
+                           ("passive ankle", "paper_passive_ankle.yaml")):  # fmt: skip
+            add(case, reading, sc / path, perturb=(None, *PERTURBATIONS),
+                traces=reading == DEFAULT_READING)  # fmt: skip
     k3s = (0.0, 3.0) if quick else K3_VALUES
     b3s = (2.5,) if quick else B3_VALUES
     for foot, angle in (("flat", 0.0), ("toe-tip", -0.3)):
@@ -204,23 +349,23 @@ def _jobs(quick: bool) -> list[dict[str, Any]]:
         sim = Simulation(base)  # the planned ankle angle at leg 1's first planned touchdown
         td = (float(sim.plan.phases[0]) % 1.0) * base.locomotion.cycle_time_s
         rest = float(sim.plan.at(td)[0, 10])
-        for reading, extra in (("planned", []), ("fixed", [f"ankle.spring_rest_rad={rest!r}"])):
+        for rest_kind, extra in (("planned", []), ("fixed", [f"ankle.spring_rest_rad={rest!r}"])):
             for k3 in k3s:
-                for b3 in b3s if (foot, reading) == ("flat", "planned") else (2.5,):
-                    add(
-                        f"K3 {foot} {reading} {k3:g} {b3:g}",
-                        sc / "paper_passive_ankle.yaml",
-                        [
-                            f"locomotion.foot_angle_rad={angle}",
-                            f"ankle.stiffness_Nm_rad={k3}",
-                            f"ankle.damping_Nms_rad={b3}",
-                            *extra,
-                        ],
-                    )
+                for b3 in b3s if (foot, rest_kind) == ("flat", "planned") else (2.5,):
+                    for reading in QUICK_K3_READINGS if quick else K3_READINGS:
+                        add(f"K3 {foot} {rest_kind} {k3:g} {b3:g}", reading,
+                            sc / "paper_passive_ankle.yaml",
+                            [f"locomotion.foot_angle_rad={angle}",
+                             f"ankle.stiffness_Nm_rad={k3}", f"ankle.damping_Nms_rad={b3}",
+                             *extra], behaviour=True)  # fmt: skip
     if not quick:
-        for g in GAITS:
-            add(f"gait {g}", sc / f"gait_{g}.yaml")
-        add("plain PD", sc / "plain_pd.yaml")
+        for reading in readings:
+            for g in GAITS:
+                add(f"gait {g}", reading, sc / f"gait_{g}.yaml")
+            add("plain PD", reading, sc / "plain_pd.yaml")
+    jobs.sort(key=lambda j: -j["cost"])  # the iterations first: the pool ends evenly
+    for i, job in enumerate(jobs):
+        job["index"] = i
     return jobs
 
 
@@ -237,12 +382,6 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
         w.writerows(rows)
 
 
-def _verdict(ok: bool | None, partly: bool = False) -> str:
-    if ok:
-        return "**reproduced**"
-    return "**partly**" if partly else "**not reproduced**"
-
-
 def run_study(out: Path, workers: int = 2, quick: bool = False, progress=True) -> dict[str, Any]:
     """Run every experiment and write the report into ``out``."""
     from hexapod.sweep import LocalBackend
@@ -251,6 +390,7 @@ def run_study(out: Path, workers: int = 2, quick: bool = False, progress=True) -
     jobs = _jobs(quick)
     rows: dict[str, dict[str, Any]] = {}
     for i, row in enumerate(LocalBackend(workers, execute).run(jobs)):
+        row.setdefault("label", row["key"])
         rows[row["label"]] = row
         if progress:
             print(
@@ -270,122 +410,219 @@ def render_study(out: Path) -> dict[str, Any]:
     return report
 
 
+#: The passive-vs-motor indices: (label, unit, flattened metrics key, the INDICES label of
+#: hexapod.bench whose convergence tolerance applies, display scale, display unit). The two
+#: hip-drift indices have no convergence check of their own: they take the plain hip x
+#: error's tolerance (3 %).
+ANKLE_INDICES = (
+    ("mean absolute power", "W", "mean_abs_power_W", "power", 1.0, "W"),
+    ("energy per distance E_av", "J/m", "energy_per_distance_J_m", "E_av", 1.0, "J/m"),
+    ("hip error RMS x", "m", "hip_error_rms_x_m", "hip x err", 1e3, "mm"),
+    ("hip error RMS z", "m", "hip_error_rms_z_m", "hip z err", 1e3, "mm"),
+    ("hip x drift per cycle", "m", "hip_drift_x_m_per_cycle", "hip x err", 1e3, "mm"),
+    ("hip x error RMS about its drift", "m", "hip_error_detrended_rms_x_m", "hip x err", 1e3,
+     "mm"),
+    ("hip torque RMS", "Nm", "torque_rms_Nm.hip", "hip torque RMS", 1.0, "Nm"),
+    ("knee torque RMS", "Nm", "torque_rms_Nm.knee", "knee torque RMS", 1.0, "Nm"),
+    ("ankle torque RMS", "Nm", "torque_rms_Nm.ankle", "ankle torque RMS", 1.0, "Nm"),
+    ("max penetration", "m", "max_penetration_m", "max penetration", 1e6, "um"),
+)  # fmt: skip
+#: Reported without a margin (no convergence tolerance: the peaks saturate at tau_max).
+ANKLE_PLAIN = (
+    ("hip torque peak", "Nm", "torque_peak_Nm.hip"),
+    ("knee torque peak", "Nm", "torque_peak_Nm.knee"),
+    ("hip saturated", "fraction of time", "saturated_fraction.hip"),
+    ("knee saturated", "fraction of time", "saturated_fraction.knee"),
+    ("forward speed", "m/s", "mean_forward_speed_m_s"),
+)
+
+
+#: The case of ``docs/bench.json`` that measures the instantaneous sensor's convergence.
+INSTANT_BENCH_CASE = "ideal sensor, motor ankle"
+
+
+def tolerances(reading: str) -> dict[str, float]:
+    """The relative tolerance of each index of :data:`hexapod.bench.INDICES` in ``reading``:
+    its convergence tolerance, or, where the default numerics are not converged (the
+    instantaneous sensor: ``docs/bench.json`` case :data:`INSTANT_BENCH_CASE`), the measured
+    error of the default numerics against the reference step when that is larger."""
+    from hexapod.bench import INDICES
+
+    tol = {lbl: t for lbl, _, t in INDICES}
+    bench = ROOT / "docs" / "bench.json"
+    if READINGS[reading][0] != "instant" or not bench.exists():
+        return tol
+    sec = json.loads(bench.read_text()).get("convergence", {}).get(INSTANT_BENCH_CASE)
+    if not sec:
+        return tol
+    errs = next(r for r in sec["rows"] if r["scheme"] == "default")["relative_error"]
+    return {lbl: max(t, abs(errs.get(lbl, 0.0))) for lbl, t in tol.items()}
+
+
+def _ankle_comparisons(rows, readings) -> dict[str, dict[str, dict[str, Any]]]:
+    """reading -> index label -> :func:`compare` of motor (a) against passive (b)."""
+    from hexapod.bench import PERTURBATIONS
+
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for reading in readings:
+        runs = {}
+        for case in ("motor ankle", "passive ankle"):
+            runs[case] = [rows.get(run_label(case, reading, w)) for w in (None, *PERTURBATIONS)]
+        if any(r is None or r["status"] != "ok" for rs in runs.values() for r in rs):
+            continue
+        out[reading] = {}
+        tol = tolerances(reading)
+        for label, _unit, key, tol_label, _, _ in ANKLE_INDICES:
+            vals = {c: [r["metrics"][key] for r in rs] for c, rs in runs.items()}
+            spread = {c: max(v) - min(v) for c, v in vals.items()}
+            out[reading][label] = compare(vals["motor ankle"][0], vals["passive ankle"][0],
+                                          spread["motor ankle"], spread["passive ankle"],
+                                          tol[tol_label])  # fmt: skip
+    return out
+
+
+def _fmt_cmp(c: dict[str, Any], scale: float, unit: str) -> str:
+    digits = 2 if scale * max(abs(c["a"]), abs(c["b"])) < 100 else 1
+    f = lambda v: f"{scale * v:.{digits}f}"  # noqa: E731
+    return (f"{f(c['a'])} vs {f(c['b'])} {unit} (diff {f(c['difference'])} "
+            f"± {f(c['margin'])})")  # fmt: skip
+
+
 def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    findings: list[tuple[str, str, str]] = []  # (finding, verdict, our numbers / why)
+    from hexapod.bench import INDICES, PERTURBATIONS, REFERENCE_DT
+
+    readings = [r for r in READINGS if any(v.get("info", {}).get("reading") == r
+                                           for v in rows.values())]  # fmt: skip
+    k3_readings = [r for r in K3_READINGS if r in readings and any(
+        v.get("info", {}).get("reading") == r and v["label"].startswith("K3 ")
+        for v in rows.values())]  # fmt: skip
+    short = {r: r for r in readings}
+    # finding -> reading -> (verdict, numbers)
+    findings: list[dict[str, Any]] = []
+
+    def finding(name, per_reading, threshold=""):
+        verdicts = {r: per_reading.get(r, ("n/a", ""))[0] for r in readings}
+        findings.append({
+            "finding": name, "threshold": threshold, "verdict": across(verdicts),
+            "per_reading": {r: {"verdict": v, "numbers": per_reading.get(r, ("n/a", ""))[1]}
+                            for r, v in verdicts.items()},
+            "numbers": per_reading.get(DEFAULT_READING, ("", "not run"))[1],
+        })  # fmt: skip
+
     md: list[str] = []
-    m, p = rows["motor ankle"], rows["passive ankle"]
-    mm, pm = m["metrics"], p["metrics"]
     # 1. passive vs motor ------------------------------------------------------------------
-    table = [
-        ("mean absolute power", "W", "mean_abs_power_W"),
-        ("energy per distance E_av", "J/m", "energy_per_distance_J_m"),
-        ("hip error RMS x", "m", "hip_error_rms_x_m"),
-        ("hip error RMS z", "m", "hip_error_rms_z_m"),
-        ("hip torque peak", "Nm", "torque_peak_Nm.hip"),
-        ("knee torque peak", "Nm", "torque_peak_Nm.knee"),
-        ("hip torque RMS", "Nm", "torque_rms_Nm.hip"),
-        ("knee torque RMS", "Nm", "torque_rms_Nm.knee"),
-        ("ankle torque RMS", "Nm", "torque_rms_Nm.ankle"),
-        ("hip saturated", "fraction of time", "saturated_fraction.hip"),
-        ("knee saturated", "fraction of time", "saturated_fraction.knee"),
-    ]
-    csv_rows = [
-        {
-            "index": n,
-            "unit": u,
-            "motor_ankle": mm[k],
-            "passive_ankle": pm[k],
-            "passive_over_motor": pm[k] / mm[k] if mm[k] else math.nan,
-        }
-        for n, u, k in table
-    ]
-    _write_csv(out / "ankle_comparison.csv", csv_rows)
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for ax, col, name in zip(
-        axes, ("L1.tau1", "L1.tau2"), ("tau_11m (hip)", "tau_12m (knee)"), strict=True
-    ):
-        for row, style in ((m, "-"), (p, "--")):
-            tr = row["traces"]
-            ax.plot(tr["t"], tr[col], style, lw=0.8, label=row["label"])
-        ax.axhline(400, color="k", lw=0.5, ls=":")
-        ax.axhline(-400, color="k", lw=0.5, ls=":")
-        ax.set_ylabel(f"{name} [Nm]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[1].set_xlabel("t [s]")
-    fig.suptitle("Fig. 6: leg 1 hip and knee torques, motor vs passive ankle (+-tau_max dotted)")
-    fig.tight_layout()
-    fig.savefig(out / "fig6_torques.png", dpi=70)
-    plt.close(fig)
-    lower = {
-        k: mm[k] < pm[k]
-        for k in (
-            "mean_abs_power_W",
-            "hip_error_rms_x_m",
-            "hip_error_rms_z_m",
-            "torque_rms_Nm.hip",
-            "torque_rms_Nm.knee",
-        )
-    }
-    peaks_equal = mm["torque_peak_Nm.hip"] == pm["torque_peak_Nm.hip"]
-    findings.append(
-        (
-            "The motor-driven ankle needs less mean power than the passive one",
-            _verdict(lower["mean_abs_power_W"]),
-            f"{mm['mean_abs_power_W']:.1f} W vs {pm['mean_abs_power_W']:.1f} W "
-            f"(E_av {mm['energy_per_distance_J_m']:.1f} vs "
-            f"{pm['energy_per_distance_J_m']:.1f} J/m)",
-        )
+    cmp = _ankle_comparisons(rows, readings)
+    label_of = {lbl: (scale, unit) for lbl, _, _, _, scale, unit in ANKLE_INDICES}
+
+    def cells(reading, labels):
+        return "; ".join(f"{lbl}: " + _fmt_cmp(cmp[reading][lbl], *label_of[lbl])
+                         for lbl in labels)  # fmt: skip
+
+    def per(labels, extra=None):
+        res = {}
+        for reading, c in cmp.items():
+            v = combine([c[lbl]["outcome"] for lbl in labels])
+            if extra:
+                v = extra(reading, v)
+            res[reading] = (v, cells(reading, labels))
+        return res
+
+    margin_rule = ("lower by more than the margin: the larger of the index's convergence "
+                   "tolerance and the perturbation spread of the difference")  # fmt: skip
+    finding("The motor-driven ankle needs less mean power than the passive one",
+            per(["mean absolute power", "energy per distance E_av"]), margin_rule)  # fmt: skip
+    finding("... and tracks the hip trajectory better (the paper's RMS x and z)",
+            per(["hip error RMS x", "hip error RMS z"]), margin_rule)  # fmt: skip
+    finding("... (the hip x error split: drift per cycle, RMS about the drift)",
+            per(["hip x drift per cycle", "hip x error RMS about its drift"]),
+            margin_rule)  # fmt: skip
+
+    def peaks(reading, v):
+        m = rows[run_label("motor ankle", reading)]["metrics"]
+        p = rows[run_label("passive ankle", reading)]["metrics"]
+        equal = all(m[f"torque_peak_Nm.{j}"] == p[f"torque_peak_Nm.{j}"] for j in ("hip", "knee"))
+        return "partly" if (v == "reproduced" and equal) else v
+
+    finding("... with lower joint torques",
+            per(["hip torque RMS", "knee torque RMS"], peaks),
+            margin_rule + "; 'partly' at best when both peaks saturate at tau_max = 400 Nm "
+            "(the peaks cannot differ)")  # fmt: skip
+    ankle_csv = []
+    for reading, c in cmp.items():
+        m = rows[run_label("motor ankle", reading)]
+        p = rows[run_label("passive ankle", reading)]
+        for lbl, unit, _key, _tol, _, _ in ANKLE_INDICES:
+            ankle_csv.append({"reading": reading, "index": lbl, "unit": unit,
+                              "motor_ankle": c[lbl]["a"], "passive_ankle": c[lbl]["b"],
+                              "passive_minus_motor": c[lbl]["difference"],
+                              "tolerance_margin": c[lbl]["tolerance_margin"],
+                              "spread_margin": c[lbl]["spread_margin"],
+                              "margin": c[lbl]["margin"],
+                              "outcome": c[lbl]["outcome"]})  # fmt: skip
+        for lbl, unit, key in ANKLE_PLAIN:
+            ankle_csv.append({"reading": reading, "index": lbl, "unit": unit,
+                              "motor_ankle": m["metrics"][key],
+                              "passive_ankle": p["metrics"][key]})  # fmt: skip
+    _write_csv(out / "ankle_comparison.csv", ankle_csv)
+    m0, p0 = (
+        rows.get(run_label("motor ankle", DEFAULT_READING)),
+        rows.get(run_label("passive ankle", DEFAULT_READING)),
     )
-    both = lower["hip_error_rms_x_m"] and lower["hip_error_rms_z_m"]
-    findings.append(
-        (
-            "... and tracks the hip trajectory better",
-            _verdict(both, lower["hip_error_rms_x_m"] or lower["hip_error_rms_z_m"]),
-            f"hip RMS error x {1e3 * mm['hip_error_rms_x_m']:.2f} vs "
-            f"{1e3 * pm['hip_error_rms_x_m']:.2f}"
-            f" mm, z {1e3 * mm['hip_error_rms_z_m']:.2f} vs {1e3 * pm['hip_error_rms_z_m']:.2f} mm",
-        )
-    )
-    rms_lower = lower["torque_rms_Nm.hip"] and lower["torque_rms_Nm.knee"]
-    findings.append(
-        (
-            "... with lower joint torques",
-            _verdict(rms_lower and not peaks_equal, rms_lower),
-            f"RMS hip {mm['torque_rms_Nm.hip']:.1f} vs {pm['torque_rms_Nm.hip']:.1f} Nm, knee "
-            f"{mm['torque_rms_Nm.knee']:.1f} vs {pm['torque_rms_Nm.knee']:.1f} Nm"
-            + (
-                "; the peaks are equal: both cases saturate at tau_max = 400 Nm in impacts at "
-                "touchdown, so only the RMS can differ"
-                if peaks_equal
-                else ""
-            ),
-        )
-    )
+    if m0 and p0 and m0.get("traces") and p0.get("traces"):
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        for ax, col, name in zip(
+            axes, ("L1.tau1", "L1.tau2"), ("tau_11m (hip)", "tau_12m (knee)"), strict=True
+        ):
+            for row, style, lbl in ((m0, "-", "motor ankle"), (p0, "--", "passive ankle")):
+                tr = row["traces"]
+                ax.plot(tr["t"], tr[col], style, lw=0.8, label=lbl)
+            ax.axhline(400, color="k", lw=0.5, ls=":")
+            ax.axhline(-400, color="k", lw=0.5, ls=":")
+            ax.set_ylabel(f"{name} [Nm]")
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8)
+        axes[1].set_xlabel("t [s]")
+        fig.suptitle("Fig. 6: leg 1 hip and knee torques, motor vs passive ankle "
+                     f"({DEFAULT_READING}; +-tau_max dotted)")  # fmt: skip
+        fig.tight_layout()
+        fig.savefig(out / "fig6_torques.png", dpi=70)
+        plt.close(fig)
+    # Delta_max per reading
+    delta_rows = []
+    for reading in readings:
+        for case in ("motor ankle", "passive ankle"):
+            r = rows.get(run_label(case, reading))
+            if not r or r["status"] != "ok":
+                continue
+            it = r.get("iteration")
+            delta_rows.append({"reading": reading, "case": case, "delta_max_m": r["delta_m"],
+                               "max_penetration_m": r["metrics"]["max_penetration_m"],
+                               "iterations": it["iterations"] if it else None,
+                               "converged": it["converged"] if it else None,
+                               "iterates_m": it["iterates"] if it else None})  # fmt: skip
     # 2. K3 sweep ---------------------------------------------------------------------------
     k3_rows = []
     for label, row in rows.items():
         if not label.startswith("K3 "):
             continue
-        _, foot, reading, k3, b3 = label.split(" ")
-        base = {
-            "foot": foot,
-            "rest_angle": reading,
-            "K3_Nm_rad": float(k3),
-            "B3_Nms_rad": float(b3),
-            "status": row["status"],
-        }
+        _, foot, rest_kind, k3, b3 = row["info"]["case"].split(" ")
+        base = {"reading": row["info"]["reading"], "foot": foot, "rest_angle": rest_kind,
+                "K3_Nm_rad": float(k3), "B3_Nms_rad": float(b3),
+                "status": row["status"]}  # fmt: skip
         if row["status"] == "ok":
             base |= row["behaviour"] | {
+                "delta_max_m": row["delta_m"],
                 "E_av_J_m": row["metrics"]["energy_per_distance_J_m"],
                 "hip_error_rms_x_m": row["metrics"]["hip_error_rms_x_m"],
             }
         k3_rows.append(base)
+    k3_rows.sort(key=lambda r: (r["reading"], r["foot"], r["rest_angle"], r["K3_Nm_rad"],
+                                r["B3_Nms_rad"]))  # fmt: skip
     _write_csv(out / "k3_sweep.csv", k3_rows)
     configs = [("flat", "planned"), ("flat", "fixed"), ("toe-tip", "planned"), ("toe-tip", "fixed")]
     fig, axes = plt.subplots(2, 2, figsize=(10, 6))
@@ -396,204 +633,340 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
         ("toe_oscillation_m", "toe height p-p in stance [mm]", 1e3),
     )
     for ax, (key, label, scale) in zip(axes.flat, plots, strict=True):
-        for foot, reading in configs:
+        for foot, rest_kind in configs:
             sel = sorted(
-                (
-                    r
-                    for r in k3_rows
-                    if r["foot"] == foot
-                    and r["rest_angle"] == reading
-                    and r["B3_Nms_rad"] == 2.5
-                    and r["status"] == "ok"
-                ),
+                (r for r in k3_rows
+                 if (r["reading"], r["foot"], r["rest_angle"], r["B3_Nms_rad"], r["status"])
+                 == (DEFAULT_READING, foot, rest_kind, 2.5, "ok")),
                 key=lambda r: r["K3_Nm_rad"],
-            )
+            )  # fmt: skip
             xs = [max(r["K3_Nm_rad"], 0.01) for r in sel]
-            ax.plot(xs, [scale * r[key] for r in sel], "-o", ms=3, label=f"{foot}, {reading} rest")
+            ax.plot(xs, [scale * r[key] for r in sel], "-o", ms=3,
+                    label=f"{foot}, {rest_kind} rest")  # fmt: skip
         ax.set_xscale("log")
         ax.set_xlabel("K_3 [Nm/rad] (0 drawn at 0.01)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle("Passive ankle: foot behaviour against K_3 (B_3 = 2.5 Nms/rad)")
+    fig.suptitle(f"Passive ankle: foot behaviour against K_3 (B_3 = 2.5 Nms/rad, "
+                 f"{DEFAULT_READING})")  # fmt: skip
     fig.tight_layout()
     fig.savefig(out / "k3_behaviour.png", dpi=70)
     plt.close(fig)
 
-    def at(foot, reading, k3, b3=2.5):
+    def at(reading, foot, rest_kind, k3, b3=2.5):
         for r in k3_rows:
-            if (r["foot"], r["rest_angle"], r["K3_Nm_rad"], r["B3_Nms_rad"]) == (
-                foot,
-                reading,
-                k3,
-                b3,
-            ) and r["status"] == "ok":
+            if (r["reading"], r["foot"], r["rest_angle"], r["K3_Nm_rad"], r["B3_Nms_rad"],
+                    r["status"]) == (reading, foot, rest_kind, k3, b3, "ok"):  # fmt: skip
                 return r
         return None
 
-    k3_findings = {}
-    for foot, reading in configs:
-        checks = []
-        r0, r01, r3, r1000 = (at(foot, reading, k) for k in (0.0, 0.1, 3.0, 1000.0))
+    k3_thresholds = {
+        "K3 ~ 0: the foot jumps at touchdown":
+            "bounces per touchdown at K3 = 0 above 0.5 and above those at K3 = 3",
+        "K3 ~ 0.1: no oscillation, the sole lands after the heel":
+            "heel first in at least half the touchdowns, fewer than 0.5 bounces per touchdown",
+        "K3 ~ 3: little oscillation, the front lands after the heel":
+            "heel first in at least half the touchdowns",
+        "K3 ~ 1000: toe-tip walking, the heel never touches, strong oscillation":
+            "the heel touches in no stance, toe peak-to-peak height above that at K3 = 3",
+    }  # fmt: skip
+
+    def k3_checks(reading, foot, rest_kind):
+        checks = {}
+        r0, r01, r3, r1000 = (at(reading, foot, rest_kind, k) for k in (0.0, 0.1, 3.0, 1000.0))
+        names = list(k3_thresholds)
         if r0 and r3:
-            checks.append(
-                (
-                    "K3 ~ 0: the foot jumps at touchdown",
-                    r0["bounces_per_touchdown"] > max(r3["bounces_per_touchdown"], 0.5),
-                    f"{r0['bounces_per_touchdown']:.2f} bounces per touchdown at K3 = 0, "
-                    f"{r3['bounces_per_touchdown']:.2f} at K3 = 3",
-                )
+            checks[names[0]] = (
+                r0["bounces_per_touchdown"] > max(r3["bounces_per_touchdown"], 0.5),
+                f"{r0['bounces_per_touchdown']:.2f} bounces per touchdown at K3 = 0, "
+                f"{r3['bounces_per_touchdown']:.2f} at K3 = 3",
             )
         if r01:
-            checks.append(
-                (
-                    "K3 ~ 0.1: no oscillation, the sole lands after the heel",
-                    r01["heel_first_fraction"] >= 0.5 and r01["bounces_per_touchdown"] < 0.5,
-                    f"heel first in {100 * r01['heel_first_fraction']:.0f} % of "
-                    f"touchdowns, {r01['bounces_per_touchdown']:.2f} bounces",
-                )
+            checks[names[1]] = (
+                r01["heel_first_fraction"] >= 0.5 and r01["bounces_per_touchdown"] < 0.5,
+                f"heel first in {100 * r01['heel_first_fraction']:.0f} % of touchdowns, "
+                f"{r01['bounces_per_touchdown']:.2f} bounces",
             )
         if r3:
-            checks.append(
-                (
-                    "K3 ~ 3: little oscillation, the front lands after the heel",
-                    r3["heel_first_fraction"] >= 0.5,
-                    f"heel first in {100 * r3['heel_first_fraction']:.0f} %, toe after "
-                    f"{1e3 * r3['second_point_delay_s']:.1f} ms, toe p-p "
-                    f"{1e3 * r3['toe_oscillation_m']:.3f} mm",
-                )
+            checks[names[2]] = (
+                r3["heel_first_fraction"] >= 0.5,
+                f"heel first in {100 * r3['heel_first_fraction']:.0f} %, toe after "
+                f"{1e3 * r3['second_point_delay_s']:.1f} ms, toe p-p "
+                f"{1e3 * r3['toe_oscillation_m']:.3f} mm",
             )
         if r1000 and r3:
-            checks.append(
-                (
-                    "K3 ~ 1000: toe-tip walking, the heel never touches, strong oscillation",
-                    r1000["heel_touch_fraction"] == 0.0
-                    and r1000["toe_oscillation_m"] > r3["toe_oscillation_m"],
-                    f"heel touches in {100 * r1000['heel_touch_fraction']:.0f} % of "
-                    f"stances; toe p-p {1e3 * r1000['toe_oscillation_m']:.3f} mm vs "
-                    f"{1e3 * r3['toe_oscillation_m']:.3f} mm at K3 = 3",
-                )
+            checks[names[3]] = (
+                r1000["heel_touch_fraction"] == 0.0
+                and r1000["toe_oscillation_m"] > r3["toe_oscillation_m"],
+                f"heel touches in {100 * r1000['heel_touch_fraction']:.0f} % of stances; "
+                f"toe p-p {1e3 * r1000['toe_oscillation_m']:.3f} mm vs "
+                f"{1e3 * r3['toe_oscillation_m']:.3f} mm at K3 = 3",
             )
-        k3_findings[(foot, reading)] = checks
+        return checks  # fmt: skip
+
+    k3_found = {(rd, c): k3_checks(rd, *c) for rd in k3_readings for c in configs}
     # The paper's own case decides: flat foot (theta_i3hd = 0, Table 1), eq. (8) as written.
-    # A description that holds only under another reading is 'partly'.
-    default = ("flat", "planned")
-    names = [name for name, _, _ in k3_findings[default]]
-    for name in names:
-        held = {
-            c: (ok, nums)
-            for c, checks in k3_findings.items()
-            for n, ok, nums in checks
-            if n == name
-        }
-        ok, nums = held[default]
-        others = [f"{c[0]} foot, {c[1]} rest" for c, (o, _) in held.items() if o and c != default]
-        extra = f"; holds with {', '.join(others)}" if others else ""
-        findings.append((name, _verdict(ok, bool(others)), f"{nums} (flat foot, eq. 8){extra}"))
-    spread = []
-    for k3 in K3_VALUES:
-        vals = [at("flat", "planned", k3, b) for b in B3_VALUES]
-        vals = [v["bounces_per_touchdown"] for v in vals if v]
-        if len(vals) > 1:
-            spread.append(max(vals) - min(vals))
-    if spread:
-        findings.append(
-            (
-                "The behaviours depend little on B_3",
-                _verdict(max(spread) <= 0.5, max(spread) <= 1.0),
-                f"largest change of bounces per touchdown over B3 = "
-                f"{', '.join(f'{b:g}' for b in B3_VALUES)}: {max(spread):.2f}",
-            )
-        )
+    # A description that holds only under another foot or rest angle is 'partly'.
+    default_cfg = ("flat", "planned")
+    for name, threshold in k3_thresholds.items():
+        per_reading = {}
+        for rd in k3_readings:
+            got = k3_found[rd, default_cfg].get(name)
+            if got is None:
+                continue
+            others = [f"{c[0]} foot, {c[1]} rest" for c in configs
+                      if c != default_cfg and k3_found[rd, c].get(name, (False,))[0]]  # fmt: skip
+            v = "reproduced" if got[0] else ("partly" if others else "not reproduced")
+            per_reading[rd] = (v, got[1] + (f"; holds with {', '.join(others)}" if others else ""))
+        if per_reading:
+            finding(name, per_reading, threshold + " (flat foot, eq. 8 as written decides; "
+                    "'partly' if it holds only with another foot or rest angle)")  # fmt: skip
+    per_reading = {}
+    for rd in k3_readings:
+        spread = []
+        for k3 in K3_VALUES:
+            vals = [at(rd, "flat", "planned", k3, b) for b in B3_VALUES]
+            vals = [v["bounces_per_touchdown"] for v in vals if v]
+            if len(vals) > 1:
+                spread.append(max(vals) - min(vals))
+        if spread:
+            worst = max(spread)
+            v = "reproduced" if worst <= 0.5 else ("partly" if worst <= 1.0 else "not reproduced")
+            b3s = ", ".join(f"{b:g}" for b in B3_VALUES)
+            per_reading[rd] = (v, f"largest change of bounces per touchdown over B3 = "
+                               f"{b3s}: {worst:.2f}")  # fmt: skip
+    if per_reading:
+        finding("The behaviours depend little on B_3", per_reading,
+                "bounces per touchdown change by at most 0.5 over B_3 (partly: 1.0)")  # fmt: skip
     # 3. gaits --------------------------------------------------------------------------------
     gait_rows = []
-    for label, row in rows.items():
-        if label.startswith("gait ") or label in ("plain PD", "motor ankle"):
+    for row in rows.values():
+        case = row.get("info", {}).get("case", "")
+        if row.get("info", {}).get("perturbation") is None and (
+            case.startswith("gait ") or case in ("plain PD", "motor ankle")
+        ):
             mt = row.get("metrics", {})
-            gait_rows.append(
-                {
-                    "run": label,
-                    "status": row["status"],
-                    "E_av_J_m": mt.get("energy_per_distance_J_m"),
-                    "power_W": mt.get("mean_abs_power_W"),
-                    "hip_error_rms_x_m": mt.get("hip_error_rms_x_m"),
-                    "hip_error_rms_z_m": mt.get("hip_error_rms_z_m"),
-                    "speed_m_s": mt.get("mean_forward_speed_m_s"),
-                    "ground_force_over_weight": (
-                        mt.get("mean_vertical_ground_force_N", 0) / mt.get("weight_N", 1)
-                    ),
-                }
-            )
+            gait_rows.append({
+                "reading": row["info"]["reading"], "run": case, "status": row["status"],
+                "E_av_J_m": mt.get("energy_per_distance_J_m"),
+                "power_W": mt.get("mean_abs_power_W"),
+                "hip_error_rms_x_m": mt.get("hip_error_rms_x_m"),
+                "hip_drift_x_m_per_cycle": mt.get("hip_drift_x_m_per_cycle"),
+                "hip_error_detrended_rms_x_m": mt.get("hip_error_detrended_rms_x_m"),
+                "hip_error_rms_z_m": mt.get("hip_error_rms_z_m"),
+                "speed_m_s": mt.get("mean_forward_speed_m_s"),
+                "ground_force_over_weight": (
+                    mt.get("mean_vertical_ground_force_N", 0) / mt.get("weight_N", 1)),
+            })  # fmt: skip
+    order = ["motor ankle", *[f"gait {g}" for g in GAITS], "plain PD"]
+    gait_rows.sort(key=lambda r: (readings.index(r["reading"]), order.index(r["run"])))
     _write_csv(out / "gaits.csv", gait_rows)
-    gaits_ok = [r for r in gait_rows if r["run"].startswith("gait ")]
-    if gaits_ok:
-        good = all(
-            r["status"] == "ok" and abs(r["ground_force_over_weight"] - 1) < 0.02 for r in gaits_ok
-        )
-        findings.append(
-            (
-                "The model simulates the different walking gaits",
-                _verdict(good),
-                f"{sum(r['status'] == 'ok' for r in gaits_ok)} of "
-                f"{len(gaits_ok)} gaits walk at "
-                + ", ".join(f"{r['speed_m_s']:.3f}" for r in gaits_ok if r["speed_m_s"])
-                + " m/s with the ground carrying the weight",
-            )
-        )
+    per_reading = {}
+    for rd in readings:
+        gs = [r for r in gait_rows if r["reading"] == rd and r["run"].startswith("gait ")]
+        if not gs:
+            continue
+        good = all(r["status"] == "ok" and abs(r["ground_force_over_weight"] - 1) < 0.02
+                   for r in gs)  # fmt: skip
+        per_reading[rd] = ("reproduced" if good else "not reproduced",
+                           f"{sum(r['status'] == 'ok' for r in gs)} of {len(gs)} gaits walk at "
+                           + ", ".join(f"{r['speed_m_s']:.3f}" for r in gs if r["speed_m_s"])
+                           + " m/s")  # fmt: skip
+    if per_reading:
+        finding("The model simulates the different walking gaits", per_reading,
+                "every gait walks with the mean ground force within 2 % of the weight")  # fmt: skip
     # 4. model checks -------------------------------------------------------------------------
     bench = ROOT / "docs" / "bench.json"
     conv = None
     if bench.exists():
         acc = json.loads(bench.read_text()).get("convergence", {})
-        conv = {
-            case: next((r for r in sec["rows"] if r["scheme"] == "default"), None)
-            for case, sec in acc.items()
-        }
+        conv = {case: (next((r for r in sec["rows"] if r["scheme"] == "default"), None),
+                       sec.get("spread_within_tolerance"))
+                for case, sec in acc.items()}  # fmt: skip
     balance = {
-        c: rows[c]["metrics"]["mean_vertical_ground_force_N"] / rows[c]["metrics"]["weight_N"]
+        c: rows[run_label(c, DEFAULT_READING)]["metrics"]["mean_vertical_ground_force_N"]
+        / rows[run_label(c, DEFAULT_READING)]["metrics"]["weight_N"]
         for c in ("motor ankle", "passive ankle")
+        if run_label(c, DEFAULT_READING) in rows
     }
+
     # the report ------------------------------------------------------------------------------
+    def kinds(f):
+        return {v["verdict"] for v in f["per_reading"].values()} - {"n/a"}
+
+    everywhere = [f for f in findings if kinds(f) == {"reproduced"}]
+    split = [f for f in findings if "reproduced" in kinds(f) and len(kinds(f)) > 1]
+    partly = [f for f in findings if "reproduced" not in kinds(f) and "partly" in kinds(f)]
+    never = [f for f in findings if not kinds(f) & {"reproduced", "partly"}]
+
+    sensor_name = {"lag": "with the 1 ms sensor", "instant": "with the instantaneous sensor"}
+    delta_name = {"all": "with Delta_max on all points", "support": "with Delta_max on the "
+                  "support points", "self": "with the self-consistent Delta_max"}  # fmt: skip
+
+    def depends(f) -> str:
+        """Which open point a split verdict follows: the sensor, Delta_max, or both."""
+        got = {r: v["verdict"] for r, v in f["per_reading"].items() if v["verdict"] != "n/a"}
+        for axis, nm, what in ((0, sensor_name, "the force sensor"),
+                               (1, delta_name, "Delta_max")):  # fmt: skip
+            groups: dict[str, set[str]] = {}
+            for r, v in got.items():
+                groups.setdefault(READINGS[r][axis], set()).add(v)
+            if len(groups) > 1 and all(len(g) == 1 for g in groups.values()):
+                return f"depends on {what}: " + ", ".join(
+                    f"{next(iter(g))} {nm[k]}" for k, g in groups.items()
+                )
+        return f["verdict"]
+
+    def names(fs, why=False):
+        return "; ".join(f"*{f['finding'].removeprefix('... ')}*"
+                         + (f" ({f['verdict']})" if why else "") for f in fs) or "none"  # fmt: skip
+
+    inst_tol = tolerances("instant, all points")
+    instant_err = ", ".join(
+        f"{lbl} {100 * t:.3g} %" for lbl, t in inst_tol.items()
+        if t > next(x for n, _, x in INDICES if n == lbl)
+    ) or "no index beyond its tolerance"  # fmt: skip
+    depending = (
+        "; ".join(f"*{f['finding'].removeprefix('... ')}* ({depends(f)})" for f in split) or "none"
+    )
     md += [
         "# Reproducing Silva, Machado & Jesus (2006)",
         "",
+        "**Summary.** The paper simulates its hexapod walking on compact clay and reports that "
+        "a motor-driven ankle needs less power than a passive spring-dashpot one, tracks the "
+        "hip trajectory better with lower joint torques, that the passive ankle's behaviour "
+        "at touchdown changes with its stiffness K_3 in four described ways and little with "
+        "its damping B_3, and that the model walks in the six periodic gaits. We evaluate "
+        f"each finding under {len(readings)} readings of the model's two open points (the "
+        "foot-force sensor: a 1 ms lag or instantaneous; Delta_max of eq. (11): static on all "
+        "points, static on the support legs' points, or self-consistent), and count a "
+        "difference only when it exceeds both the index's convergence tolerance and the "
+        "spread of three tiny perturbations. "
+        f"Holding in every reading: {names(everywhere)}. "
+        f"Depending on the reading: {depending}. "
+        f"Only partly, in every reading: {names(partly)}. "
+        f"Not reproduced in any reading: {names(never)}. The instantaneous sensor's "
+        f"touchdown is not converged at the default numerics ({instant_err} against the "
+        "reference step, [bench.md](../bench.md)): in its readings the "
+        "margin is that measured error where it exceeds the tolerance, so those verdicts "
+        "are the weaker ones. The hip's x error is mostly a "
+        "steady drift (the robot walks ahead of its plan, [docs/model.md](../model.md)): its "
+        "plain RMS grows with the walk's length, so the drift per cycle and the RMS about "
+        "the drift are reported beside it. The K_3 descriptions are words, not numbers: the "
+        "thresholds that decide them are ours and listed with each.",
+        "",
         "Generated by `hexapod study paper` (or `python scripts/reproduce_paper.py`)"
         + (
-            " in **quick mode** (2 s walks, few K_3 values): numbers for checking only."
+            " in **quick mode** (2 s walks, two readings, few K_3 values): numbers for "
+            "checking the code only."
             if quick
             else "; 4 s walks, default numerics, Table 1 and 2 values."
         ),
         "Nothing was tuned to match the paper: every value is Table 1/2's or a documented "
         "choice of [docs/model.md](../model.md).",
         "",
-        "## Findings",
+        "## Readings",
         "",
-        "| the paper reports | verdict | our numbers |",
+        "| reading | force sensor | Delta_max of eq. (11) |",
         "|---|---|---|",
     ]
-    md += [f"| {f} | {v} | {n} |" for f, v, n in findings]
+    sensor_txt = {"lag": "first-order lag, T_s = 1 ms (the default)",
+                  "instant": "instantaneous (T_s = 0)"}  # fmt: skip
+    delta_txt = {
+        "all": "W / (2 n K_z): static on all 2n heel/toe points (the default)",
+        "support": "W / (2 n_s K_z), n_s = legs in support (3) = W / (2 n beta K_z) at "
+                   "beta = 0.5",
+        "self": "self-consistent: the run's own maximum penetration (fixed point, "
+                "`ground.max_penetration_m: self_consistent`)",
+    }  # fmt: skip
+    md += [f"| {r} | {sensor_txt[READINGS[r][0]]} | {delta_txt[READINGS[r][1]]} |"
+           for r in readings]  # fmt: skip
+    md += [
+        "",
+        "Delta_max and the maximum penetration it gives (whole cycles after the first); the "
+        "self-consistent value stops at the first iterate within 1 % of its run's maximum "
+        "penetration, from W / (2 n K_z):",
+        "",
+        "| reading | case | Delta_max [um] | max penetration [um] | iterations |",
+        "|---|---|---|---|---|",
+    ]
+    for d in delta_rows:
+        it = (f"{d['iterations']} ({'converged' if d['converged'] else 'NOT converged'}: "
+              + " -> ".join(f"{1e6 * a:.1f}" for a, _ in d["iterates_m"]) + ")"
+              if d["iterations"] else "-")  # fmt: skip
+        md.append(f"| {d['reading']} | {d['case']} | {1e6 * d['delta_max_m']:.1f} | "
+                  f"{1e6 * d['max_penetration_m']:.1f} | {it} |")  # fmt: skip
+    md += [
+        "",
+        "## Findings",
+        "",
+        "Verdict per reading: reproduced, partly, tie (the difference is inside the margin), "
+        "not reproduced (the reverse beyond the margin, or the description fails); "
+        "n/a: not run in that reading. Numbers: motor vs passive (difference ± margin); "
+        "the per-reading numbers are in [study.json](study.json) and the CSV files.",
+        "",
+        "| the paper reports | verdict over readings | "
+        + " | ".join(short[r] for r in readings)
+        + " |",
+        "|---|---|" + "---|" * len(readings),
+    ]
+    for f in findings:
+        md.append(f"| {f['finding']} | **{f['verdict']}** | "
+                  + " | ".join(f["per_reading"][r]["verdict"] for r in readings)
+                  + " |")  # fmt: skip
+    md += ["", "What decides each verdict:", ""]
+    md += [f"- *{f['finding']}*: {f['threshold']}." for f in findings]
     md += [
         "",
         "## 1. Passive vs motor-driven ankle",
         "",
         "Table 2's gains, tau_max = 400 Nm, tripod gait, compact clay; indices over the "
-        "whole cycles after the first ([ankle_comparison.csv](ankle_comparison.csv)).",
+        "whole cycles after the first ([ankle_comparison.csv](ankle_comparison.csv), one row "
+        "per reading and index). Each cell: motor vs passive (passive - motor ± margin). "
+        "The margin is the larger of the convergence tolerance of the index "
+        "(" + ", ".join(f"{lbl} {100 * tol:g} %" for lbl, _, tol in INDICES) + "; from "
+        "[bench.md](../bench.md); the hip drift indices take hip x err's) and the sum of the "
+        "two cases' perturbation spreads (" + ", ".join(PERTURBATIONS) + "). With the "
+        "instantaneous sensor the default numerics are not converged: there the tolerance "
+        f"is replaced by the measured error of bench's '{INSTANT_BENCH_CASE}' case where "
+        "that is larger ("
+        + ", ".join(
+            f"{lbl} {100 * t:.3g} %" for lbl, t in tolerances("instant, all points").items()
+        )
+        + "), for both ankles and every Delta_max.",
         "",
-        "| index | unit | motor ankle | passive ankle | passive / motor |",
-        "|---|---|---|---|---|",
+        "| index | " + " | ".join(short[r] for r in cmp) + " |",
+        "|---|" + "---|" * len(cmp),
     ]
-    md += [
-        f"| {r['index']} | {r['unit']} | {r['motor_ankle']:.4g} | {r['passive_ankle']:.4g} | "
-        f"{r['passive_over_motor']:.3f} |"
-        for r in csv_rows
-    ]
+    for lbl, _unit, _key, _t, scale, unit in ANKLE_INDICES:
+        cs = []
+        for r in cmp:
+            c = cmp[r][lbl]
+            mark = {"lower": "motor lower", "higher": "motor higher", "tie": "tie"}[c["outcome"]]
+            cs.append(f"{_fmt_cmp(c, scale, unit)}: {mark}")
+        md.append(f"| {lbl} | " + " | ".join(cs) + " |")
+    for lbl, unit, key in ANKLE_PLAIN:
+        cs = [f"{rows[run_label('motor ankle', r)]['metrics'][key]:.4g} vs "
+              f"{rows[run_label('passive ankle', r)]['metrics'][key]:.4g} {unit}"
+              for r in cmp]  # fmt: skip
+        md.append(f"| {lbl} (no margin) | " + " | ".join(cs) + " |")
     md += [
         "",
         "![Fig. 6](fig6_torques.png)",
         "",
-        "The peaks are torque spikes at touchdown, where the cascade's force loop meets "
-        "the near-rigid clay; both cases saturate there, so the peak cannot separate them. "
-        "The RMS torques and the power do.",
+        "With the instantaneous sensor the peaks are torque spikes at touchdown, where the "
+        "cascade's force loop meets the near-rigid clay: both cases saturate at tau_max "
+        "there, so the peak cannot separate them (the torque finding is then 'partly' at "
+        "best). With the 1 ms sensor neither case saturates and the motor ankle's peaks "
+        "are lower too (no margin: peaks have no convergence check).",
+        "",
+        "**Hip tracking.** Every case walks faster than planned, so the hip's x error grows "
+        "linearly and its plain RMS (the paper's index) depends on the walk's length; "
+        "`hip_drift_x_m_per_cycle` (the slope of the error, per gait cycle) and "
+        "`hip_error_detrended_rms_x_m` (the RMS about each leg's line) split it into the "
+        "speed error and the tracking error proper (`metrics.json`, "
+        "[docs/model.md](../model.md) explains where the drift comes from).",
         "",
         "## 2. Passive ankle: K_3 and B_3",
         "",
@@ -603,35 +976,36 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
         "whether the heel touches at all, and the peak-to-peak height of heel and toe from "
         "first contact to lift-off. Two readings of eq. (8): the spring pulls toward the "
         "planned ankle angle theta_i3d(t) (as written), or toward a fixed angle (the "
-        "planned angle at touchdown). Foot angles: flat (0) and toe-tip (-0.3 rad). "
-        "([k3_sweep.csv](k3_sweep.csv))",
+        "planned angle at touchdown). Foot angles: flat (0) and toe-tip (-0.3 rad). Run with "
+        "the default sensor under the Delta_max readings "
+        + ", ".join(k3_readings)
+        + " ([k3_sweep.csv](k3_sweep.csv)); the figure is the default reading.",
         "",
         "![K3 behaviour](k3_behaviour.png)",
         "",
     ]
+    for rd in k3_readings:
+        md += [
+            f"**{rd}**",
+            "",
+            "| the paper's K_3 description (our threshold) | "
+            + " | ".join(f"{f} foot, {r} rest" for f, r in configs)
+            + " |",
+            "|---|" + "---|" * len(configs),
+        ]
+        for name, threshold in k3_thresholds.items():
+            cs = []
+            for c in configs:
+                hit = k3_found[rd, c].get(name)
+                cs.append(("yes: " if hit[0] else "no: ") + hit[1] if hit else "n/a")
+            md.append(f"| {name} ({threshold}) | " + " | ".join(cs) + " |")
+        hits = {c: sum(ok for ok, _ in k3_found[rd, c].values()) for c in configs}
+        top = max(hits.values())
+        md += ["", f"Best match in {rd}: "
+               + ", ".join(f"{c[0]} foot with the {c[1]} rest angle" for c in configs
+                           if hits[c] == top)
+               + f" ({top} of {len(k3_thresholds)} descriptions).", ""]  # fmt: skip
     md += [
-        "| the paper's K_3 description | "
-        + " | ".join(f"{f} foot, {r} rest" for f, r in configs)
-        + " |",
-        "|---|" + "---|" * len(configs),
-    ]
-    for name in names:
-        cells = []
-        for c in configs:
-            hit = [(ok, nums) for n, ok, nums in k3_findings[c] if n == name]
-            cells.append(("yes: " if hit[0][0] else "no: ") + hit[0][1] if hit else "n/a")
-        md.append(f"| {name} | " + " | ".join(cells) + " |")
-    hits = {c: sum(ok for _, ok, _ in k3_findings[c]) for c in configs}
-    top = max(hits.values())
-    md += [
-        "",
-        "The reading that matches the paper's description best: "
-        + ", ".join(f"{c[0]} foot with the {c[1]} rest angle" for c in configs if hits[c] == top)
-        + f" ({top} of {len(names)} descriptions).",
-        "",
-    ]
-    md += [
-        "",
         "Where a description is not reproduced, the likely reasons: the paper gives "
         "no numbers for these behaviours, only words, so thresholds are ours (a bounce is "
         "any loss of contact; 'heel first' is the first sample in contact); the planned "
@@ -641,41 +1015,58 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
         "",
         "## 3. Gaits, and the cascade against plain PD",
         "",
-        "| run | status | E_av [J/m] | power [W] | hip err x [mm] | hip err z [mm] "
-        "| speed [m/s] | ground force / weight |",
-        "|---|---|---|---|---|---|---|---|",
+        f"{DEFAULT_READING} ([gaits.csv](gaits.csv) has every reading):",
+        "",
+        "| run | status | E_av [J/m] | power [W] | hip err x [mm] | hip x drift [mm/cycle] "
+        "| hip x about drift [mm] | hip err z [mm] | speed [m/s] | ground force / weight |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in gait_rows:
+        if r["reading"] != DEFAULT_READING:
+            continue
         if r["status"] == "ok":
             md.append(
                 f"| {r['run']} | ok | {r['E_av_J_m']:.1f} | {r['power_W']:.1f} | "
-                f"{1e3 * r['hip_error_rms_x_m']:.2f} | {1e3 * r['hip_error_rms_z_m']:.2f} | "
+                f"{1e3 * r['hip_error_rms_x_m']:.2f} | {1e3 * r['hip_drift_x_m_per_cycle']:.2f} "
+                f"| {1e3 * r['hip_error_detrended_rms_x_m']:.2f} | "
+                f"{1e3 * r['hip_error_rms_z_m']:.2f} | "
                 f"{r['speed_m_s']:.3f} | {r['ground_force_over_weight']:.4f} |"
             )
         else:
-            md.append(f"| {r['run']} | {r['status']} | | | | | | |")
+            md.append(f"| {r['run']} | {r['status']} | | | | | | | | |")
+    gruns = [o for o in order if any(r["run"] == o for r in gait_rows)]
+    md += ["", "E_av [J/m] in every reading:", "",
+           "| run | " + " | ".join(short[r] for r in readings) + " |",
+           "|---|" + "---|" * len(readings)]  # fmt: skip
+    for g in gruns:
+        cs = []
+        for rd in readings:
+            hit = [r for r in gait_rows if r["run"] == g and r["reading"] == rd]
+            cs.append(f"{hit[0]['E_av_J_m']:.1f}" if hit and hit[0]["status"] == "ok"
+                      else (hit[0]["status"] if hit else ""))  # fmt: skip
+        md.append(f"| {g} | " + " | ".join(cs) + " |")
     md += [
-        "",
-        "([gaits.csv](gaits.csv))",
         "",
         "## 4. Model checks",
         "",
-        "- Momentum balance: the mean vertical ground force over the window equals the "
-        "weight to " + ", ".join(f"{c} {100 * (v - 1):+.3f} %" for c, v in balance.items()) + ".",
+        f"- Momentum balance ({DEFAULT_READING}): the mean vertical ground force over the "
+        "window equals the weight to "
+        + ", ".join(f"{c} {100 * (v - 1):+.3f} %" for c, v in balance.items())
+        + ".",
         "- Dynamics: MuJoCo's inverse dynamics of a leg equals an independent Lagrangian "
         "computation (`tests/test_model.py`, run in CI).",
         "- Kinematics: MuJoCo's sites equal the planner's forward kinematics "
         "(`tests/test_model.py`, `tests/test_cli.py`).",
     ]
     if conv:
-        for case, r in conv.items():
+        for case, (r, spread_ok) in conv.items():
             if r:
                 worst = max(r["relative_error"].items(), key=lambda kv: abs(kv[1]))
                 md.append(
-                    f"- Convergence ({case}, default numerics against a fixed 5e-7 s "
-                    f"step, [bench.md](../bench.md)): within every tolerance: "
-                    f"{r['within_tolerance']}; largest error {worst[0]} "
-                    f"{100 * worst[1]:+.2f} %."
+                    f"- Convergence ({case}, default numerics against a fixed "
+                    f"{REFERENCE_DT:g} s step, [bench.md](../bench.md)): within every "
+                    f"tolerance: {r['within_tolerance']}, perturbation spreads within "
+                    f"tolerance: {spread_ok}; largest error {worst[0]} {100 * worst[1]:+.2f} %."
                 )
     md += [
         "",
@@ -686,17 +1077,22 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
         "- Toe-tip walking: foot angle -0.3 rad (`scenarios/toe_tip_walking.yaml`).",
         "- A bounce is any loss of contact of both heel and toe between the first touchdown "
         "and the planned lift-off; 'first' is the first 1 ms sample with contact.",
-        "- Verdict thresholds (the paper gives words, not numbers): 'jumps' = more bounces "
-        "per touchdown at K_3 = 0 than at K_3 = 3 and more than 0.5; 'no oscillation' = "
-        "fewer than 0.5 bounces per touchdown; 'little dependence on B_3' = bounces per "
-        "touchdown change by at most 0.5 over B_3 (partly: 1.0); gaits = each walks with "
-        "the mean ground force within 2 % of the weight.",
-        "- The paper's own case decides a verdict: flat foot (theta_i3hd = 0) and eq. (8) as "
-        "written; a finding that holds only under another reading is 'partly'.",
+        "- The paper's own case decides a K_3 verdict: flat foot (theta_i3hd = 0) and eq. (8) "
+        "as written; a description that holds only under another foot or rest angle is "
+        "'partly'.",
+        "- The K_3 x B_3 section is run with the 1 ms sensor only: the instantaneous sensor's "
+        "touchdown is not converged ([bench.md](../bench.md)), and touchdown is what the "
+        "descriptions are about.",
+        "- Margins: the convergence tolerances and perturbations of `hexapod bench` "
+        "(`hexapod.bench.INDICES`, `PERTURBATIONS`), applied to each case in each reading "
+        "(the self-consistent reading iterates again for each perturbed run).",
     ]
     (out / "README.md").write_text("\n".join(md) + "\n")
     return {
-        "findings": [{"finding": f, "verdict": v.strip("*"), "numbers": n} for f, v, n in findings],
-        "k3_matches": {f"{c[0]}, {c[1]}": hits[c] for c in configs},
+        "readings": {r: {"sensor": READINGS[r][0], "delta_max": READINGS[r][1]}
+                     for r in readings},
+        "findings": findings,
+        "delta_max": delta_rows,
+        "ankle_comparison": cmp,
         "balance": balance,
-    }
+    }  # fmt: skip

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -129,3 +131,39 @@ def test_single_point_implicit_force_is_the_backward_euler_value():
     expected = (a[1] - c[1] * w) / (1 + h * c[1] / m)
     assert force[1] == pytest.approx(expected)
     assert force[0] == force[2] == force[3] == 0.0
+
+
+def test_self_consistent_delta_max_is_a_fixed_point_of_the_run():
+    """Delta_max equal to the run's own maximum penetration: the iteration from the static
+    value converges, its last iterate's run reproduces it within the tolerance, and the
+    scenario option runs exactly that fixed point."""
+    from hexapod.sim import Simulation, self_consistent_scenario, simulate
+
+    short = ("simulation.duration_s=1.5",)
+    base = scenario(*short, "ground.max_penetration_m=self_consistent")
+    resolved, report, result = self_consistent_scenario(base)
+    it = report["iterates"]
+    assert report["converged"] and 2 <= report["iterations"] == len(it) <= 10
+    assert it[0][0] == pytest.approx(base.static_max_penetration_m)
+    for (_, got), (nxt, _) in itertools.pairwise(it):
+        assert nxt == got  # Delta_{k+1} = P(Delta_k)
+    delta, depth = it[-1]
+    assert abs(depth - delta) <= 0.01 * delta
+    assert resolved.ground.max_penetration_m == delta == report["value_m"]
+    assert result.metrics["max_penetration_m"] == depth
+    assert simulate(resolved).metrics["max_penetration_m"] == depth  # deterministic
+    sim = Simulation(base)  # the option resolves the same fixed point
+    assert sim.scenario.max_penetration_m == delta
+    m = sim.run().metrics
+    assert m["max_penetration_iteration"] == report and m["max_penetration_m"] == depth
+    # the static reading is not a fixed point: the feet sink deeper than W / (2 n K_z)
+    assert it[0][1] > 1.1 * it[0][0]
+
+
+def test_max_penetration_refuses_what_is_not_a_depth():
+    from hexapod.scenario import ScenarioError
+
+    for bad in ("-1e-5", "0", "selfconsistent", "true"):
+        with pytest.raises(ScenarioError, match=r"ground\.max_penetration_m: must be a depth"):
+            scenario(f"ground.max_penetration_m={bad}")
+    assert scenario("ground.max_penetration_m=5e-5").max_penetration_m == 5e-5

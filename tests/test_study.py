@@ -97,10 +97,57 @@ def test_quick_study_writes_the_report_and_renders_it_again(tmp_path):
     for name in ("fig6_torques.png", "k3_behaviour.png", "ankle_comparison.csv",
                  "k3_sweep.csv", "gaits.csv", "runs.json"):  # fmt: skip
         assert (tmp_path / name).stat().st_size > 0, name
-    verdicts = {f["verdict"] for f in report["findings"]}
-    assert verdicts <= {"reproduced", "partly", "not reproduced"}
-    assert report["findings"][0]["verdict"] == "reproduced"  # motor below passive on power
+    kinds = {"reproduced", "partly", "tie", "not reproduced"}
+    for f in report["findings"]:
+        assert {v["verdict"] for v in f["per_reading"].values()} <= kinds | {"n/a"}
+    power = report["findings"][0]["per_reading"]  # motor below passive on power
+    assert power[study.DEFAULT_READING]["verdict"] == "reproduced"
+    assert set(power) == set(study.QUICK_READINGS)
+    sc = [d for d in report["delta_max"] if d["reading"] == "lag, self-consistent"]
+    assert len(sc) == 2 and all(d["converged"] for d in sc)
+    for d in sc:  # the fixed point is what it says: Delta_max within 1 % of its run's depth
+        assert d["max_penetration_m"] == pytest.approx(d["delta_max_m"], rel=0.01)
+    assert "| lag, all points | lag, self-consistent |" in text
     assert len((tmp_path / "k3_sweep.csv").read_text().splitlines()) == 1 + 8  # 2 K3 x 4
     before = (tmp_path / "study.json").read_text()
     assert study.render_study(tmp_path) == report  # the report is a function of the runs
     assert (tmp_path / "study.json").read_text() == before
+
+
+# -- verdicts with a margin, on synthetic numbers ------------------------------------------
+
+
+def test_a_difference_inside_the_tolerance_is_a_tie():
+    c = study.compare(100.0, 100.9, 0.0, 0.0, 0.01)  # 0.9 < 1 % of 100.9
+    assert c["outcome"] == "tie" and c["margin"] == pytest.approx(1.009)
+    assert study.compare(100.0, 101.2, 0.0, 0.0, 0.01)["outcome"] == "lower"
+    assert study.compare(101.2, 100.0, 0.0, 0.0, 0.01)["outcome"] == "higher"
+
+
+def test_the_perturbation_spread_widens_the_margin():
+    c = study.compare(100.0, 103.0, 1.0, 2.5, 0.01)  # 3 > 1 % but < the spreads' 3.5
+    assert (c["outcome"], c["margin"], c["spread_margin"]) == ("tie", 3.5, 3.5)
+    assert study.compare(100.0, 103.6, 1.0, 2.5, 0.01)["outcome"] == "lower"
+
+
+def test_verdicts_combine_over_indices_and_split_over_readings():
+    assert study.combine(["lower", "lower"]) == "reproduced"
+    assert study.combine(["lower", "tie"]) == study.combine(["lower", "higher"]) == "partly"
+    assert study.combine(["tie", "tie"]) == "tie"
+    assert study.combine(["tie", "higher"]) == "not reproduced"
+    split = {"a": "reproduced", "b": "tie", "c": "reproduced", "d": "not reproduced",
+             "e": "n/a"}  # fmt: skip
+    assert study.across(split) == (
+        "reproduced in 2 of 4 readings (a; c), tie in b, not reproduced in d"
+    )
+    assert study.across({"a": "tie", "b": "tie", "c": "partly"}) == (
+        "reproduced in 0 of 3 readings, tie in a; b, partly in c"
+    )
+    assert study.across({"a": "tie", "b": "tie"}) == "tie in all 2 readings"
+
+
+def test_the_support_reading_of_the_tripod_is_the_mean_support():
+    n_s, mean = study.support_legs(scenario())
+    assert (n_s, mean) == (3, pytest.approx(3.0))  # tripod, beta = 0.5: W/(n K_z)
+    assert study.support_legs(scenario("locomotion.duty_factor=0.75",
+                                       "locomotion.body_height_m=0.85"))[1] == 4.5  # fmt: skip

@@ -15,6 +15,7 @@ METRIC_KEYS = {
     "hip_error_rms_x_m", "hip_error_rms_z_m", "foot_error_rms_x_m", "foot_error_rms_z_m",
     "torque_peak_Nm", "torque_rms_Nm", "saturated_fraction", "max_penetration_m",
     "mean_vertical_ground_force_N", "weight_N", "duty_factor_measured", "touchdowns",
+    "hip_drift_x_m_s", "hip_drift_x_m_per_cycle", "hip_error_detrended_rms_x_m",
 }  # fmt: skip
 
 
@@ -155,3 +156,38 @@ def test_short_convergence_against_a_fine_reference():
         assert run[key] == pytest.approx(ref[key], rel=tol), key
     for joint in ("hip", "knee", "ankle"):
         assert run["torque_rms_Nm"][joint] == pytest.approx(ref["torque_rms_Nm"][joint], rel=0.01)
+
+
+def test_hip_drift_from_moments_of_a_synthetic_trace():
+    """e(t) = a + b t + c cos(2 pi t / T) over whole periods: the slope is b and the RMS
+    about the line is c / sqrt(2), from the three moments alone."""
+    from hexapod.observers.metrics import hip_drift
+
+    h, t0, span, period = 1e-5, 1.0, 3.0, 1.0
+    t = t0 + h * np.arange(round(span / h))
+    a, b, c = np.array([[0.002], [-0.01]]), np.array([[0.008], [0.003]]), 0.004
+    e = a + b * t + c * np.cos(2 * np.pi * t / period)
+    slope, resid = hip_drift((e * h).sum(1), (t * e * h).sum(1), (e * e * h).sum(1), t0, span)
+    assert slope == pytest.approx(b[:, 0], rel=1e-4)
+    assert np.sqrt(resid / span) == pytest.approx(c / np.sqrt(2), rel=1e-3)  # O(h) sums
+    flat, zero = hip_drift([0.0], [0.0], [0.0], t0, span)
+    assert flat[0] == 0.0 and zero[0] == 0.0
+
+
+def test_hip_drift_metrics_match_a_line_fitted_to_the_logged_trace(default_walk):
+    m, res = default_walk.metrics, default_walk
+    t = res.t
+    sel = (t >= m["window_s"][0]) & (t < m["window_s"][1])
+    slopes, resid = [], []
+    for leg in range(1, 7):
+        e = res[f"L{leg}.hip_x"][sel] - res[f"L{leg}.hip_x_des"][sel]
+        fit = np.polyfit(t[sel], e, 1)
+        slopes.append(fit[0])
+        resid.append(e - np.polyval(fit, t[sel]))
+    assert m["hip_drift_x_m_s"] == pytest.approx(np.mean(slopes), rel=0.01)
+    assert m["hip_drift_x_m_per_cycle"] == pytest.approx(m["hip_drift_x_m_s"] * 1.0)  # T = 1 s
+    detrended = np.sqrt(np.mean(np.concatenate(resid) ** 2))
+    assert m["hip_error_detrended_rms_x_m"] == pytest.approx(detrended, rel=0.03)
+    # the robot runs ahead of its plan: a drift that dominates the paper's plain RMS
+    assert m["hip_drift_x_m_s"] > 0
+    assert m["hip_error_detrended_rms_x_m"] < 0.5 * m["hip_error_rms_x_m"]

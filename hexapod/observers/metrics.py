@@ -10,6 +10,13 @@ Indices (as used by Silva, Machado et al.):
   motor-driven joints (no regeneration; a passive ankle draws no energy and is left out);
 - ``mean_abs_power_W``: the same integral divided by the window's duration;
 - ``hip_error_rms_{x,z}_m``: RMS over legs and time of the hip's deviation from eq. (1);
+- the hip's x error split into what it measures (:func:`hip_drift`): ``hip_drift_x_m_s``, the
+  slope of the least-squares line through each leg's error e_x(t) over the window (the speed
+  error: the robot walks faster than planned when > 0), averaged over the legs;
+  ``hip_drift_x_m_per_cycle``, the same per gait cycle T = L_S / V_F; and
+  ``hip_error_detrended_rms_x_m``, the RMS over legs and time of e_x about each leg's own line
+  (the tracking error left once the steady drift and offset are taken out). The plain RMS
+  grows with the run's length when the drift is not zero; the detrended RMS does not;
 - ``foot_error_rms_{x,z}_m``: RMS over legs and time of the toe's deviation from its plan;
 - torques per joint kind (hip, knee, ankle) over all legs: peak |tau_m|, RMS tau_m and the
   fraction of time the command exceeds tau_max (the actuator saturates, eq. 7);
@@ -26,6 +33,27 @@ import numpy as np
 from hexapod.plant import kernel as K
 
 JOINTS = ("hip", "knee", "ankle")
+
+
+def hip_drift(s0, s1, s2, t0: float, span: float) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares line e(t) = a + b (t - t_m) through an error signal over a window, from
+    its moments alone (so the kernel integrates three numbers per leg, no trace).
+
+    ``s0`` = int e dt, ``s1`` = int t e dt, ``s2`` = int e^2 dt over [t0, t0 + span] (arrays:
+    one per leg). With t_m = t0 + span / 2 and int (t - t_m)^2 dt = span^3 / 12::
+
+        a = s0 / span,   b = (s1 - t_m s0) / (span^3 / 12),
+        int (e - a - b (t - t_m))^2 dt = s2 - a s0 - b (s1 - t_m s0)
+
+    Returns (b [units of e per s], residual integral [e^2 s]), per leg; the residual is
+    clipped at 0 (round-off).
+    """
+    s0, s1, s2 = (np.asarray(v, dtype=float) for v in (s0, s1, s2))
+    tm = t0 + 0.5 * span
+    c1 = s1 - tm * s0
+    a = s0 / span
+    b = c1 / (span**3 / 12.0)
+    return b, np.maximum(s2 - a * s0 - b * c1, 0.0)
 
 
 def compute_metrics(
@@ -53,6 +81,9 @@ def compute_metrics(
     saturated = acc[:, K.ACC_SAT : K.ACC_SAT + 3].sum(axis=0) / (n * span)
     rms = lambda col: math.sqrt(acc[:, col].sum() / (n * span))  # noqa: E731
     weight = scenario.robot.weight_N
+    slope, resid = hip_drift(
+        acc[:, K.ACC_HIP_EX], acc[:, K.ACC_HIP_TEX], acc[:, K.ACC_HIP_EX2], window[0], span
+    )
     return {
         "status": "ok",
         "simulated_s": simulated,
@@ -71,6 +102,9 @@ def compute_metrics(
         "mean_abs_power_W": energy / span,
         "hip_error_rms_x_m": rms(K.ACC_HIP_EX2),
         "hip_error_rms_z_m": rms(K.ACC_HIP_EZ2),
+        "hip_drift_x_m_s": float(slope.mean()),
+        "hip_drift_x_m_per_cycle": float(slope.mean()) * scenario.locomotion.cycle_time_s,
+        "hip_error_detrended_rms_x_m": math.sqrt(resid.sum() / (n * span)),
         "foot_error_rms_x_m": rms(K.ACC_TOE_EX2),
         "foot_error_rms_z_m": rms(K.ACC_TOE_EZ2),
         "torque_peak_Nm": per_joint(tau_peak),

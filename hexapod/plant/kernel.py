@@ -127,7 +127,8 @@ ACC_FZ = 18  # int (heel + toe vertical force) dt [N s]
 ACC_DEPTH = 19  # max penetration depth [m]
 ACC_FALLBACK = 20  # leg-steps where the contact solve used its fallback rule or the
 # saturated set of the force loop did not settle in four solves
-NACC = 21
+ACC_HIP_EX, ACC_HIP_TEX = 21, 22  # int e_x dt [m s], int t e_x dt [m s^2]: the hip's drift
+NACC = 23
 
 # Contact state per leg and point (heel 0, toe 1): touchdown x0, x0 valid, pushing, and for
 # the step-size rule (hexapod.plant.loop): height z [m] and its rate [m/s] at the step's
@@ -557,7 +558,7 @@ def pushing(i, contact):
 
 
 @nb.njit(cache=True, _nrt=False)  # not inlined: numba 0.68's IR inliner lost its depth update
-def accumulate_leg(i, h, depth_max, fb, pushing_before, mj, legs, par, st):
+def accumulate_leg(i, t, h, depth_max, fb, pushing_before, mj, legs, par, st):
     """7a. The metric integrals of leg i over the analysis window (ACC_*)."""
     ix, meas, plan, acc = legs.ix, st.meas, st.plan, st.acc
     tmax = par.cp[CP_TMAX]
@@ -576,7 +577,10 @@ def accumulate_leg(i, h, depth_max, fb, pushing_before, mj, legs, par, st):
             acc[i, ACC_TOUCHDOWNS] += 1.0
     hx = legs.hip_x0[i] + mj.qpos[ix[i, IX_DOF]]
     hz = mj.qpos[ix[i, IX_DOF + 1]]
-    acc[i, ACC_HIP_EX2] += (hx - plan[i, PL_HIP_X]) ** 2 * h
+    ex = hx - plan[i, PL_HIP_X]
+    acc[i, ACC_HIP_EX2] += ex * ex * h
+    acc[i, ACC_HIP_EX] += ex * h
+    acc[i, ACC_HIP_TEX] += t * ex * h
     acc[i, ACC_HIP_EZ2] += (hz - plan[i, PL_HIP_Z]) ** 2 * h
     tid = ix[i, IX_TOE]
     acc[i, ACC_TOE_EX2] += (mj.site_xpos[tid, 0] - plan[i, PL_TOE_X]) ** 2 * h
@@ -641,7 +645,7 @@ def step(t, h, in_window, mj, legs, par, st, log, log_row):
         pushing_before = pushing(i, st.contact)
         power += actuate_leg(i, t, alpha, wold, wnew, mj, legs, par, st)
         if in_window:
-            accumulate_leg(i, h, leg_depth, fb, pushing_before, mj, legs, par, st)
+            accumulate_leg(i, t, h, leg_depth, fb, pushing_before, mj, legs, par, st)
         if log_row >= 0:
             log_leg(i, mj, legs, st, log, log_row)
     if log_row >= 0:
