@@ -151,3 +151,20 @@ def test_the_support_reading_of_the_tripod_is_the_mean_support():
     assert (n_s, mean) == (3, pytest.approx(3.0))  # tripod, beta = 0.5: W/(n K_z)
     assert study.support_legs(scenario("locomotion.duty_factor=0.75",
                                        "locomotion.body_height_m=0.85"))[1] == 4.5  # fmt: skip
+
+
+def test_the_instantaneous_sensor_takes_its_measured_error_as_tolerance():
+    """Where the default numerics are not converged (bench's ideal-sensor case), the margin
+    uses the measured error against the reference step when it exceeds the tolerance."""
+    import json
+
+    from hexapod.bench import INDICES
+
+    tol = {lbl: t for lbl, _, t in INDICES}
+    assert study.tolerances("lag, self-consistent") == tol
+    bench = json.loads((study.ROOT / "docs" / "bench.json").read_text())["convergence"]
+    rows = bench[study.INSTANT_BENCH_CASE]["rows"]
+    errs = next(r for r in rows if r["scheme"] == "default")["relative_error"]
+    inst = study.tolerances("instant, support")
+    assert inst == {lbl: max(t, abs(errs[lbl])) for lbl, t in tol.items()}
+    assert inst["hip x err"] > tol["hip x err"]  # the ideal sensor's touchdown is not converged
