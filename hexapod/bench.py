@@ -105,7 +105,7 @@ def full_cpu_s(scenario, record: bool, workdir: Path | None = None) -> tuple[flo
 
     if record:
         c0 = time.process_time()
-        outcome = run_to_dir(scenario, workdir, record=True)
+        outcome = run_to_dir(scenario, workdir, record=True, claim="overwrite")
         return time.process_time() - c0, outcome.metrics["steps"]
     sim = Simulation(scenario)
     c0 = time.process_time()

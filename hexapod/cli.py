@@ -1,8 +1,13 @@
-"""Command line: ``hexapod run | compare | validate | schema | model``.
+"""Command line: ``hexapod run | compare | validate | schema | model | sweep | ...``.
 
-Exit codes: 0 success; 1 a run's indices are out of tolerance of its ``--expect`` baseline;
-2 bad input (scenario, option, baseline, plan out of reach); 3 a simulation diverged
-(outputs so far are kept); 130 interrupted (outputs so far are kept).
+Exit codes: 0 success; 1 a run's indices are out of tolerance of its ``--expect`` baseline
+(or some runs of a sweep failed); 2 bad input (scenario, option, baseline, plan out of
+reach, an output path that cannot be created or already holds a run, a Ray cluster that
+does not answer); 3 a simulation diverged (outputs so far are kept); 4 an I/O failure while
+writing outputs (disk full, read-only file system: what was written is kept, the CSV cut to
+whole rows); 130 interrupted, also during start-up (outputs so far are kept); 141 the output
+pipe was closed (``hexapod validate ... | head``).
+Every error is one short message on stderr, never a traceback.
 Heavy modules are imported inside the commands so that ``hexapod --help`` is instant.
 """
 
@@ -14,15 +19,44 @@ import time
 from pathlib import Path
 
 EXIT_OK, EXIT_REGRESSION, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_IO, EXIT_PIPE = 4, 141
+MAX_WORKERS = 1024
+COMMANDS = ("run", "compare", "validate", "view", "schema", "sweep", "study", "bench", "model")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with short errors: an unknown command lists the commands and the nearest."""
+
+    def error(self, message):
+        if "invalid choice" in message and "argument COMMAND" in message:
+            import difflib
+            import re
+
+            m = re.search(r"invalid choice: '([^']*)'", message)
+            bad = (m[1] if m else "")[:40]
+            near = difflib.get_close_matches(bad, COMMANDS, n=1, cutoff=0.5)
+            message = f"unknown command {bad!r}; allowed: {', '.join(COMMANDS)}" + (
+                f"; did you mean {near[0]!r}?" if near else ""
+            )
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message[:500]}\n")
+
+
 SET_HELP = "override a scenario value, e.g. simulation.duration_s=2 (repeatable)"
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    from hexapod import __version__
+
+    p = _Parser(
         prog="hexapod",
         description="Planar hexapod walking simulator (Silva, Machado & Jesus 2006) on MuJoCo.",
+        epilog="exit codes: 0 ok; 1 out of tolerance (--expect) or failed sweep runs; 2 bad "
+        "input; 3 diverged; 4 I/O failure writing outputs; 130 interrupted",
     )
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p.add_argument("--version", action="version", version=f"hexapod {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                           parser_class=_Parser)  # fmt: skip
 
     def overrides(q, help_text=SET_HELP):
         q.add_argument(
@@ -71,8 +105,10 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--backend", choices=("local", "ray"), default="local",
                     help="local process pool (default) or Ray")  # fmt: skip
     sw.add_argument("--workers", type=int, help="parallel runs (default: all cores)")
-    sw.add_argument("--address", help="Ray cluster to join ('auto' or ray://host:port); "
-                    "default: start a local Ray")  # fmt: skip
+    sw.add_argument("--address", help="Ray cluster to join ('auto', host:port of the head "
+                    "or ray://host:port); default: start a local Ray")  # fmt: skip
+    sw.add_argument("--connect-timeout", type=float, default=10.0, metavar="SECONDS",
+                    help="seconds to wait for the --address cluster to answer (10)")  # fmt: skip
     sw.add_argument("--out", type=Path, help="output folder (default runs/sweeps/<name>/); "
                     "the same folder resumes")  # fmt: skip
     sw.add_argument("--keep-runs", action="store_true", help="keep each run's output folder")
@@ -107,6 +143,53 @@ def _parser() -> argparse.ArgumentParser:
 
 def _error(msg: str) -> None:
     print(f"hexapod: error: {msg}", file=sys.stderr)
+
+
+def _path_text(path: Path, limit: int = 120) -> str:
+    text = str(path)
+    return text if len(text) <= limit else text[:50] + "..." + text[-50:]
+
+
+def _out_problem(path: Path, folder: bool) -> str | None:
+    """Why ``path`` cannot be an output folder (``folder``) or file, checked before any work
+    is done (None: it can)."""
+    import os
+
+    shown = _path_text(path)
+    if len(os.fsencode(str(path))) > 4000 or any(len(os.fsencode(p)) > 255 for p in path.parts):
+        return f"{shown}: a name in it is longer than 255 bytes"
+    if path.exists():
+        if folder and not path.is_dir():
+            return f"{shown} is a file, not a folder"
+        if not folder and path.is_dir():
+            return f"{shown} is a folder: give the path of a file to write"
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if existing != path and not existing.is_dir():
+        return f"{_path_text(existing)} is a file: {shown} cannot be below it"
+    if not os.access(existing if existing.is_dir() else existing.parent, os.W_OK):
+        return f"{_path_text(existing)} is not writable (permissions, or a read-only file system)"
+    return None
+
+
+def _write_file(path: Path, text: str) -> int:
+    """Write an output file (``schema --out``, ``model --out``) in one piece."""
+    from hexapod.observers.outputs import write_atomic
+
+    problem = _out_problem(path, folder=False)
+    if problem:
+        _error(problem)
+        return EXIT_USAGE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, text)
+    return EXIT_OK
+
+
+def _workers_problem(workers: int | None) -> str | None:
+    if workers is not None and not 1 <= workers <= MAX_WORKERS:
+        return f"--workers must be in 1..{MAX_WORKERS}, got {workers}"
+    return None
 
 
 def _load(args):
@@ -172,6 +255,11 @@ def format_summary(metrics: dict) -> str:
 
 
 def cmd_run(args) -> int:
+    import math
+
+    if not (math.isfinite(args.rtol) and args.rtol >= 0):
+        _error(f"--rtol must be a finite number >= 0, got {args.rtol}")
+        return EXIT_USAGE
     scn = _load(args)
     from hexapod.runner import check_against, format_checks, load_baseline, run_to_dir
 
@@ -179,11 +267,18 @@ def cmd_run(args) -> int:
     if args.expect is not None:
         try:
             baseline = load_baseline(args.expect)
-        except (OSError, ValueError) as err:
-            _error(f"--expect {args.expect}: {err}")
+        except OSError as err:
+            _error(f"--expect {_path_text(args.expect)}: cannot read: {err.strerror or err}")
             return EXIT_USAGE
-    if args.rtol < 0:
-        _error(f"--rtol must be >= 0, got {args.rtol}")
+        except ValueError as err:
+            _error(f"--expect {_path_text(args.expect)}: {err}")
+            return EXIT_USAGE
+    if args.out is not None and (problem := _out_problem(args.out, folder=True)):
+        _error(f"--out {problem}")
+        return EXIT_USAGE
+    if args.out is not None and (args.out / "scenario.yaml").exists():
+        _error(f"--out {_path_text(args.out)}/ already holds a run (scenario.yaml): choose "
+               "another --out, or remove that folder")  # fmt: skip
         return EXIT_USAGE
     out = args.out or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     sim_s = scn.simulation
@@ -198,7 +293,12 @@ def cmd_run(args) -> int:
         file=sys.stderr,
     )
     outcome = run_to_dir(scn, out, _Progress(sim_s.duration_s, not args.quiet),
-                         record=not args.no_record)  # fmt: skip
+                         record=not args.no_record,
+                         claim="exclusive" if args.out else "fresh")  # fmt: skip
+    out = outcome.out
+    if outcome.status == "io_error":
+        _error(f"{outcome.error}; timeseries.csv holds whole rows only")
+        return EXIT_IO
     if outcome.status == "diverged":
         _error(f"{outcome.error}\n  outputs up to that time are in {out}/")
         return EXIT_DIVERGED
@@ -220,7 +320,8 @@ def cmd_run(args) -> int:
     if baseline is not None:
         checks = check_against(m, *baseline, rtol=args.rtol)
         failed = [c for c in checks if not c.ok]
-        print(f"\nagainst {args.expect}:\n{format_checks(checks)}")
+        print(f"\nagainst {args.expect}: {len(checks)} indices compared\n"
+              f"{format_checks(checks)}")  # fmt: skip
         if failed:
             print(f"{len(failed)} of {len(checks)} indices out of tolerance", file=sys.stderr)
             return EXIT_REGRESSION
@@ -232,13 +333,16 @@ def cmd_compare(args) -> int:
     from hexapod.comparison import compare
     from hexapod.scenario import load_scenario, paper_scenarios
 
-    items = paper_scenarios() if args.paper else []
-    items += [load_scenario(f, check_plan=True) for f in args.scenarios]
-    if len(items) < 2:
+    if problem := _workers_problem(args.workers):
+        _error(problem)
+        return EXIT_USAGE
+    if len(args.scenarios) + 2 * args.paper < 2:
         _error("compare needs two or more scenario files, or --paper")
         return EXIT_USAGE
-    if args.workers is not None and args.workers < 1:
-        _error(f"--workers must be >= 1, got {args.workers}")
+    items = paper_scenarios() if args.paper else []
+    items += [load_scenario(f, args.overrides, check_plan=True) for f in args.scenarios]
+    if args.out is not None and (problem := _out_problem(args.out, folder=True)):
+        _error(f"--out {problem}")
         return EXIT_USAGE
     out = args.out or Path("runs") / f"compare-{time.strftime('%Y%m%d-%H%M%S')}"
     print(f"hexapod compare: {len(items)} scenarios -> {out}/", file=sys.stderr)
@@ -248,7 +352,9 @@ def cmd_compare(args) -> int:
         took = f" in {wall:.1f} s" if wall else ""
         print(f"  {name}: {outcome.status}{took}", file=sys.stderr, flush=True)
 
-    result = compare(items, out, args.workers, args.overrides, progress)
+    result = compare(items, out, args.workers, args.overrides, progress,
+                     claim="exclusive" if args.out else "fresh")  # fmt: skip
+    out = result.out
     print(result.format_table())
     figures = ", ".join(p.name for p in result.figures)
     print(f"\n{out}/: comparison.md (table and figures), comparison.csv, {figures}; "
@@ -257,15 +363,21 @@ def cmd_compare(args) -> int:
 
 
 def cmd_validate(args) -> int:
+    """Every file is checked and reported, whatever happens to the others."""
+    from hexapod.planner import PlanError
     from hexapod.scenario import ScenarioError, load_scenario
 
     bad = 0
     for f in args.files:
         try:
             scn = load_scenario(f, check_plan=True)
-        except ScenarioError as err:
+        except (ScenarioError, PlanError, ValueError) as err:
             bad += 1
-            print(f"{f}: {err}", file=sys.stderr)
+            print(f"{_path_text(f)}: {err}", file=sys.stderr)
+            continue
+        except OSError as err:
+            bad += 1
+            print(f"{_path_text(f)}: cannot read: {err.strerror or err}", file=sys.stderr)
             continue
         print(
             f"{f}: ok ({scn.name}: {scn.robot.legs} legs, {scn.locomotion.gait}, "
@@ -300,7 +412,8 @@ def cmd_schema(args) -> int:
 
     text = json.dumps(json_schema(), indent=2) + "\n"
     if args.out:
-        args.out.write_text(text)
+        if code := _write_file(args.out, text):
+            return code
         print(f"wrote {args.out}", file=sys.stderr)
     else:
         sys.stdout.write(text)
@@ -308,36 +421,54 @@ def cmd_schema(args) -> int:
 
 
 def cmd_model(args) -> int:
+    if problem := _out_problem(args.out, folder=False):
+        _error(f"--out {problem}")
+        return EXIT_USAGE
     scn = _load(args)
     from hexapod.plant.model import build_mjcf
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(build_mjcf(scn))
+    if code := _write_file(args.out, build_mjcf(scn)):
+        return code
     print(f"wrote {args.out}")
     return EXIT_OK
 
 
 def cmd_sweep(args) -> int:
+    import math
+
     from hexapod import sweep as sw
 
-    if args.workers is not None and args.workers < 1:
-        _error(f"--workers must be >= 1, got {args.workers}")
+    if problem := _workers_problem(args.workers):
+        _error(problem)
+        return EXIT_USAGE
+    if not (math.isfinite(args.connect_timeout) and 0 < args.connect_timeout <= 3600):
+        _error(f"--connect-timeout must be in (0, 3600] s, got {args.connect_timeout}")
         return EXIT_USAGE
     spec = sw.load_sweep(args.sweep)
     if args.list:
         for r in spec.runs:
             print(f"{r.index:4d}  {r.key}  " + "  ".join(f"{k}={v}" for k, v in r.params.items()))
         return EXIT_OK
+    out = args.out or Path("runs") / "sweeps" / spec.name
+    if problem := _out_problem(out, folder=True):
+        _error(f"--out {problem}")
+        return EXIT_USAGE
     try:
-        backend = sw.make_backend(args.backend, args.workers, args.address)
+        backend = sw.make_backend(args.backend, args.workers, args.address,
+                                  connect_timeout=args.connect_timeout)  # fmt: skip
+        if hasattr(backend, "connect"):
+            backend.connect()
     except (RuntimeError, ValueError) as err:
         _error(str(err))
         return EXIT_USAGE
-    out = args.out or Path("runs") / "sweeps" / spec.name
     print(f"hexapod sweep: {spec.name}: {len(spec.runs)} runs ({', '.join(spec.parameters)}) "
           f"on {args.backend} -> {out}/", file=sys.stderr)  # fmt: skip
-    res = sw.run_sweep(spec, out, backend, keep_runs=args.keep_runs,
-                       retry_failed=args.retry_failed, progress=not args.quiet)  # fmt: skip
+    try:
+        res = sw.run_sweep(spec, out, backend, keep_runs=args.keep_runs,
+                           retry_failed=args.retry_failed, progress=not args.quiet)  # fmt: skip
+    finally:
+        if hasattr(backend, "close"):
+            backend.close()
     print(f"{spec.name}: {len(res.rows)} of {len(spec.runs)} runs in the table "
           f"({res.computed} computed now, {res.skipped} already done), "
           f"{len(res.failed)} failed -> {out / 'results.csv'}, results.parquet, plots")  # fmt: skip
@@ -351,8 +482,11 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_study(args) -> int:
-    if args.workers < 1:
-        _error(f"--workers must be >= 1, got {args.workers}")
+    if problem := _workers_problem(args.workers):
+        _error(problem)
+        return EXIT_USAGE
+    if problem := _out_problem(args.out, folder=True):
+        _error(f"--out {problem}")
         return EXIT_USAGE
     from hexapod import study
 
@@ -370,8 +504,12 @@ def cmd_study(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    if args.workers < 1 or args.repeats < 1:
-        _error(f"--workers and --repeats must be >= 1, got {args.workers}, {args.repeats}")
+    if not (1 <= args.workers <= MAX_WORKERS and 1 <= args.repeats <= 1000):
+        _error(f"--workers must be in 1..{MAX_WORKERS} and --repeats in 1..1000, got "
+               f"{args.workers}, {args.repeats}")  # fmt: skip
+        return EXIT_USAGE
+    if problem := _out_problem(args.out, folder=True):
+        _error(f"--out {problem}")
         return EXIT_USAGE
     from hexapod import bench
 
@@ -391,15 +529,41 @@ def cmd_bench(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
     import signal
-
-    from hexapod.planner import PlanError
 
     def terminate(signum, frame):  # SIGTERM ends a run like Ctrl-C: outputs are kept
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, terminate)
+    # first of all, so that a signal during start-up (imports, model build, compilation)
+    # is an orderly exit 130 too
+    if threading_main():
+        signal.signal(signal.SIGTERM, terminate)
+    try:
+        code = _main(argv)
+        sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
+        return code
+    except KeyboardInterrupt:
+        _error("interrupted")
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:  # `hexapod validate ... | head`
+        import os
+
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return EXIT_PIPE
+
+
+def threading_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _main(argv: list[str] | None) -> int:
+    args = _parser().parse_args(argv)
+    from hexapod.planner import PlanError
     from hexapod.scenario import ScenarioError
 
     commands = {
@@ -418,6 +582,19 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, PlanError, ValueError) as err:
         _error(str(err))
         return EXIT_USAGE
+    except RuntimeError as err:
+        from hexapod.sweep import BackendError
+
+        if not isinstance(err, BackendError):
+            raise
+        _error(str(err))
+        return EXIT_USAGE
+    except BrokenPipeError:
+        raise
+    except OSError as err:  # an I/O failure outside a run (a run reports its own)
+        where = f" ({_path_text(Path(err.filename))})" if err.filename else ""
+        _error(f"I/O error{where}: {err.strerror or err}")
+        return EXIT_IO
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from hexapod.runner import RunOutcome, run_to_dir
+from hexapod.runner import RunOutcome, claim_folder, run_to_dir
 from hexapod.scenario import Scenario, load_scenario, scenario_from_dict
 
 #: (label, metric key or (key, joint), unit, scale) of the comparison table.
@@ -93,12 +93,15 @@ def compare(
     workers: int | None = None,
     overrides: list[str] = (),
     progress=None,
+    claim: str = "exclusive",
 ) -> Comparison:
     """Run ``scenarios`` (in parallel processes) and write the comparison into ``out``.
 
     ``overrides`` (``section.key=value``) apply to every scenario. ``progress(name,
     outcome)`` is called as each run finishes. The first scenario is the reference of the
-    ratios.
+    ratios. ``out`` is claimed as a run folder is (:func:`hexapod.runner.claim_folder`,
+    marker comparison.md; ``claim`` "fresh" picks a new name on a clash): ``Comparison.out``
+    is the folder used. Each scenario gets its own folder, ``<name>``, ``<name>-2``, ...
     """
     scns = []
     for s in scenarios:
@@ -109,12 +112,16 @@ def compare(
         scns.append(s)
     if len(scns) < 2:
         raise ValueError("compare needs at least two scenarios")
-    names, seen = [], {}
-    for s in scns:  # unique folder names
-        seen[s.name] = seen.get(s.name, 0) + 1
-        names.append(s.name if seen[s.name] == 1 else f"{s.name}-{seen[s.name]}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    names: list[str] = []
+    for s in scns:  # unique folder names (a name may itself look like "a-2")
+        name, k = s.name, 1
+        while name in names:
+            k += 1
+            name = f"{s.name}-{k}"
+        names.append(name)
+    out, marker = claim_folder(Path(out), claim, marker="comparison.md")
+    with marker:
+        marker.write("# Scenario comparison\n\n(running)\n")
     jobs = [(s.to_dict(), str(out / n)) for s, n in zip(scns, names, strict=True)]
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     outcomes: list[RunOutcome | None] = [None] * len(jobs)

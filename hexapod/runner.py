@@ -23,46 +23,125 @@ UNCOMPARED = {"status", "wall_s", "real_time_factor", "us_per_step", "contact_fa
 @dataclass
 class RunOutcome:
     out: Path
-    status: str  # "ok", "diverged" or "interrupted"
+    status: str  # "ok", "diverged", "interrupted" or "io_error"
     metrics: dict[str, Any]
     error: str | None = None
 
 
-def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True) -> RunOutcome:
+class FolderTaken(ValueError):
+    """The output folder cannot be claimed: it holds another run, or it cannot be created."""
+
+
+def claim_folder(out: Path, mode: str = "exclusive", marker: str = "scenario.yaml"):
+    """Create ``out`` for one run and open its ``marker`` file exclusively (mode 'x').
+
+    The exclusive creation of the marker is what makes a folder a run's own: of two runs
+    started into one folder, the second gets :class:`FolderTaken` (``mode`` "exclusive") or
+    a fresh folder ``out-2``, ``out-3``, ... (``mode`` "fresh", for default names);
+    "overwrite" reuses the folder (internal scratch folders). Returns (folder, open file).
+    A folder that cannot be created (a file in the way, a name too long, no permission) is
+    a FolderTaken with the reason, in one line.
+    """
+    out = Path(out)
+    for k in range(1, 1000):
+        cand = out if k == 1 else out.with_name(f"{out.name}-{k}")
+        try:
+            if mode == "fresh":
+                try:
+                    cand.mkdir(parents=True)
+                except FileExistsError:
+                    if not cand.is_dir():
+                        raise
+                    continue
+            else:
+                cand.mkdir(parents=True, exist_ok=True)
+            return cand, (cand / marker).open("w" if mode == "overwrite" else "x")
+        except FileExistsError as err:
+            if mode == "fresh":
+                continue
+            if cand.is_dir() and (cand / marker).exists():
+                raise FolderTaken(f"{cand}/ already holds a run ({marker}): choose another "
+                                  "--out, or remove that folder") from None  # fmt: skip
+            raise FolderTaken(f"cannot create the folder {cand}/: a file is in the way "
+                              f"({err.filename or cand})") from None  # fmt: skip
+        except OSError as err:
+            raise FolderTaken(f"cannot create the folder {_short_path(cand)}/: "
+                              f"{err.strerror or err}") from None  # fmt: skip
+    raise FolderTaken(f"{out}/ and 998 fresh names next to it are taken")
+
+
+def _short_path(path: Path, limit: int = 120) -> str:
+    text = str(path)
+    return text if len(text) <= limit else text[:50] + "..." + text[-50:]
+
+
+def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True,
+               claim: str = "exclusive") -> RunOutcome:  # fmt: skip
     """Simulate ``scenario`` writing scenario.yaml, timeseries.csv, metrics.json in ``out``,
     and the recordings run.rrd and run.mcap (``output.rerun``/``output.mcap``; ``record``
     False skips both).
 
     The model is built and the plan checked before the folder is created, so bad input
-    leaves nothing behind. Divergence and Ctrl-C are caught and reported in the outcome.
+    leaves nothing behind; the folder is then claimed (:func:`claim_folder`, ``claim``:
+    "exclusive", "fresh" or "overwrite"): ``out`` of the outcome is the folder used.
+    Divergence and Ctrl-C are caught and reported in the outcome; so is an I/O failure
+    (disk full, read-only file system) while writing: status "io_error", timeseries.csv
+    cut to its last whole row.
     """
     from hexapod.sim import Simulation, SimulationDiverged
 
     sim = Simulation(scenario)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "scenario.yaml").write_text(scenario.to_yaml())
-    sinks = [CsvSink(out / "timeseries.csv")]
-    if record and scenario.output.rerun:
-        from hexapod.observers.recording import RerunSink
-
-        sinks.append(RerunSink(out / "run.rrd"))
-    if record and scenario.output.mcap:
-        from hexapod.observers.recording import McapSink
-
-        sinks.append(McapSink(out / "run.mcap"))
+    out, marker = claim_folder(out, claim)
+    sinks: list = []
     try:
-        result = sim.run(sinks, progress)
-    except SimulationDiverged as err:
-        metrics = {"status": "diverged", "error": str(err), "simulated_s": err.t}
-        write_metrics(out / "metrics.json", metrics)
-        return RunOutcome(out, "diverged", metrics, str(err))
-    except KeyboardInterrupt:
-        metrics = {"status": "interrupted"}
-        write_metrics(out / "metrics.json", metrics)
-        return RunOutcome(out, "interrupted", metrics, "interrupted")
-    write_metrics(out / "metrics.json", result.metrics)
+        with marker:
+            marker.write(scenario.to_yaml())
+        sinks.append(CsvSink(out / "timeseries.csv"))
+        if record and scenario.output.rerun:
+            from hexapod.observers.recording import RerunSink
+
+            sinks.append(RerunSink(out / "run.rrd"))
+        if record and scenario.output.mcap:
+            from hexapod.observers.recording import McapSink
+
+            sinks.append(McapSink(out / "run.mcap"))
+        try:
+            result = sim.run(sinks, progress)
+        except SimulationDiverged as err:
+            metrics = {"status": "diverged", "error": str(err), "simulated_s": err.t}
+            write_metrics(out / "metrics.json", metrics)
+            return RunOutcome(out, "diverged", metrics, str(err))
+        except KeyboardInterrupt:
+            metrics = {"status": "interrupted"}
+            write_metrics(out / "metrics.json", metrics)
+            return RunOutcome(out, "interrupted", metrics, "interrupted")
+        write_metrics(out / "metrics.json", result.metrics)
+    except OSError as err:
+        return _io_failure(out, sinks, err)
     return RunOutcome(out, "ok", result.metrics)
+
+
+def _io_failure(out: Path, sinks: list, err: OSError) -> RunOutcome:
+    """Stop cleanly after a failed write: sinks aborted, the CSV cut to whole rows, a note
+    in metrics.json when it can still be written."""
+    for s in sinks:
+        abort = getattr(s, "abort", None)
+        try:
+            abort() if abort is not None else s.close(None)
+        except Exception:  # the disk is full: closing may fail too
+            pass
+    what = f" ({Path(err.filename).name})" if getattr(err, "filename", None) else ""
+    error = (f"I/O error while writing the outputs in {_short_path(out)}/{what}: "
+             f"{err.strerror or err}")  # fmt: skip
+    recs = [p.name for p in (out / "run.rrd", out / "run.mcap") if p.exists()]
+    if recs:
+        error += f"; {' and '.join(recs)} may be incomplete and not open"
+    metrics = {"status": "io_error", "error": error}
+    try:
+        write_metrics(out / "metrics.json", metrics)
+    except OSError:
+        pass
+    return RunOutcome(out, "io_error", metrics, error)
 
 
 def flatten(metrics: dict[str, Any], prefix: str = "") -> dict[str, float]:
@@ -104,14 +183,37 @@ class Check:
 
 def load_baseline(path: Path) -> tuple[dict[str, float], dict[str, float]]:
     """A baseline file: a ``metrics.json``, optionally with ``"tolerances": {name: rtol}``
-    (names as printed by the check, e.g. ``torque_rms_Nm.hip``)."""
-    data = json.loads(Path(path).read_text())
+    (names as printed by the check, e.g. ``torque_rms_Nm.hip``).
+
+    Refused (ValueError, one line): a file that is not a JSON object, ``tolerances`` that
+    is not an object of finite numbers >= 0, and a baseline with no numeric index at all
+    (a gate that checks nothing would always pass). OSError when it cannot be read.
+    """
+    from hexapod.safeyaml import YamlLimitError, read_text_file
+
+    try:
+        data = json.loads(read_text_file(Path(path)))
+    except YamlLimitError as err:
+        raise ValueError(str(err)) from None
+    except (json.JSONDecodeError, RecursionError) as err:
+        where = f" at line {err.lineno}, column {err.colno}" if hasattr(err, "lineno") else ""
+        raise ValueError(f"not valid JSON{where}") from None
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: a baseline must be a JSON object of metrics")
+        raise ValueError("a baseline must be a JSON object of metrics (a metrics.json)")
     tol = data.get("tolerances", {}) or {}
-    if not all(isinstance(v, int | float) and v >= 0 for v in tol.values()):
-        raise ValueError(f"{path}: 'tolerances' must map index names to rtol values >= 0")
-    return flatten(data), {k: float(v) for k, v in tol.items()}
+    if not isinstance(tol, dict):
+        raise ValueError("'tolerances' must be an object mapping index names to rtol values "
+                         '>= 0, e.g. {"energy_per_distance_J_m": 0.05}')  # fmt: skip
+    for k, v in tol.items():
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= v < math.inf:
+            raise ValueError(
+                f"tolerances.{str(k)[:60]}: must be a finite rtol >= 0 (got {v!r:.40})"
+            )
+    flat = flatten(data)
+    if not flat:
+        raise ValueError("the baseline names no numeric index to check (a gate on nothing "
+                         "would always pass): give a metrics.json of a run")  # fmt: skip
+    return flat, {k: float(v) for k, v in tol.items()}
 
 
 def check_against(

@@ -12,9 +12,13 @@ that lists each problem with its dotted path, the value and what is allowed.
 
 from __future__ import annotations
 
+import difflib
 import math
+import re
+import types
+import typing
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import (
@@ -26,10 +30,22 @@ from pydantic import (
     model_validator,
 )
 
-from hexapod import params
+from hexapod import params, safeyaml
 from hexapod.planner.gaits import GAITS
+from hexapod.safeyaml import YamlLimitError, clip, load_text, read_yaml_file, short
 
 GaitName = Literal[GAITS]  # the gait names of hexapod.planner.gaits
+#: A joint gain of the controller (Kp_j [Nm/rad] or Kd_j [Nms/rad]).
+Gain = Annotated[float, Field(ge=0, le=1e7)]
+#: Names label a run and name its folder: a slug, so they never make a path or markup.
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+NAME_MAX = 64
+#: The cost check made before a run starts (Scenario._consistent): at most this many base
+#: steps duration_s / dt_s, and at most this much memory for the timeseries kept in memory
+#: (duration_s x rate_hz samples of COLUMNS_PER_LEG x legs + 2 columns, 8 bytes each).
+MAX_STEPS = 2_000_000_000
+MAX_TIMESERIES_BYTES = 2 << 30  # 2 GiB
+COLUMNS_PER_LEG = 34  # len(hexapod.plant.kernel.LEG_COLUMNS); a test keeps them equal
 
 
 class ScenarioError(ValueError):
@@ -39,8 +55,22 @@ class ScenarioError(ValueError):
         self.problems = problems
         self.source = source
         head = f"invalid scenario{f' {source}' if source else ''}"
-        lines = [f"  {path}: {msg} (got {value!r})" for path, value, msg in problems]
-        super().__init__(head + ":\n" + "\n".join(lines))
+        super().__init__(head + ":\n" + format_problems(problems))
+
+
+#: The value of a problem that must not be echoed (unknown keys, foreign files).
+NOT_ECHOED = object()
+
+
+def format_problems(problems: list[tuple[str, Any, str]], limit: int = 20) -> str:
+    """One line per problem, ``path: message (got value)``, echoed values cut short."""
+    lines = []
+    for path, value, msg in problems[:limit]:
+        got = "" if value is NOT_ECHOED else f" (got {short(value)})"
+        lines.append(f"  {clip(str(path), 120)}: {clip(str(msg), 400)}{got}")
+    if len(problems) > limit:
+        lines.append(f"  ... and {len(problems) - limit} more problems")
+    return "\n".join(lines)
 
 
 class _Inconsistent(ValueError):
@@ -52,7 +82,10 @@ class _Inconsistent(ValueError):
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    # allow_inf_nan=False: every number of every section is finite (NaN, inf refused)
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False
+    )
 
 
 _R = params.TABLE1_ROBOT
@@ -62,22 +95,38 @@ _L = params.TABLE1_LOCOMOTION
 class Robot(_Section):
     """Robot geometry, masses and body compliance (Table 1, robot model parameters)."""
 
-    legs: int = Field(6, ge=4, description="number of legs n (even); one body segment per leg")
-    stroke_pitch_m: float = Field(_R["stroke_pitch_m"], gt=0, description="S_P: pair spacing [m]")
-    thigh_length_m: float = Field(_R["thigh_length_m"], gt=0, description="L_i1 [m]")
-    shank_length_m: float = Field(_R["shank_length_m"], gt=0, description="L_i2 [m]")
-    foot_length_m: float = Field(_R["foot_length_m"], gt=0, description="L_i3, heel to toe [m]")
-    foot_offset_m: float = Field(_R["foot_offset_m"], description="O_i: foot path offset [m]")
-    body_mass_kg: float = Field(_R["body_mass_kg"], gt=0, description="M_b, split in n [kg]")
-    thigh_mass_kg: float = Field(_R["thigh_mass_kg"], gt=0, description="M_i1 [kg]")
-    shank_mass_kg: float = Field(_R["shank_mass_kg"], gt=0, description="M_i2 [kg]")
-    foot_mass_kg: float = Field(_R["foot_mass_kg"], gt=0, description="M_i3 [kg]")
-    body_stiffness_x_N_m: float = Field(_R["body_stiffness_x_N_m"], ge=0, description="K_xH")
-    body_stiffness_z_N_m: float = Field(_R["body_stiffness_z_N_m"], ge=0, description="K_yH")
-    body_damping_x_Ns_m: float = Field(_R["body_damping_x_Ns_m"], ge=0, description="B_xH")
-    body_damping_z_Ns_m: float = Field(_R["body_damping_z_Ns_m"], ge=0, description="B_yH")
-    lateral_offset_m: float = Field(0.3, ge=0, description="drawing offset of left/right legs [m]")
-    gravity_m_s2: float = Field(params.GRAVITY_M_S2, gt=0, description="gravity [m/s^2]")
+    legs: int = Field(
+        6, ge=4, le=64, description="number of legs n (even); one body segment per leg"
+    )
+    stroke_pitch_m: float = Field(
+        _R["stroke_pitch_m"], gt=0, le=10, description="S_P: pair spacing [m]"
+    )
+    thigh_length_m: float = Field(_R["thigh_length_m"], gt=0, le=10, description="L_i1 [m]")
+    shank_length_m: float = Field(_R["shank_length_m"], gt=0, le=10, description="L_i2 [m]")
+    foot_length_m: float = Field(
+        _R["foot_length_m"], gt=0, le=10, description="L_i3, heel to toe [m]"
+    )
+    foot_offset_m: float = Field(
+        _R["foot_offset_m"], ge=-10, le=10, description="O_i: foot path offset [m]"
+    )
+    body_mass_kg: float = Field(
+        _R["body_mass_kg"], gt=0, le=1e5, description="M_b, split in n [kg]"
+    )
+    thigh_mass_kg: float = Field(_R["thigh_mass_kg"], gt=0, le=1e4, description="M_i1 [kg]")
+    shank_mass_kg: float = Field(_R["shank_mass_kg"], gt=0, le=1e4, description="M_i2 [kg]")
+    foot_mass_kg: float = Field(_R["foot_mass_kg"], gt=0, le=1e4, description="M_i3 [kg]")
+    body_stiffness_x_N_m: float = Field(
+        _R["body_stiffness_x_N_m"], ge=0, le=1e12, description="K_xH"
+    )
+    body_stiffness_z_N_m: float = Field(
+        _R["body_stiffness_z_N_m"], ge=0, le=1e12, description="K_yH"
+    )
+    body_damping_x_Ns_m: float = Field(_R["body_damping_x_Ns_m"], ge=0, le=1e10, description="B_xH")
+    body_damping_z_Ns_m: float = Field(_R["body_damping_z_Ns_m"], ge=0, le=1e10, description="B_yH")
+    lateral_offset_m: float = Field(
+        0.3, ge=0, le=10, description="drawing offset of left/right legs [m]"
+    )
+    gravity_m_s2: float = Field(params.GRAVITY_M_S2, gt=0, le=100, description="gravity [m/s^2]")
 
     @field_validator("legs")
     @classmethod
@@ -104,10 +153,12 @@ class Locomotion(_Section):
         None, description="explicit phase vector phi_i in [0, 1), one per leg; overrides gait"
     )
     duty_factor: float = Field(_L["duty_factor"], gt=0, lt=1, description="beta, in (0, 1)")
-    step_length_m: float = Field(_L["step_length_m"], gt=0, description="L_S [m]")
-    body_height_m: float = Field(_L["body_height_m"], gt=0, description="H_B [m]")
-    foot_clearance_m: float = Field(_L["foot_clearance_m"], ge=0, description="F_C [m]")
-    speed_m_s: float = Field(_L["speed_m_s"], gt=0, description="V_F; cycle T = L_S / V_F [m/s]")
+    step_length_m: float = Field(_L["step_length_m"], gt=0, le=10, description="L_S [m]")
+    body_height_m: float = Field(_L["body_height_m"], gt=0, le=10, description="H_B [m]")
+    foot_clearance_m: float = Field(_L["foot_clearance_m"], ge=0, le=10, description="F_C [m]")
+    speed_m_s: float = Field(
+        _L["speed_m_s"], gt=0, le=100, description="V_F; cycle T = L_S / V_F [m/s]"
+    )
     foot_angle_rad: float = Field(
         0.0,
         gt=-math.pi / 2,
@@ -124,15 +175,16 @@ class Ground(_Section):
     """Soil of eq. (10)-(11); ``preset`` gives the defaults, other fields override them."""
 
     preset: Literal["compact_clay"] = Field("compact_clay", description="Table 1 soil preset")
-    stiffness_x_N_m: float | None = Field(None, gt=0, description="K_xF [N/m]")
-    stiffness_z_N_m: float | None = Field(None, gt=0, description="K_yF [N/m]")
-    damping_x_Ns_m: float | None = Field(None, ge=0, description="B_xF [Ns/m]")
-    damping_z_Ns_m: float | None = Field(None, ge=0, description="B_yF [Ns/m]")
-    exponent_x: float | None = Field(None, ge=0, description="v_x of eq. (11)")
-    exponent_z: float | None = Field(None, ge=0, description="v_y of eq. (11)")
+    stiffness_x_N_m: float | None = Field(None, gt=0, le=1e12, description="K_xF [N/m]")
+    stiffness_z_N_m: float | None = Field(None, gt=0, le=1e12, description="K_yF [N/m]")
+    damping_x_Ns_m: float | None = Field(None, ge=0, le=1e12, description="B_xF [Ns/m]")
+    damping_z_Ns_m: float | None = Field(None, ge=0, le=1e12, description="B_yF [Ns/m]")
+    exponent_x: float | None = Field(None, ge=0, le=10, description="v_x of eq. (11)")
+    exponent_z: float | None = Field(None, ge=0, le=10, description="v_y of eq. (11)")
     max_penetration_m: float | None = Field(
         None,
         gt=0,
+        le=1.0,
         description="Delta_iyFMax of eq. (11) [m]; default: static penetration of the "
         "standing robot, weight / (2 n K_yF)",
     )
@@ -159,14 +211,16 @@ class Control(_Section):
     """Joint control: cascade Gc2 (Gc1 e - J_F^T F_RF) or plain PD Gc1 e (Table 2, eq. 12)."""
 
     mode: Literal["cascade", "pd"] = Field("cascade", description="cascade or plain PD")
-    kp: tuple[float, float, float] = Field(
+    kp: tuple[Gain, Gain, Gain] = Field(
         params.TABLE2_ACTIVE["kp"], description="Kp_j hip, knee, ankle [Nm/rad]"
     )
-    kd: tuple[float, float, float] = Field(
+    kd: tuple[Gain, Gain, Gain] = Field(
         params.TABLE2_ACTIVE["kd"], description="Kd_j hip, knee, ankle [Nms/rad]"
     )
-    force_gain: float = Field(params.FORCE_LOOP_GAIN, gt=0, description="Gc2 (Kp = 0.9)")
-    torque_max_Nm: float = Field(params.TORQUE_MAX_NM, gt=0, description="tau_max of eq. (7)")
+    force_gain: float = Field(params.FORCE_LOOP_GAIN, gt=0, le=1e3, description="Gc2 (Kp = 0.9)")
+    torque_max_Nm: float = Field(
+        params.TORQUE_MAX_NM, gt=0, le=1e6, description="tau_max of eq. (7)"
+    )
     force_sensor: ForceSensor = ForceSensor()
 
 
@@ -175,10 +229,10 @@ class Ankle(_Section):
 
     mode: Literal["motor", "passive"] = Field("motor", description="motor or passive")
     stiffness_Nm_rad: float = Field(
-        params.TABLE2_PASSIVE["K3_Nm_rad"], ge=0, description="K_3 of eq. (8) [Nm/rad]"
+        params.TABLE2_PASSIVE["K3_Nm_rad"], ge=0, le=1e7, description="K_3 of eq. (8) [Nm/rad]"
     )
     damping_Nms_rad: float = Field(
-        params.TABLE2_PASSIVE["B3_Nms_rad"], ge=0, description="B_3 of eq. (8) [Nms/rad]"
+        params.TABLE2_PASSIVE["B3_Nms_rad"], ge=0, le=1e5, description="B_3 of eq. (8) [Nms/rad]"
     )
     spring_rest_rad: float | None = Field(
         None,
@@ -193,7 +247,7 @@ class Ankle(_Section):
 class Simulation(_Section):
     """Time integration and the analysis window."""
 
-    duration_s: float = Field(4.0, gt=0, description="simulated time [s]")
+    duration_s: float = Field(4.0, gt=0, le=3600, description="simulated time [s]")
     dt_s: float = Field(
         2.5e-6,
         ge=1e-8,
@@ -234,23 +288,23 @@ class Simulation(_Section):
         "able to gain within a step, on top of its measured one (approach_fraction)",
     )
     touchdown_lead_s: float = Field(
-        5e-4, ge=0, description="fine steps start this long before a predicted touchdown [s]"
+        5e-4, ge=0, le=1, description="fine steps start this long before a predicted touchdown [s]"
     )
     contact_settle_s: float = Field(
-        0.0, ge=0, description="fine steps go on this long after a contact change [s]"
+        0.0, ge=0, le=1, description="fine steps go on this long after a contact change [s]"
     )
     skip_cycles: int = Field(
-        1, ge=0, description="gait cycles left out of the metrics (start transient)"
+        1, ge=0, le=1000, description="gait cycles left out of the metrics (start transient)"
     )
-    seed: int = Field(0, ge=0, description="random seed (the model is deterministic)")
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="random seed (the model is deterministic)")
 
 
 class Output(_Section):
     """What a run writes."""
 
-    rate_hz: float = Field(1000.0, gt=0, description="timeseries sample rate [Hz]")
+    rate_hz: float = Field(1000.0, ge=1, le=1e6, description="timeseries sample rate [Hz]")
     scene_rate_hz: float = Field(
-        100.0, gt=0,
+        100.0, ge=0.1, le=1e4,
         description="sample rate of the 3D scene in the recordings [Hz] (plots and channels "
         "use rate_hz); must divide rate_hz",
     )  # fmt: skip
@@ -261,7 +315,14 @@ class Output(_Section):
 class Scenario(_Section):
     """One run of the model. The defaults are the paper's motor-ankle case."""
 
-    name: str = Field("paper_motor_ankle", min_length=1, description="label of the run")
+    name: str = Field(
+        "paper_motor_ankle",
+        min_length=1,
+        max_length=NAME_MAX,
+        pattern=NAME_PATTERN,
+        description="label of the run and the name of its output folder: letters, digits, "
+        "'_', '.', '-', starting with a letter or digit (a file's own name is slugged)",
+    )
     robot: Robot = Robot()
     locomotion: Locomotion = Locomotion()
     ground: Ground = Ground()
@@ -294,9 +355,29 @@ class Scenario(_Section):
         if sim.duration_s < sim.dt_s:
             problems.append(("simulation.duration_s", sim.duration_s,
                              f"must be at least one timestep ({sim.dt_s:g} s)"))  # fmt: skip
+        problems += self._cost_problems()
         if problems:
             raise _Inconsistent(problems)
         return self
+
+    def _cost_problems(self) -> list[tuple[str, Any, str]]:
+        """The run's cost, checked before it starts: base steps and timeseries memory."""
+        sim, out = self.simulation, self.output
+        steps = sim.duration_s / sim.dt_s
+        problems = []
+        if steps > MAX_STEPS:
+            problems.append(("simulation.duration_s", sim.duration_s,
+                             f"{steps:.3g} steps of simulation.dt_s = {sim.dt_s:g} s: at most "
+                             f"{MAX_STEPS:.3g} (a shorter duration or a larger dt_s)"))  # fmt: skip
+        columns = COLUMNS_PER_LEG * self.robot.legs + 2
+        nbytes = sim.duration_s * out.rate_hz * columns * 8
+        if nbytes > MAX_TIMESERIES_BYTES:
+            problems.append(("output.rate_hz", out.rate_hz,
+                             f"the timeseries of {sim.duration_s:g} s at {out.rate_hz:g} Hz "
+                             f"({columns} columns) needs {nbytes / 2**30:.3g} GiB: at most "
+                             f"{MAX_TIMESERIES_BYTES / 2**30:g} GiB (a lower rate_hz or a "
+                             "shorter simulation.duration_s)"))  # fmt: skip
+        return problems
 
     # Derived values used across blocks -------------------------------------------------
     @property
@@ -329,6 +410,76 @@ class Scenario(_Section):
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
 
+def _field_at(loc: tuple) -> tuple[Any, list]:
+    """(annotation, constraint metadata) of the scenario field at a pydantic error location."""
+    ann: Any = Scenario
+    meta: list = []
+    for part in loc:
+        ann = _strip_optional(ann)
+        if isinstance(part, str) and isinstance(ann, type) and issubclass(ann, BaseModel):
+            info = ann.model_fields.get(part)
+            if info is None:
+                return None, []
+            ann, meta = info.annotation, list(info.metadata)
+        elif isinstance(part, int) and typing.get_origin(ann) is tuple:
+            args = [a for a in typing.get_args(ann) if a is not Ellipsis]
+            ann = args[min(part, len(args) - 1)] if args else None
+            meta = []
+        else:
+            return None, []
+        if typing.get_origin(ann) is Annotated:
+            ann, *extra = typing.get_args(ann)
+            meta += [m for x in extra for m in getattr(x, "metadata", [x])]
+    return _strip_optional(ann), meta
+
+
+def _strip_optional(ann: Any) -> Any:
+    if typing.get_origin(ann) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(ann) if a is not type(None)]
+        if len(args) == 1:
+            return args[0]
+    return ann
+
+
+def _bounds_text(meta: list) -> str:
+    """'0 < x <= 3600' from a field's annotated_types constraints ('' without bounds)."""
+    lo = hi = ""
+    for m in meta:
+        for attr, side, op in (("gt", "lo", "<"), ("ge", "lo", "<="), ("lt", "hi", "<"),
+                               ("le", "hi", "<=")):  # fmt: skip
+            v = getattr(m, attr, None)
+            if v is not None and not isinstance(v, str):
+                if side == "lo":
+                    lo = f"{v:g} {op} "
+                else:
+                    hi = f" {op} {v:g}"
+    return f"{lo}x{hi}" if lo or hi else ""
+
+
+def allowed_keys(loc: tuple) -> list[str]:
+    """The keys allowed in the section at ``loc`` (() is the top level, ``base`` included)."""
+    ann, _ = _field_at(loc) if loc else (Scenario, [])
+    if not (isinstance(ann, type) and issubclass(ann, BaseModel)):
+        return []
+    keys = list(ann.model_fields)
+    return keys + ["base"] if not loc else keys
+
+
+def unknown_key_message(key: str, allowed: list[str]) -> str:
+    """'unknown key 'x'; allowed: a, b, c; did you mean 'b'?' (difflib's nearest match)."""
+    msg = f"unknown key {clip(repr(key), 60)}"
+    if allowed:
+        msg += f"; allowed: {', '.join(allowed)}"
+        near = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
+        if near:
+            msg += f"; did you mean {near[0]!r}?"
+    return msg
+
+
+_NUMBER_ERRORS = ("finite_number", "float_parsing", "float_type", "int_parsing", "int_type",
+                  "int_from_float")  # fmt: skip
+
+
 def _problems(err: ValidationError) -> list[tuple[str, Any, str]]:
     out = []
     for e in err.errors():
@@ -336,11 +487,23 @@ def _problems(err: ValidationError) -> list[tuple[str, Any, str]]:
         if isinstance(inner, _Inconsistent):
             out += inner.problems
             continue
-        path = ".".join(str(p) for p in e["loc"]) or "(scenario)"
+        loc = tuple(e["loc"])
+        path = ".".join(str(p) for p in loc) or "(scenario)"
         msg = e["msg"].removeprefix("Value error, ")
+        value = e.get("input")
         if e["type"] == "extra_forbidden":
-            msg = "unknown key"
-        out.append((path, e.get("input"), msg))
+            msg, value = unknown_key_message(str(loc[-1]), allowed_keys(loc[:-1])), NOT_ECHOED
+        elif e["type"] == "string_pattern_mismatch" and loc == ("name",):
+            msg = ("must be a slug: letters, digits, '_', '.', '-', starting with a letter or "
+                   f"digit, at most {NAME_MAX} characters")  # fmt: skip
+        elif e["type"] == "model_type":
+            keys = allowed_keys(loc)
+            msg = "must be a section (a mapping)" + (f" of {', '.join(keys)}" if keys else "")
+        elif e["type"] in _NUMBER_ERRORS:
+            bounds = _bounds_text(_field_at(loc)[1])
+            if bounds and bounds not in msg:
+                msg += f" (allowed: {bounds})"
+        out.append((path, value, msg))
     return out
 
 
@@ -354,17 +517,25 @@ def _set_dotted(tree: dict, dotted: str, value: Any) -> None:
     node[keys[-1]] = value
 
 
+MAX_OVERRIDE_CHARS = 10_000
+
+
 def parse_override(text: str) -> tuple[str, Any]:
     """Parse ``section.key=value`` (the value is read as YAML: numbers, lists, strings)."""
+    form = "an override must look like section.key=value"
+    if len(text) > MAX_OVERRIDE_CHARS:
+        raise ScenarioError([("--set", text, f"longer than {MAX_OVERRIDE_CHARS} characters")])
     if "=" not in text:
-        raise ScenarioError([(text, text, "an override must look like section.key=value")])
+        raise ScenarioError([(text, text, form)])
     key, raw = text.split("=", 1)
     key = key.strip()
-    if not key:
-        raise ScenarioError([(text, text, "an override must look like section.key=value")])
+    if not key or not all(key.split(".")):
+        raise ScenarioError([(text, text, form)])
     try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError:
+        value = load_text(raw)
+    except YamlLimitError as err:
+        if "not valid YAML" not in str(err):
+            raise ScenarioError([(key, NOT_ECHOED, str(err))]) from None
         value = raw
     return key, value
 
@@ -424,28 +595,57 @@ def plan_problems(scenario: Scenario) -> list[tuple[str, Any, str]]:
     return []
 
 
+SCENARIO_SUFFIXES = (".yaml", ".yml")
+MAX_BASE_CHAIN = 16
+
+
+def slug(text: str) -> str:
+    """``text`` as a scenario name (NAME_PATTERN): other characters become '_'."""
+    out = re.sub(r"[^A-Za-z0-9_.-]+", "_", text).lstrip("._-")[:NAME_MAX]
+    return out or "scenario"
+
+
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except OSError:  # a name too long, a loop of links
+        return False
+
+
 def read_scenario_tree(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     """The mapping of a scenario file with its ``base:`` chain merged in (base first).
 
-    ``base`` is a path relative to the file that names it; a child's values override its
-    base's, section by section.
+    ``base`` is a path relative to the file that names it, of a scenario file (``.yaml`` or
+    ``.yml``); a child's values override its base's, section by section. A file's content
+    is never repeated in an error (a ``base:`` may point at a file that is not a scenario).
+    Files are read with the limits of :mod:`hexapod.safeyaml`.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError([("base" if _seen else "file", str(path), "no such scenario file")])
+    what = "base" if _seen else "file"
+    if _seen and path.suffix.lower() not in SCENARIO_SUFFIXES:
+        raise ScenarioError([("base", str(path), "must name a scenario file (.yaml or .yml)")])
+    if len(_seen) > MAX_BASE_CHAIN:
+        raise ScenarioError([("base", str(path), f"more than {MAX_BASE_CHAIN} bases in a chain")])
+    if not _is_file(path):
+        raise ScenarioError([(what, str(path), "no such scenario file")])
     if path.resolve() in _seen:
         raise ScenarioError([("base", str(path), "circular base: a file inherits from itself")])
     try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as err:
-        raise ScenarioError([("file", str(path), f"not valid YAML: {err}")]) from None
+        data = read_yaml_file(path)
+    except OSError as err:
+        raise ScenarioError([(what, str(path), f"cannot read: {err.strerror}")]) from None
+    except YamlLimitError as err:
+        raise ScenarioError([(what, str(path), str(err))]) from None
+    if data is None:
+        data = {}
     if not isinstance(data, dict):
-        raise ScenarioError([("file", str(path), "a scenario must be a mapping of sections")])
+        raise ScenarioError([(what, str(path), "a scenario must be a mapping of sections")])
     base = data.pop("base", None)
     if base is None:
         return data
     if not isinstance(base, str):
-        raise ScenarioError([("base", base, "must be the path of another scenario file")])
+        msg = "must be the path of another scenario file (.yaml or .yml)"
+        raise ScenarioError([("base", base, msg)])
     parent = read_scenario_tree(path.parent / base, (*_seen, path.resolve()))
     parent.pop("name", None)
     return _merge(parent, data)
@@ -457,12 +657,12 @@ def load_scenario(
     """Read a scenario YAML file (None: the paper's default) and apply overrides.
 
     The file may name a ``base:`` scenario to inherit from. Without a ``name`` the
-    scenario is named after the file.
+    scenario is named after the file (slugged: see :data:`NAME_PATTERN`).
     """
     if path is None:
         return scenario_from_dict({}, overrides, "(default)", check_plan)
     data = read_scenario_tree(path)
-    data.setdefault("name", Path(path).stem)
+    data.setdefault("name", slug(Path(path).stem))
     return scenario_from_dict(data, overrides, str(path), check_plan)
 
 
@@ -471,6 +671,15 @@ def json_schema() -> dict[str, Any]:
     schema = Scenario.model_json_schema()
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["title"] = "hexapod scenario"
+    schema["description"] = (
+        "One run of the hexapod model. Every number must be finite and within its field's "
+        "minimum/maximum. Checked before a run starts: at most "
+        f"{MAX_STEPS:.3g} base steps (simulation.duration_s / simulation.dt_s) and at most "
+        f"{MAX_TIMESERIES_BYTES / 2**30:g} GiB of timeseries in memory (duration_s x "
+        f"output.rate_hz samples of {COLUMNS_PER_LEG} x robot.legs + 2 columns of 8 bytes). "
+        f"Files: at most {safeyaml.MAX_FILE_BYTES} bytes of UTF-8, {safeyaml.MAX_ALIASES} "
+        f"YAML aliases, {safeyaml.MAX_DEPTH} levels of nesting, {MAX_BASE_CHAIN} bases."
+    )
     schema["properties"]["base"] = {
         "type": "string",
         "description": "path of a scenario file to inherit from (relative to this file)",

@@ -32,6 +32,7 @@ and the plots are written at the end, and after an interruption from the rows so
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import itertools
 import json
@@ -47,9 +48,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from hexapod.scenario import Scenario, ScenarioError, read_scenario_tree, scenario_from_dict
+from hexapod.safeyaml import YamlLimitError, read_yaml_file
+from hexapod.scenario import (
+    NAME_MAX,
+    NAME_PATTERN,
+    NOT_ECHOED,
+    SCENARIO_SUFFIXES,
+    Scenario,
+    ScenarioError,
+    format_problems,
+    read_scenario_tree,
+    scenario_from_dict,
+    slug,
+    unknown_key_message,
+)
 
 #: Row fields before the varied values and the metrics.
 RUN_FIELDS = ("index", "key", "status", "error", "attempts", "wall_s")
@@ -67,6 +80,10 @@ PLOTTED = (
 #: Metrics that depend on the machine: not part of the comparison between backends.
 MACHINE_DEPENDENT = {"wall_s", "real_time_factor", "us_per_step"}
 _SECTIONS = {"name", "base", "set", "grid", "zip", "random", "description"}
+#: At most this many runs in one sweep (checked before any run is expanded).
+MAX_RUNS = 100_000
+#: A sweep's name, with "-<index>" appended, names its runs (at most NAME_MAX characters).
+SWEEP_NAME_MAX = NAME_MAX - 7
 _INDEXED = re.compile(r"^(?P<path>[A-Za-z_][\w.]*)\[(?P<i>\d+)\]$")
 
 
@@ -75,8 +92,8 @@ class SweepError(ScenarioError):
 
     def __init__(self, problems: list[tuple[str, Any, str]], source: str | None = None):
         super().__init__(problems, source)
-        lines = [f"  {path}: {msg} (got {value!r})" for path, value, msg in problems]
-        self.args = (f"invalid sweep{f' {source}' if source else ''}:\n" + "\n".join(lines),)
+        head = f"invalid sweep{f' {source}' if source else ''}:\n"
+        self.args = (head + format_problems(problems),)
 
 
 @dataclass(frozen=True)
@@ -142,8 +159,8 @@ def _axis_values(spec, path, problems, random_ok=False):
             n = _number(args[2], f"{path}.{kind}[2]", problems, integer=True)
             if None in (a, b, n):
                 return []
-            if n < 1:
-                problems.append((f"{path}.{kind}[2]", n, "num must be >= 1"))
+            if not 1 <= n <= MAX_RUNS:
+                problems.append((f"{path}.{kind}[2]", n, f"num must be in 1..{MAX_RUNS}"))
                 return []
             if kind == "geomspace" and (a <= 0 or b <= 0):
                 problems.append((path, spec, "geomspace needs start and stop > 0"))
@@ -211,12 +228,13 @@ def load_sweep(path: str | Path) -> Sweep:
     """Read and expand a sweep file; every problem is reported at once (SweepError)."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = read_yaml_file(path)
     except OSError as err:
         raise SweepError([("file", str(path), f"cannot read: {err.strerror}")]) from None
-    except yaml.YAMLError as err:
-        raise SweepError([("file", str(path), f"not valid YAML: {err}")]) from None
-    return sweep_from_dict(data, path.parent, str(path), default_name=path.stem)
+    except YamlLimitError as err:
+        raise SweepError([("file", str(path), str(err))]) from None
+    name = slug(path.stem)[:SWEEP_NAME_MAX]
+    return sweep_from_dict(data, path.parent, str(path), default_name=name)
 
 
 def sweep_from_dict(data, folder: Path = Path("."), source: str = "(sweep)",
@@ -226,10 +244,23 @@ def sweep_from_dict(data, folder: Path = Path("."), source: str = "(sweep)",
         raise SweepError([("(top level)", data, "a sweep file is a mapping")], source)
     for key in data:
         if key not in _SECTIONS:
-            problems.append((key, data[key], f"unknown section; allowed: {sorted(_SECTIONS)}"))
-    name = str(data.get("name", default_name))
+            problems.append(
+                (str(key), NOT_ECHOED, unknown_key_message(str(key), sorted(_SECTIONS)))
+            )
+    name = data.get("name", default_name)
+    if not (isinstance(name, str) and len(name) <= SWEEP_NAME_MAX
+            and re.match(NAME_PATTERN, name)):  # fmt: skip
+        problems.append(("name", name, "must be a slug: letters, digits, '_', '.', '-', "
+                         f"starting with a letter or digit, at most {SWEEP_NAME_MAX} "
+                         "characters (the runs are named <name>-<index>)"))  # fmt: skip
+        name = default_name[:SWEEP_NAME_MAX]
     base = data.get("base")
-    base_path = (folder / base) if base is not None else None
+    base_path = None
+    if base is not None:
+        if not isinstance(base, str) or Path(base).suffix.lower() not in SCENARIO_SUFFIXES:
+            problems.append(("base", base, "must be the path of a scenario file (.yaml or .yml)"))
+        else:
+            base_path = folder / base
     fixed = data.get("set") or {}
     if not isinstance(fixed, dict):
         problems.append(("set", fixed, "must map dotted paths to values"))
@@ -254,8 +285,8 @@ def sweep_from_dict(data, folder: Path = Path("."), source: str = "(sweep)",
         else:
             samples = _number(rnd.get("samples"), "random.samples", problems, integer=True)
             seed = _number(rnd.get("seed", 0), "random.seed", problems, integer=True)
-            if samples is not None and samples < 1:
-                problems.append(("random.samples", samples, "must be >= 1"))
+            if samples is not None and not 1 <= samples <= MAX_RUNS:
+                problems.append(("random.samples", samples, f"must be in 1..{MAX_RUNS}"))
             dists = {str(p): _axis_values(s, f"random.parameters.{p}", problems, True)
                      for p, s in rnd["parameters"].items()}  # fmt: skip
             random = {"samples": samples, "seed": seed, "parameters": dists}
@@ -266,6 +297,15 @@ def sweep_from_dict(data, folder: Path = Path("."), source: str = "(sweep)",
     if not seen:
         problems.append(("grid", None, "a sweep varies at least one parameter"))
     sweep = Sweep(name, base_path, dict(fixed), grid, zipped, random, source)
+    if not problems:
+        count = math.prod(len(v) for v in grid.values())
+        count *= len(next(iter(zipped.values()))) if zipped else 1
+        count *= random["samples"] if random else 1
+        if count > MAX_RUNS:
+            sizes = {p: len(v) for p, v in {**grid, **zipped}.items()}
+            if random:
+                sizes["random.samples"] = random["samples"]
+            problems.append(("grid", sizes, f"{count:.3g} runs: at most {MAX_RUNS} in a sweep"))
     if problems:
         raise SweepError(problems, source)
     sweep.runs = expand(sweep)
@@ -311,7 +351,7 @@ def expand(sweep: Sweep) -> list[Run]:
         try:
             _set_path(base, str(p), v)
         except KeyError:
-            problems.append((f"set.{p}", v, "no such scenario field (see `hexapod schema`)"))
+            problems.append((f"set.{p}", v, _no_field(str(p), base)))
     runs: list[Run] = []
     for index, params in enumerate(_combinations(sweep)):
         tree = json.loads(json.dumps(base))
@@ -321,7 +361,7 @@ def expand(sweep: Sweep) -> list[Run]:
             try:
                 _set_path(tree, p, v)
             except KeyError:
-                problems.append((p, v, "no such scenario field (see `hexapod schema`)"))
+                problems.append((p, v, _no_field(p, base)))
                 bad = True
         if bad:
             break
@@ -336,6 +376,22 @@ def expand(sweep: Sweep) -> list[Run]:
     return runs
 
 
+def _no_field(path: str, tree: dict) -> str:
+    """'no such scenario field', with the nearest dotted path of the scenario (difflib)."""
+    paths: list[str] = []
+
+    def walk(node, prefix):
+        for k, v in node.items():
+            paths.append(prefix + k)
+            if isinstance(v, dict):
+                walk(v, f"{prefix}{k}.")
+
+    walk(tree, "")
+    msg = "no such scenario field (see `hexapod schema`)"
+    near = difflib.get_close_matches(path, paths, n=1, cutoff=0.6)
+    return msg + (f"; did you mean {near[0]!r}?" if near else "")
+
+
 # -- executing one run (in a worker process) ---------------------------------------------
 
 
@@ -348,9 +404,14 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
     try:
         scn = Scenario.model_validate(job["scenario"])
         if job.get("keep"):
+            import shutil
+
             from hexapod.runner import run_to_dir
 
-            outcome = run_to_dir(scn, Path(job["keep"]), record=True)
+            keep = Path(job["keep"])
+            if keep.exists():  # this sweep's own folder of an earlier, failed attempt
+                shutil.rmtree(keep)
+            outcome = run_to_dir(scn, keep, record=True)
             status, metrics, error = outcome.status, outcome.metrics, outcome.error or ""
         else:
             from hexapod.sim import SimulationDiverged, simulate
@@ -456,23 +517,58 @@ class LocalBackend:
 
 
 def _call(fn, job):
-    """A Ray task: ``fn(job)`` (fn is shipped by value, so tests can pass their own)."""
-    return fn(job)
+    """A Ray task: ``fn(job)`` (fn is shipped by value, so tests can pass their own); the row
+    records the Ray node that ran it (``node``, in results.jsonl only)."""
+    import ray
+
+    row = fn(job)
+    row["node"] = ray.get_runtime_context().get_node_id()
+    return row
+
+
+class BackendError(RuntimeError):
+    """A backend cannot start: Ray missing, a cluster that does not answer."""
+
+
+#: Seconds to wait for a Ray cluster given by --address to answer (``--connect-timeout``).
+RAY_CONNECT_TIMEOUT_S = 10.0
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Fail fast (BackendError) when nothing answers at a Ray address ``[ray://]host:port``."""
+    import socket
+
+    m = re.match(r"^(?:ray://)?\[?(?P<host>[^\]/]+?)\]?(?::(?P<port>\d+))?/?$", address)
+    if m is None:
+        raise BackendError(f"--address {address!r}: must be 'auto', host:port or ray://host:port")
+    default = 10001 if address.startswith("ray://") else 6379
+    port = int(m["port"] or default)
+    try:
+        with socket.create_connection((m["host"], port), timeout=timeout):
+            pass
+    except OSError as err:
+        reason = "no answer" if isinstance(err, TimeoutError) else (err.strerror or str(err))
+        raise BackendError(
+            f"cannot reach a Ray cluster at {address} ({reason} within {timeout:g} s): start "
+            "one with `ray start --head` there, or check the address and --connect-timeout"
+        ) from None
 
 
 class RayBackend:
     """The same jobs as Ray tasks: on an existing cluster (``address``: "auto" or a URL) or on
     a local Ray started here with ``workers`` CPUs and no dashboard. A task whose worker
-    dies is retried once by Ray, then recorded as failed."""
+    dies is retried once by Ray, then recorded as failed. A cluster that does not answer
+    within ``connect_timeout`` seconds is a :class:`BackendError`."""
 
     name = "ray"
 
     def __init__(self, workers: int | None = None, address: str | None = None,
-                 execute_fn=execute, retries: int = 1):  # fmt: skip
+                 execute_fn=execute, retries: int = 1,
+                 connect_timeout: float = RAY_CONNECT_TIMEOUT_S):  # fmt: skip
         try:
             import ray
         except ImportError:
-            raise RuntimeError(
+            raise BackendError(
                 "the ray backend needs Ray: pip install 'hexapod[ray]' (or pip install ray)"
             ) from None
         self.ray = ray
@@ -480,19 +576,40 @@ class RayBackend:
         self.address = address
         self.execute_fn = execute_fn
         self.retries = retries
+        self.connect_timeout = connect_timeout
+        self._started = False
+
+    def connect(self) -> None:
+        """Join the cluster (or start a local Ray); BackendError with a reason if it fails."""
+        ray = self.ray
+        if ray.is_initialized():
+            return
+        kwargs: dict[str, Any] = {"log_to_driver": False, "configure_logging": False}
+        if self.address:
+            if self.address != "auto":
+                _probe(self.address, self.connect_timeout)
+            kwargs["address"] = self.address
+        else:
+            kwargs.update(num_cpus=self.workers or os.cpu_count() or 1,
+                          include_dashboard=False)  # fmt: skip
+        try:
+            ray.init(**kwargs)
+        except KeyboardInterrupt:
+            raise
+        except Exception as err:
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
+            where = f"the Ray cluster at {self.address}" if self.address else "a local Ray"
+            raise BackendError(f"cannot start {where}: {first}") from None
+        self._started = True
+
+    def close(self) -> None:
+        if self._started:
+            self.ray.shutdown()
+            self._started = False
 
     def run(self, jobs):
         ray = self.ray
-        started = False
-        if not ray.is_initialized():
-            kwargs: dict[str, Any] = {"log_to_driver": False, "configure_logging": False}
-            if self.address:
-                kwargs["address"] = self.address
-            else:
-                kwargs.update(num_cpus=self.workers or os.cpu_count() or 1,
-                              include_dashboard=False)  # fmt: skip
-            ray.init(**kwargs)
-            started = True
+        self.connect()
         try:
             task = ray.remote(num_cpus=1, max_retries=self.retries)(_call)
             pending = {task.remote(self.execute_fn, job): job for job in jobs}
@@ -512,8 +629,7 @@ class RayBackend:
                            "metrics": {}, "wall_s": math.nan}  # fmt: skip
                 yield row
         finally:
-            if started:
-                ray.shutdown()
+            self.close()
 
 
 # -- the sweep ----------------------------------------------------------------------------
@@ -534,16 +650,25 @@ class SweepResult:
 
 def read_log(path: Path) -> dict[str, dict[str, Any]]:
     """Rows of results.jsonl by key (the last line of a key wins); a torn last line from
-    a hard kill is ignored."""
+    a hard kill, and any line that is not a result row (not JSON, not an object with a
+    ``key`` and a ``status``), is ignored: that run is computed again."""
     rows: dict[str, dict[str, Any]] = {}
     if path.exists():
-        for line in path.read_text().splitlines():
+        for line in path.read_bytes().decode("utf-8", "replace").splitlines():
             try:
                 row = json.loads(line)
-            except json.JSONDecodeError:
+            except (json.JSONDecodeError, RecursionError):
                 continue
-            rows[row["key"]] = row
+            if _is_result_row(row):
+                rows[row["key"]] = row
     return rows
+
+
+def _is_result_row(row: Any) -> bool:
+    """A line of results.jsonl that is a result row (other JSON lines are ignored)."""
+    return (isinstance(row, dict) and isinstance(row.get("key"), str)
+            and isinstance(row.get("status"), str)
+            and isinstance(row.get("metrics", {}), dict))  # fmt: skip
 
 
 def _drop_torn_tail(path: Path) -> None:
@@ -561,11 +686,38 @@ def run_sweep(sweep: Sweep, out: Path, backend, keep_runs: bool = False,
     """Run the sweep's missing runs on ``backend`` and write the tables and plots."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    log_path = out / "results.jsonl"
+    log = log_path.open("a")
+    try:
+        return _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress)
+    finally:
+        log.close()
+
+
+class SweepBusy(ValueError):
+    """Another sweep is writing into the same output folder."""
+
+
+def _lock(log) -> None:
+    """Hold results.jsonl exclusively for this sweep (released when the file is closed)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        return
+    try:
+        fcntl.flock(log.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise SweepBusy(f"another sweep is writing into {Path(log.name).parent}/ now: wait "
+                        "for it to end, or choose another --out") from None  # fmt: skip
+
+
+def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> SweepResult:
+    _lock(log)
+    log_path = Path(log.name)
     (out / "sweep.json").write_text(json.dumps({
         "name": sweep.name, "source": sweep.source, "parameters": sweep.parameters,
         "runs": [{"index": r.index, "key": r.key, "params": r.params} for r in sweep.runs],
     }, indent=2) + "\n")  # fmt: skip
-    log_path = out / "results.jsonl"
     _drop_torn_tail(log_path)
     done = read_log(log_path)
     todo = [r for r in sweep.runs
@@ -583,17 +735,16 @@ def run_sweep(sweep: Sweep, out: Path, backend, keep_runs: bool = False,
                    dynamic_ncols=True)  # fmt: skip
     computed, failed, interrupted = 0, 0, False
     try:
-        with log_path.open("a") as log:
-            for row in backend.run(jobs):
-                row["params"] = by_key[row["key"]].params
-                log.write(json.dumps(row) + "\n")
-                log.flush()
-                os.fsync(log.fileno())
-                computed += 1
-                failed += row["status"] != "ok"
-                if bar is not None:
-                    bar.set_postfix(failed=failed)
-                    bar.update()
+        for row in backend.run(jobs):
+            row["params"] = by_key[row["key"]].params
+            log.write(json.dumps(row) + "\n")
+            log.flush()
+            os.fsync(log.fileno())
+            computed += 1
+            failed += row["status"] != "ok"
+            if bar is not None:
+                bar.set_postfix(failed=failed)
+                bar.update()
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -606,16 +757,22 @@ def run_sweep(sweep: Sweep, out: Path, backend, keep_runs: bool = False,
 
 
 def _table_row(run: Run, logged: dict[str, Any], sweep: Sweep) -> dict[str, Any]:
+    attempts, wall = logged.get("attempts", 1), logged.get("wall_s", math.nan)
     row = {"index": run.index, "key": run.key, "status": logged["status"],
-           "error": logged.get("error", ""), "attempts": logged.get("attempts", 1),
-           "wall_s": logged.get("wall_s", math.nan)}  # fmt: skip
+           "error": str(logged.get("error") or ""),
+           "attempts": attempts if isinstance(attempts, int) else 1,
+           "wall_s": float(wall) if _is_number(wall) else math.nan}  # fmt: skip
     for p in sweep.parameters:
         v = run.params[p]
         row[p] = json.dumps(v) if isinstance(v, list | dict) else v
-    for k, v in logged.get("metrics", {}).items():
-        if k not in MACHINE_DEPENDENT:
+    for k, v in (logged.get("metrics") or {}).items():
+        if k not in MACHINE_DEPENDENT and (_is_number(v) or v is None):
             row[k] = v
     return row
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
 def write_tables(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> None:
@@ -714,11 +871,12 @@ def _safe(path: str) -> str:
     return re.sub(r"[^\w.-]+", "_", path)
 
 
-def make_backend(name: str, workers: int | None, address: str | None, execute_fn=execute):
+def make_backend(name: str, workers: int | None, address: str | None, execute_fn=execute,
+                 connect_timeout: float = RAY_CONNECT_TIMEOUT_S):  # fmt: skip
     if name == "local":
         if address:
             raise ValueError("--address is for the ray backend")
         return LocalBackend(workers, execute_fn)
     if name == "ray":
-        return RayBackend(workers, address, execute_fn)
+        return RayBackend(workers, address, execute_fn, connect_timeout=connect_timeout)
     raise ValueError(f"unknown backend {name!r}; allowed: local, ray")

@@ -22,7 +22,11 @@ def _problems(tmp_path, text, **kw):
 
 def test_unknown_key_top_level_and_nested(tmp_path):
     probs = _problems(tmp_path, "robott: {legs: 6}\nlocomotion: {dutyfactor: 0.5}\n")
-    assert probs["robott"][1] == probs["locomotion.dutyfactor"][1] == "unknown key"
+    top, nested = probs["robott"][1], probs["locomotion.dutyfactor"][1]
+    assert top.startswith("unknown key 'robott'; allowed: name, robot, locomotion")
+    assert top.endswith("did you mean 'robot'?")
+    assert "allowed: gait, phases, duty_factor," in nested
+    assert nested.endswith("did you mean 'duty_factor'?")
 
 
 def test_wrong_type(tmp_path):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,38 @@ class CsvSink:
             self._fh.close()
             self._fh = None
 
+    def abort(self) -> None:
+        """After a failed write (disk full): close, and cut the file to its last whole row."""
+        if self._fh is not None:
+            try:
+                self._fh.close()
+            except OSError:
+                pass
+            self._fh = None
+        cut_to_last_line(self.path)
+
+
+def cut_to_last_line(path: Path) -> None:
+    """Truncate a text file after its last newline (a torn last row is dropped; truncating
+    needs no free space)."""
+    path = Path(path)
+    if not path.exists():
+        return
+    with path.open("r+b") as fh:
+        size = fh.seek(0, 2)
+        pos, block = size, 1 << 16
+        while pos > 0:
+            start = max(0, pos - block)
+            fh.seek(start)
+            chunk = fh.read(pos - start)
+            nl = chunk.rfind(b"\n")
+            if nl >= 0:
+                if start + nl + 1 < size:
+                    fh.truncate(start + nl + 1)
+                return
+            pos = start
+        fh.truncate(0)
+
 
 def _jsonable(x: Any) -> Any:
     if isinstance(x, dict):
@@ -51,7 +84,22 @@ def _jsonable(x: Any) -> Any:
 
 
 def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
-    Path(path).write_text(json.dumps(_jsonable(metrics), indent=2) + "\n")
+    write_atomic(path, json.dumps(_jsonable(metrics), indent=2) + "\n")
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path`` and rename it over ``path``: a
+    failed write (disk full) leaves the old file or none, never a torn one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with tmp.open("w") as fh:
+            fh.write(text)
+            fh.flush()
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def read_timeseries(path: Path) -> tuple[tuple[str, ...], np.ndarray]:
