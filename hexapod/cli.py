@@ -543,6 +543,9 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
         return code
     except KeyboardInterrupt:
+        if threading_main():  # a second signal must not break the orderly exit
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
         _error("interrupted")
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # `hexapod validate ... | head`

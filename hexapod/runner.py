@@ -111,11 +111,16 @@ def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True
             metrics = {"status": "diverged", "error": str(err), "simulated_s": err.t}
             write_metrics(out / "metrics.json", metrics)
             return RunOutcome(out, "diverged", metrics, str(err))
-        except KeyboardInterrupt:
-            metrics = {"status": "interrupted"}
-            write_metrics(out / "metrics.json", metrics)
-            return RunOutcome(out, "interrupted", metrics, "interrupted")
         write_metrics(out / "metrics.json", result.metrics)
+    except KeyboardInterrupt:  # in the run, or while the outputs were being opened
+        for s in sinks:  # closing twice is harmless: each sink closes once
+            try:
+                s.close(None)
+            except Exception:
+                pass
+        metrics = {"status": "interrupted"}
+        write_metrics(out / "metrics.json", metrics)
+        return RunOutcome(out, "interrupted", metrics, "interrupted")
     except OSError as err:
         return _io_failure(out, sinks, err)
     return RunOutcome(out, "ok", result.metrics)
@@ -140,7 +145,7 @@ def _io_failure(out: Path, sinks: list, err: OSError) -> RunOutcome:
     try:
         write_metrics(out / "metrics.json", metrics)
     except OSError:
-        pass
+        error += "; metrics.json could not be written"
     return RunOutcome(out, "io_error", metrics, error)
 
 

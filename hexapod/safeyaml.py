@@ -76,8 +76,9 @@ def load_text(text: str) -> Any:
     """Parse one YAML document with the limits of this module (YamlLimitError if refused)."""
     if len(text) > MAX_FILE_BYTES:
         raise YamlLimitError(f"larger than {MAX_FILE_BYTES} bytes: refused")
-    loader = _LimitedLoader(text)
+    loader = None
     try:
+        loader = _LimitedLoader(text)
         node = loader.get_single_node()
         if node is not None and _expanded_size(node) > MAX_NODES:
             raise YamlLimitError(
@@ -92,7 +93,8 @@ def load_text(text: str) -> Any:
     except yaml.YAMLError as err:
         raise YamlLimitError(f"not valid YAML: {_position(err)}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def _expanded_size(root) -> int:

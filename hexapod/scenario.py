@@ -496,6 +496,11 @@ def _problems(err: ValidationError) -> list[tuple[str, Any, str]]:
         elif e["type"] == "string_pattern_mismatch" and loc == ("name",):
             msg = ("must be a slug: letters, digits, '_', '.', '-', starting with a letter or "
                    f"digit, at most {NAME_MAX} characters")  # fmt: skip
+        elif e["type"] == "missing" and loc and isinstance(loc[-1], int):  # a short tuple
+            ann, _ = _field_at(loc[:-1])
+            count = len(typing.get_args(ann))
+            path = ".".join(str(p) for p in loc[:-1])
+            msg = f"must be a list of {count} numbers"
         elif e["type"] == "model_type":
             keys = allowed_keys(loc)
             msg = "must be a section (a mapping)" + (f" of {', '.join(keys)}" if keys else "")
@@ -503,7 +508,8 @@ def _problems(err: ValidationError) -> list[tuple[str, Any, str]]:
             bounds = _bounds_text(_field_at(loc)[1])
             if bounds and bounds not in msg:
                 msg += f" (allowed: {bounds})"
-        out.append((path, value, msg))
+        if (path, msg) not in [(p, m) for p, _, m in out]:
+            out.append((path, value, msg))
     return out
 
 

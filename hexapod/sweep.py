@@ -592,15 +592,43 @@ class RayBackend:
         else:
             kwargs.update(num_cpus=self.workers or os.cpu_count() or 1,
                           include_dashboard=False)  # fmt: skip
+        where = f"the Ray cluster at {self.address}" if self.address else "a local Ray"
         try:
-            ray.init(**kwargs)
-        except KeyboardInterrupt:
+            if self.address:
+                self._init_within(kwargs, self.connect_timeout)
+            else:
+                ray.init(**kwargs)
+        except (KeyboardInterrupt, BackendError):
             raise
         except Exception as err:
             first = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
-            where = f"the Ray cluster at {self.address}" if self.address else "a local Ray"
             raise BackendError(f"cannot start {where}: {first}") from None
         self._started = True
+
+    def _init_within(self, kwargs: dict[str, Any], timeout: float) -> None:
+        """``ray.init`` on a cluster, given up after ``timeout`` s (a port that answers but
+        is no Ray, a cluster that hangs): Ray's own retries last about 20 s and cannot be
+        interrupted, so it runs in a helper thread while this one waits (and sees signals)."""
+        import threading
+
+        box: dict[str, BaseException] = {}
+
+        def init():
+            try:
+                self.ray.init(**kwargs)
+            except BaseException as err:
+                box["error"] = err
+
+        thread = threading.Thread(target=init, name="ray-connect", daemon=True)
+        thread.start()
+        thread.join(timeout)
+        if thread.is_alive():
+            raise BackendError(
+                f"the Ray cluster at {self.address} did not answer within {timeout:g} s: is it "
+                "a Ray head (`ray start --head`) and its GCS port? (--connect-timeout)"
+            )
+        if "error" in box:
+            raise box["error"]
 
     def close(self) -> None:
         if self._started:
