@@ -40,6 +40,7 @@ import math
 import os
 import re
 import signal
+import threading
 import time
 import traceback
 from collections import deque
@@ -554,6 +555,16 @@ def _probe(address: str, timeout: float) -> None:
         ) from None
 
 
+class _DropMessage:
+    """A logging filter dropping the records whose message starts with ``prefix``."""
+
+    def __init__(self, prefix: str):
+        self.prefix = prefix
+
+    def filter(self, record) -> bool:
+        return not str(record.getMessage()).startswith(self.prefix)
+
+
 class RayBackend:
     """The same jobs as Ray tasks: on an existing cluster (``address``: "auto" or a URL) or on
     a local Ray started here with ``workers`` CPUs and no dashboard. A task whose worker
@@ -593,6 +604,7 @@ class RayBackend:
             kwargs.update(num_cpus=self.workers or os.cpu_count() or 1,
                           include_dashboard=False)  # fmt: skip
         where = f"the Ray cluster at {self.address}" if self.address else "a local Ray"
+        on_term = signal.getsignal(signal.SIGTERM)
         try:
             if self.address:
                 self._init_within(kwargs, self.connect_timeout)
@@ -603,21 +615,29 @@ class RayBackend:
         except Exception as err:
             first = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
             raise BackendError(f"cannot start {where}: {first}") from None
+        finally:  # ray.init replaces the SIGTERM handler (exit 15): ours ends runs cleanly
+            if threading.current_thread() is threading.main_thread() and on_term is not None:
+                signal.signal(signal.SIGTERM, on_term)
         self._started = True
 
     def _init_within(self, kwargs: dict[str, Any], timeout: float) -> None:
         """``ray.init`` on a cluster, given up after ``timeout`` s (a port that answers but
         is no Ray, a cluster that hangs): Ray's own retries last about 20 s and cannot be
         interrupted, so it runs in a helper thread while this one waits (and sees signals)."""
-        import threading
+        import logging
 
         box: dict[str, BaseException] = {}
+        quiet = _DropMessage("SIGTERM handler is not set")  # ours stays in place
 
         def init():
+            worker_log = logging.getLogger("ray._private.worker")
+            worker_log.addFilter(quiet)
             try:
                 self.ray.init(**kwargs)
             except BaseException as err:
                 box["error"] = err
+            finally:
+                worker_log.removeFilter(quiet)
 
         thread = threading.Thread(target=init, name="ray-connect", daemon=True)
         thread.start()
