@@ -16,11 +16,12 @@ def _terminate(signum, frame):
 def main() -> int:
     try:
         signal.signal(signal.SIGTERM, _terminate)
-        from hexapod.cli import main as cli_main
+        from hexapod import cli
     except KeyboardInterrupt:
         print("hexapod: error: interrupted", file=sys.stderr)
         return 130
-    return cli_main()
+    cli._IGNORE_AT_EXIT = True  # after the work (or an interrupt), signals are ignored
+    return cli.main()
 
 
 if __name__ == "__main__":

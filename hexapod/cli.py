@@ -541,11 +541,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         code = _main(argv)
         sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
+        _ignore_signals()  # the work is done: a signal now must not break the exit
         return code
     except KeyboardInterrupt:
-        if threading_main():  # a second signal must not break the orderly exit
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        _ignore_signals()  # a second signal must not break the orderly exit
         _error("interrupted")
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # `hexapod validate ... | head`
@@ -556,6 +555,19 @@ def main(argv: list[str] | None = None) -> int:
         except OSError:
             pass
         return EXIT_PIPE
+
+
+def _ignore_signals() -> None:
+    import signal
+
+    if _IGNORE_AT_EXIT and threading_main():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+#: True in the ``hexapod`` command (hexapod._entry); False when main() is called from Python
+#: (tests), whose signal handling must stay as it was.
+_IGNORE_AT_EXIT = False
 
 
 def threading_main() -> bool:
@@ -601,4 +613,5 @@ def _main(argv: list[str] | None) -> int:
 
 
 if __name__ == "__main__":
+    _IGNORE_AT_EXIT = True
     sys.exit(main())
