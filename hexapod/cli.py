@@ -392,8 +392,13 @@ def cmd_view(args) -> int:
     import subprocess
 
     rrd = args.run if args.run.suffix == ".rrd" else args.run / "run.rrd"
-    if not rrd.is_file():
-        _error(f"no recording at {rrd}: run `hexapod run` (without --no-record) first")
+    try:
+        found = rrd.is_file()
+    except OSError:  # a name too long
+        found = False
+    if not found:
+        _error(f"no recording at {_path_text(rrd)}: run `hexapod run` (without --no-record) "
+               "first")  # fmt: skip
         return EXIT_USAGE
     viewer = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     if not Path(viewer).is_file():

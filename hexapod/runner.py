@@ -7,13 +7,14 @@ the end (also, with the status, when the run diverges or is interrupted).
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hexapod.observers.outputs import CsvSink, write_metrics
+from hexapod.observers.outputs import CsvSink, DiskGuard, write_metrics
 from hexapod.scenario import Scenario
 
 #: Metrics that depend on the machine, not the model: never compared with a baseline.
@@ -96,7 +97,7 @@ def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True
     try:
         with marker:
             marker.write(scenario.to_yaml())
-        sinks.append(CsvSink(out / "timeseries.csv"))
+        sinks += [DiskGuard(out), CsvSink(out / "timeseries.csv")]
         if record and scenario.output.rerun:
             from hexapod.observers.recording import RerunSink
 
@@ -129,8 +130,9 @@ def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True
 def _io_failure(out: Path, sinks: list, err: OSError) -> RunOutcome:
     """Stop cleanly after a failed write: sinks aborted, the CSV cut to whole rows, a note
     in metrics.json when it can still be written."""
-    for s in sinks:
-        abort = getattr(s, "abort", None)
+    guarded = err.errno == errno.ENOSPC and "nearly full" in str(err.strerror)
+    for s in sinks:  # closed whole if the DiskGuard stopped the run, else aborted
+        abort = None if guarded else getattr(s, "abort", None)
         try:
             abort() if abort is not None else s.close(None)
         except Exception:  # the disk is full: closing may fail too
@@ -139,8 +141,10 @@ def _io_failure(out: Path, sinks: list, err: OSError) -> RunOutcome:
     error = (f"I/O error while writing the outputs in {_short_path(out)}/{what}: "
              f"{err.strerror or err}")  # fmt: skip
     recs = [p.name for p in (out / "run.rrd", out / "run.mcap") if p.exists()]
-    if recs:
+    if recs and not guarded:
         error += f"; {' and '.join(recs)} may be incomplete and not open"
+    elif recs:
+        error += f"; {' and '.join(recs)} were closed whole and open"
     metrics = {"status": "io_error", "error": error}
     try:
         write_metrics(out / "metrics.json", metrics)

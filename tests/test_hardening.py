@@ -148,6 +148,7 @@ CASES = [
      ["--out f", "is a file"]),
     ("study_out_file", {"f": "x"}, ["study", "paper", "--out", "f"], ["--out f", "is a file"]),
     ("bench_out_file", {"f": "x"}, ["bench", "--out", "f"], ["--out f", "is a file"]),
+    ("view_long_path", {}, ["view", "v" * 300], ["no recording at", "hexapod run"]),
     ("validate_folder", {"d/keep": "x"}, ["validate", "d"], ["d", "no such scenario file"]),
     ("binary_garbage", {"s.yaml": b"\x00\xff\xfe\x89PNG"}, ["validate", "s.yaml"],
      ["s.yaml", "binary data, not a text file"]),
@@ -588,22 +589,42 @@ def _tmpfs(path: Path, size: str) -> bool:
     return r.returncode == 0
 
 
-def test_a_full_disk_is_exit_4_with_whole_rows(tmp_path):
+@pytest.mark.parametrize("filler_mib", [7.4, 15.7])  # the disk fills in the run / at once
+def test_a_full_disk_is_exit_4_with_whole_outputs(tmp_path, filler_mib):
+    from mcap.reader import make_reader
+    from rerun.chunk import RrdReader
+
     disk = tmp_path / "disk"
-    if not _tmpfs(disk, "300k"):
+    if not _tmpfs(disk, "16m"):
         pytest.skip("cannot mount a small tmpfs here (needs root)")
+    p = None
     try:
-        p = _popen(["run", "--set", "simulation.duration_s=0.5", "--quiet", "--out",
+        (disk / "filler").write_bytes(b"\0" * int(filler_mib * 2**20))
+        p = _popen(["run", "--set", "simulation.duration_s=1", "--quiet", "--out",
                     str(disk / "r")], tmp_path)  # fmt: skip
         _, err = p.communicate(timeout=120)
         assert p.returncode == 4, err
         assert "Traceback" not in err
         last = err.strip().splitlines()[-1]
         assert last.startswith("hexapod: error: I/O error while writing the outputs")
-        assert "No space left on device" in last and "may be incomplete" in last
-        assert _csv_whole_rows(disk / "r" / "timeseries.csv") > 0
+        assert "the disk is nearly full" in last and "timeseries.csv holds whole rows" in last
+        out = disk / "r"
+        assert json.loads((out / "metrics.json").read_text())["status"] == "io_error"
+        csv = out / "timeseries.csv"
+        rows = _csv_whole_rows(csv) if csv.exists() else 0
+        if filler_mib < 10:  # stopped in the run: some rows, recordings closed whole
+            assert 0 < rows < 1000
+            assert "run.rrd and run.mcap were closed whole and open" in last
+            assert sum(c.num_rows for c in RrdReader(out / "run.rrd").stream()) > 0
+            with (out / "run.mcap").open("rb") as fh:
+                assert sum(1 for _ in make_reader(fh).iter_messages()) > 0
+        else:  # refused before the first sample
+            assert rows == 0
     finally:
-        subprocess.run(["umount", str(disk)], capture_output=True)
+        if p is not None and p.poll() is None:
+            p.kill()
+            p.wait()
+        subprocess.run(["umount", "-l", str(disk)], capture_output=True)
 
 
 def test_a_read_only_out_is_refused_before_the_run(tmp_path):

@@ -6,6 +6,7 @@ Ctrl-C) leaves a readable file holding every sample up to that moment.
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -69,6 +70,37 @@ def cut_to_last_line(path: Path) -> None:
                 return
             pos = start
         fh.truncate(0)
+
+
+#: A run stops (status "io_error", exit 4) when less than this is left free on the disk of
+#: its folder, so that every output can still be closed whole: the recordings' last chunks
+#: and indices, metrics.json. Checked once per chunk of samples, not per step.
+MIN_FREE_BYTES = 8 << 20
+
+
+class DiskGuard:
+    """The first observer of a run: raises ENOSPC before the disk is full (MIN_FREE_BYTES),
+    so that no output is torn and the recordings still open."""
+
+    def __init__(self, folder: Path, min_free: int = MIN_FREE_BYTES):
+        self.folder = Path(folder)
+        self.min_free = min_free
+
+    def _check(self) -> None:
+        st = os.statvfs(self.folder)
+        free = st.f_bavail * st.f_frsize
+        if free < self.min_free:
+            raise OSError(errno.ENOSPC, f"the disk is nearly full ({free / 2**20:.2f} MiB free, "
+                          f"a run stops below {self.min_free / 2**20:g} MiB)")  # fmt: skip
+
+    def start(self, columns, scenario) -> None:
+        self._check()
+
+    def write(self, rows) -> None:
+        self._check()
+
+    def close(self, metrics) -> None:
+        pass
 
 
 def _jsonable(x: Any) -> Any:

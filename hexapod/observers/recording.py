@@ -371,6 +371,17 @@ class RerunSink:
         self.rec.disconnect()
         self.rec = None
 
+    def abort(self) -> None:
+        """After an I/O failure: flush what can be flushed, never wait long (a file writer
+        that died on a full disk would make a plain flush wait forever)."""
+        if self.rec is None:
+            return
+        rec, self.rec = self.rec, None
+        try:
+            rec.flush(timeout_sec=2.0)
+        except Exception:
+            pass
+
 
 # ------------------------------------------------------------------------------ MCAP
 
