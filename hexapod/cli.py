@@ -4,9 +4,10 @@ Exit codes: 0 success; 1 a run's indices are out of tolerance of its ``--expect`
 (or some runs of a sweep failed); 2 bad input (scenario, option, baseline, plan out of
 reach, an output path that cannot be created or already holds a run, a Ray cluster that
 does not answer); 3 a simulation diverged (outputs so far are kept); 4 an I/O failure while
-writing outputs (disk full, read-only file system: what was written is kept, the CSV cut to
-whole rows); 130 interrupted, also during start-up (outputs so far are kept); 141 the output
-pipe was closed (``hexapod validate ... | head``).
+writing outputs (a disk nearly full stops a run with every output closed whole; another
+write error keeps what was written, the CSV cut to whole rows); 130 interrupted, also
+during start-up (outputs so far are kept); 141 the output pipe was closed
+(``hexapod validate ... | head``).
 Every error is one short message on stderr, never a traceback.
 Heavy modules are imported inside the commands so that ``hexapod --help`` is instant.
 """
