@@ -1,4 +1,4 @@
-"""Command line: ``hexapod run | compare | validate | schema | model | sweep | ...``.
+"""Command line: ``hexapod run | compare | validate | schema | model | sweep | optimize``.
 
 Exit codes: 0 success; 1 a run's indices are out of tolerance of its ``--expect`` baseline
 (or some runs of a sweep failed); 2 bad input (scenario, option, baseline, plan out of
@@ -22,7 +22,18 @@ from pathlib import Path
 EXIT_OK, EXIT_REGRESSION, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 EXIT_IO, EXIT_PIPE = 4, 141
 MAX_WORKERS = 1024
-COMMANDS = ("run", "compare", "validate", "view", "schema", "sweep", "study", "bench", "model")
+COMMANDS = (
+    "run",
+    "compare",
+    "validate",
+    "view",
+    "schema",
+    "sweep",
+    "optimize",
+    "study",
+    "bench",
+    "model",
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -101,21 +112,34 @@ def _parser() -> argparse.ArgumentParser:
     sch = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sch.add_argument("--out", type=Path, help="write it to this file instead")
 
+    def backend_args(q, what):
+        q.add_argument("--backend", choices=("local", "ray"), default="local",
+                       help="local process pool (default) or Ray")  # fmt: skip
+        q.add_argument("--workers", type=int, help=f"parallel {what} (default: all cores)")
+        q.add_argument("--address", help="Ray cluster to join ('auto', host:port of the head "
+                       "or ray://host:port); default: start a local Ray")  # fmt: skip
+        q.add_argument("--connect-timeout", type=float, default=10.0, metavar="SECONDS",
+                       help="seconds to wait for the --address cluster to answer (10)")  # fmt: skip
+
     sw = sub.add_parser("sweep", help="run a parameter sweep (resumable) and tabulate it")
     sw.add_argument("sweep", type=Path, help="sweep YAML (see sweeps/)")
-    sw.add_argument("--backend", choices=("local", "ray"), default="local",
-                    help="local process pool (default) or Ray")  # fmt: skip
-    sw.add_argument("--workers", type=int, help="parallel runs (default: all cores)")
-    sw.add_argument("--address", help="Ray cluster to join ('auto', host:port of the head "
-                    "or ray://host:port); default: start a local Ray")  # fmt: skip
-    sw.add_argument("--connect-timeout", type=float, default=10.0, metavar="SECONDS",
-                    help="seconds to wait for the --address cluster to answer (10)")  # fmt: skip
+    backend_args(sw, "runs")
     sw.add_argument("--out", type=Path, help="output folder (default runs/sweeps/<name>/); "
                     "the same folder resumes")  # fmt: skip
     sw.add_argument("--keep-runs", action="store_true", help="keep each run's output folder")
     sw.add_argument("--retry-failed", action="store_true", help="run failed runs again")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.add_argument("--list", action="store_true", help="print the runs and exit")
+
+    op = sub.add_parser("optimize", help="search gaits and gains for an objective "
+                        "(differential evolution, resumable)")  # fmt: skip
+    op.add_argument("optimization", type=Path, help="optimisation YAML (see optimizations/)")
+    backend_args(op, "evaluations")
+    op.add_argument("--out", type=Path, help="output folder (default "
+                    "runs/optimizations/<name>/)")  # fmt: skip
+    op.add_argument("--resume", action="store_true", help="reuse the evaluations already in "
+                    "the output folder (after an interruption, or to extend a search)")  # fmt: skip
+    op.add_argument("--quiet", action="store_true", help="no progress bar")
 
     st = sub.add_parser("study", help="regenerate a study report (paper: docs/study/)")
     st.add_argument("name", choices=("paper",), help="paper: reproduce Silva et al. (2006)")
@@ -382,7 +406,7 @@ def cmd_validate(args) -> int:
             continue
         print(
             f"{f}: ok ({scn.name}: {scn.robot.legs} legs, {scn.locomotion.gait}, "
-            f"ankle {scn.ankle.mode}, control {scn.control.mode}, "
+            f"ankle {scn.ankle.mode}, control {scn.control.law}, "
             f"{scn.simulation.duration_s:g} s)"
         )
     return EXIT_USAGE if bad else EXIT_OK
@@ -439,6 +463,31 @@ def cmd_model(args) -> int:
     return EXIT_OK
 
 
+def _backend(args):
+    """The run backend of --backend, --workers, --address, --connect-timeout, connected (a
+    Ray cluster that does not answer is refused here); None once a problem is printed."""
+    import math
+
+    from hexapod.sweep import make_backend
+
+    if problem := _workers_problem(args.workers):
+        _error(problem)
+        return None
+    timeout = args.connect_timeout
+    if not (math.isfinite(timeout) and 0 < timeout <= 3600):
+        _error(f"--connect-timeout must be in (0, 3600] s, got {timeout}")
+        return None
+    try:
+        backend = make_backend(args.backend, args.workers, args.address,
+                               connect_timeout=timeout)  # fmt: skip
+        if hasattr(backend, "connect"):
+            backend.connect()
+    except (RuntimeError, ValueError) as err:
+        _error(str(err))
+        return None
+    return backend
+
+
 def cmd_sweep(args) -> int:
     import math
 
@@ -459,13 +508,8 @@ def cmd_sweep(args) -> int:
     if problem := _out_problem(out, folder=True):
         _error(f"--out {problem}")
         return EXIT_USAGE
-    try:
-        backend = sw.make_backend(args.backend, args.workers, args.address,
-                                  connect_timeout=args.connect_timeout)  # fmt: skip
-        if hasattr(backend, "connect"):
-            backend.connect()
-    except (RuntimeError, ValueError) as err:
-        _error(str(err))
+    backend = _backend(args)
+    if backend is None:
         return EXIT_USAGE
     print(f"hexapod sweep: {spec.name}: {len(spec.runs)} runs ({', '.join(spec.parameters)}) "
           f"on {args.backend} -> {out}/", file=sys.stderr)  # fmt: skip
@@ -485,6 +529,39 @@ def cmd_sweep(args) -> int:
         _error("interrupted; finished runs are kept, run the same command again to resume")
         return EXIT_INTERRUPTED
     return EXIT_REGRESSION if res.failed else EXIT_OK  # 1: some runs failed
+
+
+def cmd_optimize(args) -> int:
+    from hexapod import optimize as opt_mod
+
+    if args.workers is not None and args.workers < 1:
+        _error(f"--workers must be >= 1, got {args.workers}")
+        return EXIT_USAGE
+    spec = opt_mod.load_optimization(args.optimization)
+    out = args.out or Path("runs") / "optimizations" / spec.name
+    log = out / "evaluations.jsonl"
+    if log.exists() and log.stat().st_size and not args.resume:
+        _error(f"{log} holds evaluations already: pass --resume to reuse them (nothing is "
+               "computed twice), or choose another --out")  # fmt: skip
+        return EXIT_USAGE
+    backend = _backend(args)
+    if backend is None:
+        return EXIT_USAGE
+    print(f"hexapod optimize: {spec.name}: minimise {spec.objective_text} over "
+          f"{', '.join(spec.parameters)} on {args.backend} -> {out}/", file=sys.stderr)  # fmt: skip
+    res = opt_mod.run_optimization(spec, out, backend, progress=not args.quiet)
+    infeasible = sum(not r["feasible"] for r in res.evaluations)
+    print(f"{spec.name}: {len(res.evaluations)} evaluations ({res.computed} computed now, "
+          f"{res.reused} from the log), {infeasible} infeasible, {res.generations} "
+          f"generations, {res.wall_s:.1f} s; {res.message}")  # fmt: skip
+    print(opt_mod.format_result(spec, res))
+    print(f"-> {out / 'report.md'}, best.yaml, evaluations.parquet, convergence.png, "
+          "variables.png")  # fmt: skip
+    if res.interrupted:
+        _error("interrupted; evaluations so far are kept: run the same command with "
+               "--resume to go on")  # fmt: skip
+        return EXIT_INTERRUPTED
+    return EXIT_OK if res.best is not None else EXIT_REGRESSION
 
 
 def cmd_study(args) -> int:
@@ -596,6 +673,7 @@ def _main(argv: list[str] | None) -> int:
         "model": cmd_model,
         "bench": cmd_bench,
         "sweep": cmd_sweep,
+        "optimize": cmd_optimize,
         "study": cmd_study,
     }
     try:

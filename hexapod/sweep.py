@@ -219,21 +219,32 @@ def _set_path(tree: dict, path: str, value: Any) -> None:
 
 def scenario_key(scenario: Scenario) -> str:
     """Hash of the resolved scenario (name aside): the same physics, the same key."""
-    data = scenario.to_dict()
-    data.pop("name", None)
+    return tree_key(scenario.to_dict())
+
+
+def tree_key(data: dict[str, Any]) -> str:
+    """Hash of a scenario mapping, its name left out."""
+    data = {k: v for k, v in data.items() if k != "name"}
     text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def read_yaml(path: Path, error=None) -> Any:
+    """A YAML file's content, read with the limits of :mod:`hexapod.safeyaml`; an unreadable,
+    oversized or malformed file raises ``error`` (a SweepError class) naming the file."""
+    error = error or SweepError
+    try:
+        return read_yaml_file(Path(path))
+    except OSError as err:
+        raise error([("file", str(path), f"cannot read: {err.strerror}")]) from None
+    except YamlLimitError as err:
+        raise error([("file", str(path), str(err))]) from None
 
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and expand a sweep file; every problem is reported at once (SweepError)."""
     path = Path(path)
-    try:
-        data = read_yaml_file(path)
-    except OSError as err:
-        raise SweepError([("file", str(path), f"cannot read: {err.strerror}")]) from None
-    except YamlLimitError as err:
-        raise SweepError([("file", str(path), str(err))]) from None
+    data = read_yaml(path)
     name = slug(path.stem)[:SWEEP_NAME_MAX]
     return sweep_from_dict(data, path.parent, str(path), default_name=name)
 
@@ -338,21 +349,29 @@ def _combinations(sweep: Sweep) -> list[dict[str, Any]]:
     return [{**g, **z, **r} for g in grid for z in zipped for r in draws]
 
 
+def resolve_base(base: Path | None, fixed: dict[str, Any],
+                 source: str) -> tuple[dict[str, Any], list[tuple[str, Any, str]]]:  # fmt: skip
+    """The fully resolved base scenario (a file or the paper's default) with the ``set``
+    changes applied, and the problems of those changes (``set.<path>``)."""
+    tree = read_scenario_tree(base) if base is not None else {}
+    if base is not None:
+        tree.setdefault("name", base.stem)
+    try:
+        resolved = scenario_from_dict(tree, [], str(base or "(default)")).to_dict()
+    except ScenarioError as err:
+        raise SweepError(err.problems, source) from None
+    problems = []
+    for p, v in fixed.items():
+        try:
+            _set_path(resolved, str(p), v)
+        except KeyError:
+            problems.append((f"set.{p}", v, _no_field(str(p), resolved)))
+    return resolved, problems
+
+
 def expand(sweep: Sweep) -> list[Run]:
     """The sweep's runs, each validated as a scenario (all problems reported at once)."""
-    base_tree = read_scenario_tree(sweep.base) if sweep.base is not None else {}
-    if sweep.base is not None:
-        base_tree.setdefault("name", sweep.base.stem)
-    try:
-        base = scenario_from_dict(base_tree, [], str(sweep.base or "(default)")).to_dict()
-    except ScenarioError as err:
-        raise SweepError(err.problems, sweep.source) from None
-    problems = []
-    for p, v in sweep.fixed.items():
-        try:
-            _set_path(base, str(p), v)
-        except KeyError:
-            problems.append((f"set.{p}", v, _no_field(str(p), base)))
+    base, problems = resolve_base(sweep.base, sweep.fixed, sweep.source)
     runs: list[Run] = []
     for index, params in enumerate(_combinations(sweep)):
         tree = json.loads(json.dumps(base))
@@ -446,7 +465,11 @@ def _worker_main(conn, execute_fn):
 
 class LocalBackend:
     """A pool of worker processes (spawned, long-lived). A worker that dies costs only the
-    job it was running: that job is retried once on a new worker, then recorded as failed."""
+    job it was running: that job is retried once on a new worker, then recorded as failed.
+
+    Each :meth:`run` starts its own workers and stops them at its end; inside ``with
+    backend:`` the workers live on between runs (an optimisation hands over one generation
+    at a time)."""
 
     name = "local"
 
@@ -454,25 +477,49 @@ class LocalBackend:
         self.workers = workers or os.cpu_count() or 1
         self.execute_fn = execute_fn
         self.retries = retries
+        self._slots: list[dict[str, Any]] = []
+        self._persistent = False
 
-    def run(self, jobs):
+    def __enter__(self):
+        self._persistent = True
+        return self
+
+    def __exit__(self, *exc):
+        self._persistent = False
+        self._stop(self._slots)
+        self._slots = []
+
+    def _start(self) -> dict[str, Any]:
         import multiprocessing as mp
-        from multiprocessing.connection import wait
 
         ctx = mp.get_context("spawn")
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_worker_main, args=(child, self.execute_fn), daemon=True)
+        proc.start()
+        child.close()
+        return {"proc": proc, "conn": parent, "job": None}
+
+    @staticmethod
+    def _stop(slots) -> None:
+        for s in slots:
+            try:
+                s["conn"].send(None)
+            except (OSError, BrokenPipeError):
+                pass
+        for s in slots:
+            s["proc"].join(2)
+            if s["proc"].is_alive():
+                s["proc"].kill()
+                s["proc"].join()
+
+    def run(self, jobs):
+        from multiprocessing.connection import wait
+
         queue = deque((job, 1) for job in jobs)
-        slots: list[dict[str, Any]] = []
-
-        def start():
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker_main, args=(child, self.execute_fn), daemon=True)
-            proc.start()
-            child.close()
-            return {"proc": proc, "conn": parent, "job": None}
-
+        slots = self._slots if self._persistent else []
         try:
-            for _ in range(min(self.workers, len(queue))):
-                slots.append(start())
+            while len(slots) < min(self.workers, len(queue)):
+                slots.append(self._start())
             while queue or any(s["job"] for s in slots):
                 for s in slots:
                     if s["job"] is None and queue:
@@ -496,7 +543,7 @@ class LocalBackend:
                     s["proc"].join(1)
                     code = s["proc"].exitcode
                     s["conn"].close()
-                    slots[i] = start()
+                    slots[i] = self._start()
                     if attempt <= self.retries:
                         queue.appendleft((job, attempt + 1))
                     else:
@@ -505,16 +552,14 @@ class LocalBackend:
                                f"{attempt} attempts", "attempts": attempt, "metrics": {},
                                "wall_s": math.nan}  # fmt: skip
         finally:
-            for s in slots:
-                try:
-                    s["conn"].send(None)
-                except (OSError, BrokenPipeError):
-                    pass
-            for s in slots:
-                s["proc"].join(2)
-                if s["proc"].is_alive():
+            if self._persistent:  # workers stopped mid-job (an interruption) are not reused
+                busy = [s for s in slots if s["job"]]
+                for s in busy:
                     s["proc"].kill()
                     s["proc"].join()
+                slots[:] = [s for s in slots if not s["job"]]
+            else:
+                self._stop(slots)
 
 
 def _call(fn, job):
@@ -655,9 +700,26 @@ class RayBackend:
             self.ray.shutdown()
             self._started = False
 
+    def __enter__(self):
+        self._held = self._init()
+        return self
+
+    def __exit__(self, *exc):
+        if getattr(self, "_held", False):
+            self.close()
+        self._held = False
+
+    def _init(self) -> bool:
+        """Start or join Ray unless it is up already (:meth:`connect`); True if started
+        here."""
+        if self.ray.is_initialized():
+            return False
+        self.connect()
+        return True
+
     def run(self, jobs):
         ray = self.ray
-        self.connect()
+        started = self._init()
         try:
             task = ray.remote(num_cpus=1, max_retries=self.retries)(_call)
             pending = {task.remote(self.execute_fn, job): job for job in jobs}
@@ -677,7 +739,8 @@ class RayBackend:
                            "metrics": {}, "wall_s": math.nan}  # fmt: skip
                 yield row
         finally:
-            self.close()
+            if started:
+                self.close()
 
 
 # -- the sweep ----------------------------------------------------------------------------
@@ -694,6 +757,38 @@ class SweepResult:
     @property
     def failed(self) -> list[dict[str, Any]]:
         return [r for r in self.rows if r["status"] != "ok"]
+
+
+class ResultLog:
+    """An append-only JSON-lines log of finished runs, one row per line with its ``key``
+    (the resolved scenario's hash); each row is flushed and fsynced as it is written, so
+    a crash loses at most the run in flight. Shared by sweeps and optimisations."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        _drop_torn_tail(self.path)
+        self._file = None
+
+    def read(self) -> dict[str, dict[str, Any]]:
+        return read_log(self.path)
+
+    def append(self, row: dict[str, Any]) -> None:
+        if self._file is None:
+            self._file = self.path.open("a")
+        self._file.write(json.dumps(row) + "\n")
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 def read_log(path: Path) -> dict[str, dict[str, Any]]:
@@ -766,8 +861,8 @@ def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> 
         "name": sweep.name, "source": sweep.source, "parameters": sweep.parameters,
         "runs": [{"index": r.index, "key": r.key, "params": r.params} for r in sweep.runs],
     }, indent=2) + "\n")  # fmt: skip
-    _drop_torn_tail(log_path)
-    done = read_log(log_path)
+    result_log = ResultLog(log_path)  # appends through its own handle; `log` holds the lock
+    done = result_log.read()
     todo = [r for r in sweep.runs
             if r.key not in done or (retry_failed and done[r.key]["status"] != "ok")]  # fmt: skip
     skipped = len(sweep.runs) - len(todo)
@@ -783,16 +878,15 @@ def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> 
                    dynamic_ncols=True)  # fmt: skip
     computed, failed, interrupted = 0, 0, False
     try:
-        for row in backend.run(jobs):
-            row["params"] = by_key[row["key"]].params
-            log.write(json.dumps(row) + "\n")
-            log.flush()
-            os.fsync(log.fileno())
-            computed += 1
-            failed += row["status"] != "ok"
-            if bar is not None:
-                bar.set_postfix(failed=failed)
-                bar.update()
+        with result_log:
+            for row in backend.run(jobs):
+                row["params"] = by_key[row["key"]].params
+                result_log.append(row)
+                computed += 1
+                failed += row["status"] != "ok"
+                if bar is not None:
+                    bar.set_postfix(failed=failed)
+                    bar.update()
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -823,17 +917,24 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
-def write_tables(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> None:
-    """results.csv, results.parquet and the plots."""
+def arrow_table(rows: list[dict[str, Any]], first: list[str]):
+    """Rows (dicts) as a pyarrow table: the ``first`` columns, then every other key in the
+    order met; a key a row lacks is null there."""
     import pyarrow as pa
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
 
-    columns: list[str] = [*RUN_FIELDS, *sweep.parameters]
+    columns = list(first)
     for r in rows:
         columns += [k for k in r if k not in columns]
     data = {c: [r.get(c) for r in rows] for c in columns}
-    table = pa.table({c: pa.array(v, from_pandas=True) for c, v in data.items()})
+    return pa.table({c: pa.array(v, from_pandas=True) for c, v in data.items()})
+
+
+def write_tables(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> None:
+    """results.csv, results.parquet and the plots."""
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    table = arrow_table(rows, [*RUN_FIELDS, *sweep.parameters])
     pacsv.write_csv(table, out / "results.csv")
     pq.write_table(table, out / "results.parquet")
     ok = [r for r in rows if r["status"] == "ok"]

@@ -58,6 +58,13 @@ def _sweep(**sections):
     return yaml.safe_dump({"name": "s", "set": {"simulation.duration_s": 0.1}, **sections})
 
 
+def _optimization(**sections):
+    spec = {"name": "o", "set": {"simulation.duration_s": 0.1},
+            "variables": {"locomotion.duty_factor": [0.5, 0.8]},
+            "objective": "energy_per_distance_J_m", **sections}  # fmt: skip
+    return yaml.safe_dump(spec)
+
+
 GRID = {"grid": {"ankle.stiffness_Nm_rad": [1, 2]}}
 # (id, files to create {name: text or bytes}, argv, needles: the field / file and what is
 # allowed, each a substring the message must hold)
@@ -112,8 +119,14 @@ CASES = [
      ["simulation.duration_s", "at least one timestep"]),
     ("huge_torque", {}, ["run", "--set", "control.torque_max_Nm=1e300"],
      ["control.torque_max_Nm", "less than or equal to 1000000"]),
-    ("control_mode", {}, ["run", "--set", "control.mode=foo"],
-     ["control.mode", "'cascade' or 'pd'"]),
+    ("control_law", {}, ["run", "--set", "control.law=foo"],
+     ["control.law", "built-ins: 'cascade', 'pd'"]),
+    ("ground_law_missing_file", {}, ["run", "--set", "ground.law=nothere.py:f"],
+     ["ground.law", "no such file", "built-ins: 'paper'"]),
+    ("old_control_mode", {}, ["run", "--set", "control.mode=pd"],
+     ["control.mode", "allowed: law, law_params, kp"]),
+    ("law_params_nan", {}, ["run", "--set", "control.law_params={a: .nan}"],
+     ["control.law_params.a", "finite"]),
     ("ankle_mode", {}, ["run", "--set", "ankle.mode=spring"],
      ["ankle.mode", "'motor' or 'passive'"]),
     ("gait", {}, ["run", "--set", "locomotion.gait=tripod"], ["locomotion.gait", "'wave'"]),
@@ -236,6 +249,14 @@ CASES = [
      ["a sweep file is a mapping"]),
     ("sweep_bomb", {"s.yaml": _alias_bomb()}, ["sweep", "s.yaml"], ["s.yaml", "alias"]),
     ("sweep_missing", {}, ["sweep", "s.yaml"], ["s.yaml", "cannot read"]),
+    # optimisation files
+    ("optimize_name", {"o.yaml": _optimization(name="../../x")}, ["optimize", "o.yaml"],
+     ["name", "must be a slug"]),
+    ("optimize_base_foreign", {"o.yaml": _optimization(base="/etc/shadow")},
+     ["optimize", "o.yaml"], ["base", "scenario file (.yaml or .yml)"]),
+    ("optimize_typo_section", {"o.yaml": _optimization(variabels={})}, ["optimize", "o.yaml"],
+     ["variabels", "allowed:", "did you mean 'variables'?"]),
+    ("optimize_bomb", {"o.yaml": _alias_bomb()}, ["optimize", "o.yaml"], ["o.yaml", "alias"]),
 ]  # fmt: skip
 
 
