@@ -534,11 +534,14 @@ def cmd_sweep(args) -> int:
 def cmd_optimize(args) -> int:
     from hexapod import optimize as opt_mod
 
-    if args.workers is not None and args.workers < 1:
-        _error(f"--workers must be >= 1, got {args.workers}")
+    if problem := _workers_problem(args.workers):
+        _error(problem)
         return EXIT_USAGE
     spec = opt_mod.load_optimization(args.optimization)
     out = args.out or Path("runs") / "optimizations" / spec.name
+    if problem := _out_problem(out, folder=True):
+        _error(f"--out {problem}")
+        return EXIT_USAGE
     log = out / "evaluations.jsonl"
     if log.exists() and log.stat().st_size and not args.resume:
         _error(f"{log} holds evaluations already: pass --resume to reuse them (nothing is "

@@ -61,7 +61,8 @@ def _sweep(**sections):
 def _optimization(**sections):
     spec = {"name": "o", "set": {"simulation.duration_s": 0.1},
             "variables": {"locomotion.duty_factor": [0.5, 0.8]},
-            "objective": "energy_per_distance_J_m", **sections}  # fmt: skip
+            "objective": "energy_per_distance_J_m",
+            "algorithm": {"method": "differential_evolution", "seed": 0}, **sections}  # fmt: skip
     return yaml.safe_dump(spec)
 
 
@@ -256,6 +257,10 @@ CASES = [
      ["optimize", "o.yaml"], ["base", "scenario file (.yaml or .yml)"]),
     ("optimize_typo_section", {"o.yaml": _optimization(variabels={})}, ["optimize", "o.yaml"],
      ["variabels", "allowed:", "did you mean 'variables'?"]),
+    ("optimize_out_file", {"o.yaml": _optimization(), "f": "x"},
+     ["optimize", "o.yaml", "--out", "f"], ["--out f", "is a file"]),
+    ("optimize_workers", {"o.yaml": _optimization()}, ["optimize", "o.yaml", "--workers", "0"],
+     ["--workers", "1..1024"]),
     ("optimize_bomb", {"o.yaml": _alias_bomb()}, ["optimize", "o.yaml"], ["o.yaml", "alias"]),
 ]  # fmt: skip
 
