@@ -1,4 +1,4 @@
-"""Command line: ``hexapod run | compare | validate | schema | model | sweep | optimize``.
+"""Command line: ``hexapod run | compare | validate | view | recover | sweep | optimize ...``.
 
 Exit codes: 0 success; 1 a run's indices are out of tolerance of its ``--expect`` baseline
 (or some runs of a sweep failed); 2 bad input (scenario, option, baseline, plan out of
@@ -27,6 +27,7 @@ COMMANDS = (
     "compare",
     "validate",
     "view",
+    "recover",
     "schema",
     "sweep",
     "optimize",
@@ -106,8 +107,14 @@ def _parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="check scenario files without running them")
     val.add_argument("files", nargs="+", type=Path, help="scenario YAML files")
 
-    view = sub.add_parser("view", help="open a run's recording in the Rerun viewer")
-    view.add_argument("run", type=Path, help="run folder (or its run.rrd)")
+    view = sub.add_parser("view", help="open runs' recordings in the Rerun viewer")
+    view.add_argument("run", type=Path, nargs="+",
+                      help="run folder (or its run.rrd); several open side by side")  # fmt: skip
+
+    rec = sub.add_parser(
+        "recover", help="rewrite a hard-killed run's run.rrd / run.mcap from its CSV"
+    )
+    rec.add_argument("run", type=Path, help="run folder")
 
     sch = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sch.add_argument("--out", type=Path, help="write it to this file instead")
@@ -416,23 +423,34 @@ def cmd_view(args) -> int:
     import shutil
     import subprocess
 
-    rrd = args.run if args.run.suffix == ".rrd" else args.run / "run.rrd"
-    try:
-        found = rrd.is_file()
-    except OSError:  # a name too long
-        found = False
-    if not found:
-        _error(f"no recording at {_path_text(rrd)}: run `hexapod run` (without --no-record) "
-               "first")  # fmt: skip
-        return EXIT_USAGE
+    rrds = [run if run.suffix == ".rrd" else run / "run.rrd" for run in args.run]
+    for rrd in rrds:
+        try:
+            found = rrd.is_file()
+        except OSError:  # a name too long
+            found = False
+        if not found:
+            _error(f"no recording at {_path_text(rrd)}: run `hexapod run` (without "
+                   "--no-record) first")  # fmt: skip
+            return EXIT_USAGE
+    rrd = rrds[0]
     viewer = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     if not Path(viewer).is_file():
         _error("the Rerun viewer is not installed: `pip install rerun-sdk` provides the "
                f"`rerun` command; or open {rrd} at https://app.rerun.io, or "
                f"{rrd.with_suffix('.mcap')} in Foxglove or Lichtblick")  # fmt: skip
         return EXIT_USAGE
-    print(f"opening {rrd} in the Rerun viewer ({viewer})", file=sys.stderr)
-    return subprocess.call([viewer, str(rrd)])
+    print(f"opening {', '.join(map(str, rrds))} in the Rerun viewer ({viewer})", file=sys.stderr)
+    return subprocess.call([viewer, *map(str, rrds)])
+
+
+def cmd_recover(args) -> int:
+    from hexapod.runner import recover
+
+    samples, t = recover(args.run)
+    print(f"{args.run}: run.rrd and run.mcap rewritten from timeseries.csv: {samples} "
+          f"samples, t = 0 .. {t:g} s")  # fmt: skip
+    return EXIT_OK
 
 
 def cmd_schema(args) -> int:
@@ -673,6 +691,7 @@ def _main(argv: list[str] | None) -> int:
         "validate": cmd_validate,
         "schema": cmd_schema,
         "view": cmd_view,
+        "recover": cmd_recover,
         "model": cmd_model,
         "bench": cmd_bench,
         "sweep": cmd_sweep,

@@ -10,6 +10,7 @@ address that does not answer.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import signal
@@ -346,6 +347,13 @@ def test_columns_per_leg_matches_the_kernel():
 
     assert COLUMNS_PER_LEG == len(LEG_COLUMNS)
     assert len(timeseries_columns(6)) == COLUMNS_PER_LEG * 6 + 1 + len(GLOBAL_COLUMNS)
+
+
+def test_the_unknown_command_message_knows_every_command():
+    from hexapod.cli import COMMANDS, _parser
+
+    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(sub.choices) == set(COMMANDS)
 
 
 def test_version():
