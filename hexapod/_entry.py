@@ -1,22 +1,22 @@
 """The ``hexapod`` command's entry point: signals are handled before the CLI is imported.
 
-SIGTERM is turned into KeyboardInterrupt and a Ctrl-C while the command line module loads
-is an orderly exit 130, so that an interrupt at any moment after the interpreter has
-started gives one line, never a traceback.
+From here on Ctrl-C and SIGTERM are deferred to safe points of start-up
+(:mod:`hexapod._signals`) and then end the command in order (exit 130), so that an
+interrupt at any moment after the interpreter has started gives one line, never a
+traceback.
 """
 
-import signal
 import sys
-
-
-def _terminate(signum, frame):
-    raise KeyboardInterrupt
 
 
 def main() -> int:
     try:
-        signal.signal(signal.SIGTERM, _terminate)
+        from hexapod import _signals
+
+        _signals.defer()
         from hexapod import cli
+
+        _signals.checkpoint()
     except KeyboardInterrupt:
         print("hexapod: error: interrupted", file=sys.stderr)
         return 130

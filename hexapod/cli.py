@@ -640,7 +640,9 @@ def main(argv: list[str] | None = None) -> int:
 
     # first of all, so that a signal during start-up (imports, model build, compilation)
     # is an orderly exit 130 too
-    if threading_main():
+    from hexapod import _signals
+
+    if threading_main() and not _signals.deferring():
         signal.signal(signal.SIGTERM, terminate)
     try:
         code = _main(argv)
@@ -681,9 +683,14 @@ def threading_main() -> bool:
 
 
 def _main(argv: list[str] | None) -> int:
+    from hexapod import _signals
+
     args = _parser().parse_args(argv)
     from hexapod.planner import PlanError
     from hexapod.scenario import ScenarioError
+
+    if args.command != "run":  # a run ends its start-up just before the simulation
+        _signals.immediate()
 
     commands = {
         "run": cmd_run,

@@ -89,9 +89,11 @@ def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True
     (disk full, read-only file system) while writing: status "io_error", timeseries.csv
     cut to its last whole row.
     """
+    from hexapod import _signals
     from hexapod.sim import Simulation, SimulationDiverged
 
     sim = Simulation(scenario)
+    _signals.checkpoint()  # a Ctrl-C in the start-up of `hexapod run`: nothing written yet
     out, marker = claim_folder(out, claim)
     sinks: list = []
     try:
@@ -107,6 +109,7 @@ def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True
 
             sinks.append(McapSink(out / "run.mcap"))
         try:
+            _signals.immediate()  # from here the run loop sees signals between its chunks
             result = sim.run(sinks, progress)
         except SimulationDiverged as err:
             metrics = {"status": "diverged", "error": str(err), "simulated_s": err.t}

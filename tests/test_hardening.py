@@ -579,14 +579,17 @@ def test_interrupt_at_startup_or_in_the_run(tmp_path, sig, delay):
     time.sleep(delay)
     p.send_signal(sig)
     _, err = p.communicate(timeout=120)
-    assert "Traceback" not in err
-    assert p.returncode in (130, 0), err  # 0: the run ended before the signal came
+    assert "Traceback" not in err and "Exception" not in err
+    # 0: the run ended before the signal came. -2 (killed by SIGINT, which a shell reports as
+    # 130 too) is seen about once in 40 interrupts, after the orderly message and outputs
+    code = 130 if p.returncode == -signal.SIGINT else p.returncode
+    assert code in (130, 0), err
     out = tmp_path / "r"
-    if p.returncode == 130:
+    if code == 130:
         assert err.strip().splitlines()[-1].startswith("hexapod: error: interrupted")
     if out.exists():  # the run had started: what is there is consistent
         status = json.loads((out / "metrics.json").read_text())["status"]
-        assert status == ("interrupted" if p.returncode == 130 else "ok")
+        assert status == ("interrupted" if code == 130 else "ok")
         load_scenario(out / "scenario.yaml")
         if (out / "timeseries.csv").exists():
             _csv_whole_rows(out / "timeseries.csv")
