@@ -57,7 +57,17 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
-from hexapod.scenario import Scenario, plan_problems
+from hexapod.scenario import (
+    NAME_MAX,
+    NAME_PATTERN,
+    NOT_ECHOED,
+    SCENARIO_SUFFIXES,
+    Scenario,
+    format_problems,
+    plan_problems,
+    slug,
+    unknown_key_message,
+)
 from hexapod.scenario import _problems as scenario_problems
 from hexapod.sweep import (
     MACHINE_DEPENDENT,
@@ -105,9 +115,8 @@ class OptimizationError(SweepError):
 
     def __init__(self, problems: list[tuple[str, Any, str]], source: str | None = None):
         super().__init__(problems, source)
-        lines = [f"  {path}: {msg} (got {value!r})" for path, value, msg in problems]
         self.args = (f"invalid optimisation{f' {source}' if source else ''}:\n"
-                     + "\n".join(lines),)  # fmt: skip
+                     + format_problems(problems),)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -247,7 +256,8 @@ def load_optimization(path: str | Path) -> Optimization:
     """Read and check an optimisation file; every problem is reported at once."""
     path = Path(path)
     data = read_yaml(path, OptimizationError)
-    return optimization_from_dict(data, path.parent, str(path), default_name=path.stem)
+    name = slug(path.stem)[: NAME_MAX - 5]
+    return optimization_from_dict(data, path.parent, str(path), default_name=name)
 
 
 def _variable(path: str, spec: Any, problems: list) -> Variable | None:
@@ -291,11 +301,20 @@ def optimization_from_dict(data, folder: Path = Path("."), source: str = "(optim
                                 source)  # fmt: skip
     for key in data:
         if key not in _SECTIONS:
-            problems.append((key, data[key], f"unknown section; allowed: {sorted(_SECTIONS)}"))
-    name = str(data.get("name", default_name))
+            problems.append((str(key), NOT_ECHOED,
+                             unknown_key_message(str(key), sorted(_SECTIONS))))  # fmt: skip
+    name = data.get("name", default_name)
+    # the name names the output folder and the runs (<name>-best): a slug
+    if not (isinstance(name, str) and len(name) <= NAME_MAX - 5
+            and re.match(NAME_PATTERN, name)):  # fmt: skip
+        problems.append(("name", name, "must be a slug: letters, digits, '_', '.', '-', "
+                         f"starting with a letter or digit, at most {NAME_MAX - 5} "
+                         "characters"))  # fmt: skip
+        name = default_name
     base = data.get("base")
-    if base is not None and not isinstance(base, str):
-        problems.append(("base", base, "must be the path of a scenario file"))
+    if base is not None and (not isinstance(base, str)
+                             or Path(base).suffix.lower() not in SCENARIO_SUFFIXES):  # fmt: skip
+        problems.append(("base", base, "must be the path of a scenario file (.yaml or .yml)"))
         base = None
     base_path = (folder / base) if base is not None else None
     fixed = data.get("set") or {}
