@@ -607,6 +607,36 @@ def _problems(err: ValidationError) -> list[tuple[str, Any, str]]:
     return out
 
 
+#: ``section.key[i]``: element i of a list field (``control.kp[0]``).
+INDEXED_PATH = re.compile(r"^(?P<path>[A-Za-z_][\w.]*)\[(?P<i>\d+)\]$")
+
+
+def set_path(tree: dict, path: str, value: Any) -> None:
+    """Set a dotted path (``a.b`` or ``a.b[i]``) in a fully resolved scenario dict; raises
+    KeyError for a path that is not there or an index out of range. The one setter of
+    ``--set``, sweep and optimisation files (:func:`scenario_from_dict`)."""
+    m = INDEXED_PATH.match(path)
+    keys = (m["path"] if m else path).split(".")
+    node = tree
+    for k in keys[:-1]:
+        if not isinstance(node, dict) or k not in node:
+            raise KeyError(path)
+        node = node[k]
+    last = keys[-1]
+    if not isinstance(node, dict) or last not in node:
+        raise KeyError(path)
+    if m:
+        seq = node[last]
+        i = int(m["i"])
+        if not isinstance(seq, list) or i >= len(seq):
+            raise KeyError(path)
+        seq = list(seq)
+        seq[i] = value
+        node[last] = seq
+    else:
+        node[last] = value
+
+
 def _set_dotted(tree: dict, dotted: str, value: Any) -> None:
     keys = dotted.split(".")
     node = tree
@@ -662,14 +692,27 @@ def scenario_from_dict(
     """
     tree = _merge({}, dict(data or {}))
     problems: list[tuple[str, Any, str]] = []
+    indexed: list[tuple[str, Any]] = []  # section.key[i]: set on the resolved scenario
     for item in overrides:
         try:
             key, value = parse_override(item)
-            _set_dotted(tree, key, value)
+            if INDEXED_PATH.match(key):
+                indexed.append((key, value))
+            else:
+                _set_dotted(tree, key, value)
         except ScenarioError as err:
             problems += err.problems
     try:
         scenario = Scenario.model_validate(tree)
+        if indexed and not problems:
+            resolved = scenario.to_dict()
+            for key, value in indexed:
+                try:
+                    set_path(resolved, key, value)
+                except KeyError:
+                    problems.append((key, value, "no such list field or index out of range "
+                                     "(section.key[i], i from 0)"))  # fmt: skip
+            scenario = Scenario.model_validate(resolved)
     except ValidationError as err:
         raise ScenarioError(problems + _problems(err), source) from None
     if check_plan and not problems:

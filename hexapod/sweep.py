@@ -64,6 +64,7 @@ from hexapod.scenario import (
     slug,
     unknown_key_message,
 )
+from hexapod.scenario import set_path as _set_path
 
 #: Row fields before the varied values and the metrics.
 RUN_FIELDS = ("index", "key", "status", "error", "attempts", "wall_s")
@@ -85,7 +86,6 @@ _SECTIONS = {"name", "base", "set", "grid", "zip", "random", "description"}
 MAX_RUNS = 100_000
 #: A sweep's name, with "-<index>" appended, names its runs (at most NAME_MAX characters).
 SWEEP_NAME_MAX = NAME_MAX - 7
-_INDEXED = re.compile(r"^(?P<path>[A-Za-z_][\w.]*)\[(?P<i>\d+)\]$")
 
 
 class SweepError(ScenarioError):
@@ -191,30 +191,6 @@ def _axis_values(spec, path, problems, random_ok=False):
         allowed = "{uniform: [lo, hi]}, {loguniform: [lo, hi]} or {choice: [...]}"
     problems.append((path, spec, f"must be {allowed}"))
     return None if random_ok else []
-
-
-def _set_path(tree: dict, path: str, value: Any) -> None:
-    """Set a dotted path (``a.b`` or ``a.b[i]``) in a fully resolved scenario dict."""
-    m = _INDEXED.match(path)
-    keys = (m["path"] if m else path).split(".")
-    node = tree
-    for k in keys[:-1]:
-        if not isinstance(node, dict) or k not in node:
-            raise KeyError(path)
-        node = node[k]
-    last = keys[-1]
-    if not isinstance(node, dict) or last not in node:
-        raise KeyError(path)
-    if m:
-        seq = node[last]
-        i = int(m["i"])
-        if not isinstance(seq, list) or i >= len(seq):
-            raise KeyError(path)
-        seq = list(seq)
-        seq[i] = value
-        node[last] = seq
-    else:
-        node[last] = value
 
 
 def scenario_key(scenario: Scenario) -> str:
