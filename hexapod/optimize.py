@@ -765,7 +765,7 @@ def write_outputs(opt: Optimization, res: OptimizationResult) -> None:
         scn = Scenario.model_validate({**opt.tree(res.best["params"]), "name": f"{opt.name}-best"})
         (out / "best.yaml").write_text(
             f"# best feasible scenario of {opt.source}: {opt.objective_text} = "
-            f"{res.best['objective']:.6g}\n" + scn.to_yaml()
+            f"{res.best['objective']:.6g}\n" + scn.resolved().to_yaml()
         )  # fmt: skip
     figures = plot_optimization(opt, res) if res.evaluations else []
     summary = {

@@ -98,7 +98,7 @@ def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True
     sinks: list = []
     try:
         with marker:
-            marker.write(scenario.to_yaml())
+            marker.write(scenario.resolved().to_yaml())
         sinks += [DiskGuard(out), CsvSink(out / "timeseries.csv")]
         if record and scenario.output.rerun:
             from hexapod.observers.recording import RerunSink

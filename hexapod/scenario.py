@@ -465,6 +465,17 @@ class Scenario(_Section):
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
+    def resolved(self) -> Scenario:
+        """The same scenario with the defaults that depend on other fields written out: the
+        soil preset's stiffness, damping and exponents, and Delta_max (W / (2 n K_z) when
+        unset; 'self_consistent' stays, its value is in metrics.json). The same physics:
+        what a run's ``scenario.yaml`` holds, so that it names every number it used."""
+        g = self.ground
+        fill = {k: g.value(k) for k in params.SOIL_PRESETS[g.preset]}
+        if g.max_penetration_m is None:
+            fill["max_penetration_m"] = self.static_max_penetration_m
+        return self.model_copy(update={"ground": g.model_copy(update=fill)})
+
 
 def _field_at(loc: tuple) -> tuple[Any, list]:
     """(annotation, constraint metadata) of the scenario field at a pydantic error location."""

@@ -73,3 +73,14 @@ def test_set_takes_the_sweep_files_indexed_paths():
         scenario_from_dict({}, ["control.kp[3]=1"])
     with pytest.raises(ScenarioError, match=r"control\.kp\.0: .*greater than or equal to 0"):
         scenario_from_dict({}, ["control.kp[0]=-1"])
+
+
+def test_resolved_scenario_writes_out_the_soil_and_delta_max_with_the_same_physics():
+    s = scenario_from_dict({}, ["robot.legs=4"])
+    r = s.resolved()
+    assert s.ground.stiffness_z_N_m is None and r.ground.stiffness_z_N_m == 1705199.0
+    assert r.ground.exponent_z == 0.9 and r.ground.damping_x_Ns_m == 2364932.0
+    assert r.ground.max_penetration_m == pytest.approx(s.robot.weight_N / (8 * 1705199.0))
+    assert r.max_penetration_m == s.max_penetration_m
+    keep = scenario_from_dict({}, ["ground.max_penetration_m=self_consistent"]).resolved()
+    assert keep.ground.max_penetration_m == "self_consistent"
