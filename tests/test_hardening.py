@@ -684,6 +684,7 @@ def _free_port() -> int:
 
 
 def test_an_unreachable_ray_address_is_a_short_error(tmp_path):
+    pytest.importorskip("ray")  # without Ray the message is how to install it (test_sweep)
     f = tmp_path / "s.yaml"
     f.write_text(_sweep(**GRID))
     addr = f"127.0.0.1:{_free_port()}"
