@@ -485,13 +485,17 @@ def cmd_model(args) -> int:
     return EXIT_OK
 
 
-def _backend(args):
+def _backend(args, out: Path):
     """The run backend of --backend, --workers, --address, --connect-timeout, connected (a
-    Ray cluster that does not answer is refused here); None once a problem is printed."""
+    Ray cluster that does not answer is refused here), once the output folder ``out`` is
+    known to be usable; None once a problem is printed."""
     import math
 
     from hexapod.sweep import make_backend
 
+    if problem := _out_problem(out, folder=True):
+        _error(f"--out {problem}")
+        return None
     if problem := _workers_problem(args.workers):
         _error(problem)
         return None
@@ -527,10 +531,7 @@ def cmd_sweep(args) -> int:
             print(f"{r.index:4d}  {r.key}  " + "  ".join(f"{k}={v}" for k, v in r.params.items()))
         return EXIT_OK
     out = args.out or Path("runs") / "sweeps" / spec.name
-    if problem := _out_problem(out, folder=True):
-        _error(f"--out {problem}")
-        return EXIT_USAGE
-    backend = _backend(args)
+    backend = _backend(args, out)
     if backend is None:
         return EXIT_USAGE
     print(f"hexapod sweep: {spec.name}: {len(spec.runs)} runs ({', '.join(spec.parameters)}) "
@@ -561,20 +562,21 @@ def cmd_optimize(args) -> int:
         return EXIT_USAGE
     spec = opt_mod.load_optimization(args.optimization)
     out = args.out or Path("runs") / "optimizations" / spec.name
-    if problem := _out_problem(out, folder=True):
-        _error(f"--out {problem}")
-        return EXIT_USAGE
     log = out / "evaluations.jsonl"
-    if log.exists() and log.stat().st_size and not args.resume:
+    if log.is_file() and log.stat().st_size and not args.resume:
         _error(f"{log} holds evaluations already: pass --resume to reuse them (nothing is "
                "computed twice), or choose another --out")  # fmt: skip
         return EXIT_USAGE
-    backend = _backend(args)
+    backend = _backend(args, out)
     if backend is None:
         return EXIT_USAGE
     print(f"hexapod optimize: {spec.name}: minimise {spec.objective_text} over "
           f"{', '.join(spec.parameters)} on {args.backend} -> {out}/", file=sys.stderr)  # fmt: skip
-    res = opt_mod.run_optimization(spec, out, backend, progress=not args.quiet)
+    try:
+        res = opt_mod.run_optimization(spec, out, backend, progress=not args.quiet)
+    finally:
+        if hasattr(backend, "close"):
+            backend.close()
     infeasible = sum(not r["feasible"] for r in res.evaluations)
     print(f"{spec.name}: {len(res.evaluations)} evaluations ({res.computed} computed now, "
           f"{res.reused} from the log), {infeasible} infeasible, {res.generations} "

@@ -313,7 +313,7 @@ def _sensed_jtf(law, i, j, work, force):
 
 
 @nb.njit(cache=True, inline="always")
-def control_leg(i, t, h, legs, par, st):
+def control_leg(i, t, h, par, st):
     """3. Controller: each joint's law (a, g, k, d, vt, limited) from the measured state,
     the plan at t + h and the sensed force at the step's start (J_F^T F_s)."""
     meas, work, rows, x, out = st.meas, st.work, st.rows, st.law_x, st.law_out
@@ -699,7 +699,7 @@ def step(t, h, in_window, mj, legs, par, st, log, log_row):
     for i in range(legs.ix.shape[0]):
         sense_leg(i, h, mj, legs, st)
         leg_depth = contact_leg(i, t, h, mj, legs, par, st)
-        control_leg(i, t, h, legs, par, st)
+        control_leg(i, t, h, par, st)
         fb = solve_leg_step(i, h, alpha, wold, wnew, par, st)
         pushing_before = pushing(i, st.contact)
         power += actuate_leg(i, t, alpha, wold, wnew, mj, legs, par, st)

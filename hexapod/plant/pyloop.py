@@ -29,10 +29,8 @@ _ON_PATH = {
     "control_law",
     "contact_leg",
     "contact_law",
-    "paper_control",
     "paper_control_terms",
     "sensed_jtf",
-    "paper_soil",
     "paper_soil_terms",
 }
 
