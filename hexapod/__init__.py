@@ -40,7 +40,9 @@ def _numba_cache_dir() -> str:
     digest = hashlib.sha256()
     for src in sources:
         text = src.read_bytes()
-        if b"njit" in text or b"intrinsic" in text:  # the compiled code's sources key it
+        # the compiled code's sources key it, and the vocabulary, whose column layout the
+        # kernel's offsets are compiled from
+        if b"njit" in text or b"intrinsic" in text or src.name == "vocabulary.py":
             digest.update(text)
     key = f"numba-{digest.hexdigest()[:16]}"
     base = here / "__pycache__"
@@ -61,19 +63,23 @@ def __getattr__(name):
 
         return getattr(scenario, name)
     if name in ("compare", "Comparison"):
-        from hexapod import comparison
+        from hexapod.studies import compare
 
-        return getattr(comparison, name)
+        return getattr(compare, name)
     if name in ("simulate", "SimResult", "Simulation", "SimulationDiverged"):
         from hexapod import sim
 
         return getattr(sim, name)
-    if name in ("load_sweep", "run_sweep", "LocalBackend", "RayBackend"):
-        from hexapod import sweep
+    if name in ("load_sweep", "run_sweep"):
+        from hexapod.studies import sweep
 
         return getattr(sweep, name)
+    if name in ("LocalBackend", "RayBackend", "make_backend"):
+        from hexapod.studies import backend
+
+        return getattr(backend, name)
     if name in ("load_optimization", "run_optimization"):
-        from hexapod import optimize
+        from hexapod.studies import optimize
 
         return getattr(optimize, name)
     raise AttributeError(f"module 'hexapod' has no attribute {name!r}")

@@ -260,33 +260,26 @@ class _Progress:
 
 
 def format_summary(metrics: dict) -> str:
-    rows = [
-        ("distance", metrics["distance_m"], "m"),
-        ("mean forward speed", metrics["mean_forward_speed_m_s"], "m/s"),
-        ("energy per distance E_av", metrics["energy_per_distance_J_m"], "J/m"),
-        ("mean absolute power", metrics["mean_abs_power_W"], "W"),
-        ("hip error RMS x", metrics["hip_error_rms_x_m"] * 1e3, "mm"),
-        ("hip error RMS z", metrics["hip_error_rms_z_m"] * 1e3, "mm"),
-        ("foot error RMS x", metrics["foot_error_rms_x_m"] * 1e3, "mm"),
-        ("foot error RMS z", metrics["foot_error_rms_z_m"] * 1e3, "mm"),
-    ]
-    for kind in ("hip", "knee", "ankle"):
-        peak, rms = metrics["torque_peak_Nm"][kind], metrics["torque_rms_Nm"][kind]
-        rows.append((f"{kind} torque peak / RMS", f"{peak:.1f} / {rms:.1f}", "Nm"))
-        rows.append((f"{kind} saturated", metrics["saturated_fraction"][kind] * 100, "%"))
-    rows += [
-        ("max penetration", metrics["max_penetration_m"] * 1e6, "um"),
-        ("mean vertical ground force", metrics["mean_vertical_ground_force_N"], "N"),
-        ("robot weight", metrics["weight_N"], "N"),
-        ("duty factor measured (legs)",
-         " ".join(f"{x:.3f}" for x in metrics["duty_factor_measured"]), "-"),
-        ("touchdowns (legs)", " ".join(str(x) for x in metrics["touchdowns"]), "-"),
-    ]  # fmt: skip
+    """The run's indices (:data:`hexapod.vocabulary.SUMMARY`), each with its label, symbol,
+    value in its display unit and format, and its metrics.json key."""
+    from hexapod import vocabulary as V
+
+    flat = V.flatten(metrics)
+    rows = []
+    for key in V.SUMMARY:
+        ix = V.index(key)
+        rows.append((ix.label + (f" {ix.symbol}" if ix.symbol else ""),
+                     ix.text(flat.get(key)), ix.shown_unit, key))  # fmt: skip
     w0 = max(len(r[0]) for r in rows)
-    out = [f"  {'index':<{w0}}  {'value':>14}  unit", f"  {'-' * w0}  {'-' * 14}  ----"]
-    for name, value, unit in rows:
-        v = f"{value:14.4g}" if isinstance(value, float) else f"{value:>14}"
-        out.append(f"  {name:<{w0}}  {v}  {unit}")
+    w1 = max(10, *(len(r[1]) for r in rows))
+    w2 = max(4, *(len(r[2]) for r in rows))
+    out = [f"  {'index':<{w0}}  {'value':>{w1}}  {'unit':<{w2}}  key",
+           f"  {'-' * w0}  {'-' * w1}  {'-' * w2}  ---"]  # fmt: skip
+    for name, value, unit, key in rows:
+        out.append(f"  {name:<{w0}}  {value:>{w1}}  {unit:<{w2}}  {key}")
+    for key, ix in V.PER_LEG.items():  # one line per per-leg list, legs L1, L2, ...
+        values = " ".join(ix.text(v) for v in metrics.get(key) or [])
+        out.append(f"  {ix.label + ' (L1 ...)':<{w0}}  {values}  [{key}.L1 ...]")
     return "\n".join(out)
 
 
@@ -366,8 +359,8 @@ def cmd_run(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from hexapod.comparison import compare
     from hexapod.scenario import load_scenario, paper_scenarios
+    from hexapod.studies.compare import compare
 
     if problem := _workers_problem(args.workers):
         _error(problem)
@@ -491,7 +484,7 @@ def _backend(args, out: Path):
     known to be usable; None once a problem is printed."""
     import math
 
-    from hexapod.sweep import make_backend
+    from hexapod.studies.backend import make_backend
 
     if problem := _out_problem(out, folder=True):
         _error(f"--out {problem}")
@@ -517,7 +510,7 @@ def _backend(args, out: Path):
 def cmd_sweep(args) -> int:
     import math
 
-    from hexapod import sweep as sw
+    from hexapod.studies import sweep as sw
 
     if problem := _workers_problem(args.workers):
         _error(problem)
@@ -555,7 +548,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_optimize(args) -> int:
-    from hexapod import optimize as opt_mod
+    from hexapod.studies import optimize as opt_mod
 
     if problem := _workers_problem(args.workers):
         _error(problem)
@@ -598,7 +591,7 @@ def cmd_study(args) -> int:
     if problem := _out_problem(args.out, folder=True):
         _error(f"--out {problem}")
         return EXIT_USAGE
-    from hexapod import study
+    from hexapod.studies import paper as study
 
     if args.render:
         if not (args.out / "runs.json").exists():
@@ -621,7 +614,7 @@ def cmd_bench(args) -> int:
     if problem := _out_problem(args.out, folder=True):
         _error(f"--out {problem}")
         return EXIT_USAGE
-    from hexapod import bench
+    from hexapod.studies import bench
 
     only = tuple(x.strip() for x in args.only.split(",") if x.strip())
     report = bench.run(args.out, quick=args.quick, workers=args.workers, repeats=args.repeats,
@@ -719,7 +712,7 @@ def _main(argv: list[str] | None) -> int:
         _error(str(err))
         return EXIT_USAGE
     except RuntimeError as err:
-        from hexapod.sweep import BackendError
+        from hexapod.studies.backend import BackendError
 
         if not isinstance(err, BackendError):
             raise

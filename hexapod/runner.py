@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hexapod import vocabulary as V
 from hexapod.observers.outputs import CsvSink, DiskGuard, write_metrics
 from hexapod.scenario import Scenario
 
@@ -156,24 +157,11 @@ def _io_failure(out: Path, sinks: list, err: OSError) -> RunOutcome:
     return RunOutcome(out, "io_error", metrics, error)
 
 
-def flatten(metrics: dict[str, Any], prefix: str = "") -> dict[str, float]:
-    """Numeric metrics as ``name`` / ``name.hip`` / ``name.3`` (leg 3) -> value."""
-    flat: dict[str, float] = {}
-    for key, value in metrics.items():
-        name = f"{prefix}{key}"
-        if key in UNCOMPARED or key == "tolerances":
-            continue
-        if isinstance(value, dict):
-            flat.update(flatten(value, name + "."))
-        elif isinstance(value, list | tuple):
-            for i, v in enumerate(value):
-                if isinstance(v, int | float):
-                    flat[f"{name}.{i + 1}"] = float(v)
-        elif isinstance(value, bool):
-            continue
-        elif isinstance(value, int | float):
-            flat[name] = float(value)
-    return flat
+def flatten(metrics: dict[str, Any]) -> dict[str, float]:
+    """The comparable metrics, flattened as :func:`hexapod.vocabulary.flatten` names them
+    (``name``, ``name.hip``, ``name.L3``), without the machine-dependent ones."""
+    return {k: v for k, v in V.flatten(metrics).items()
+            if k.split(".")[0] not in UNCOMPARED and k.split(".")[0] != "tolerances"}  # fmt: skip
 
 
 @dataclass

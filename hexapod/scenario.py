@@ -30,7 +30,7 @@ from pydantic import (
     model_validator,
 )
 
-from hexapod import params, safeyaml
+from hexapod import params, safeyaml, vocabulary
 from hexapod.planner.gaits import GAITS
 from hexapod.safeyaml import YamlLimitError, clip, load_text, read_yaml_file, short
 
@@ -45,7 +45,7 @@ NAME_MAX = 64
 #: (duration_s x rate_hz samples of COLUMNS_PER_LEG x legs + 2 columns, 8 bytes each).
 MAX_STEPS = 2_000_000_000
 MAX_TIMESERIES_BYTES = 2 << 30  # 2 GiB
-COLUMNS_PER_LEG = 48  # len(hexapod.plant.kernel.LEG_COLUMNS); a test keeps them equal
+COLUMNS_PER_LEG = len(vocabulary.LEG_COLUMNS)
 
 
 class ScenarioError(ValueError):
@@ -521,6 +521,36 @@ def _bounds_text(meta: list) -> str:
                 else:
                     hi = f" {op} {v:g}"
     return f"{lo}x{hi}" if lo or hi else ""
+
+
+def field_info(path: str) -> tuple[str, str]:
+    """(short description, unit) of the scenario field at a dotted path (``control.kp[0]``
+    -> ``("Kp_j hip", "Nm/rad")``), for axis labels: the unit from the field's name
+    (:func:`hexapod.vocabulary.unit_of`) or the ``[...]`` of its description; ``("", "")``
+    for a path the schema does not know."""
+    m = re.fullmatch(r"([A-Za-z_][\w.]*?)(?:\[(\d+)\])?", path)
+    if not m:
+        return "", ""
+    ann: Any = Scenario
+    info = None
+    for part in m.group(1).split("."):
+        ann = _strip_optional(ann)
+        if not (isinstance(ann, type) and issubclass(ann, BaseModel)):
+            return "", ""
+        info = ann.model_fields.get(part)
+        if info is None:
+            return "", ""
+        ann = info.annotation
+    desc = (info.description or "") if info is not None else ""
+    unit = vocabulary.unit_of(m.group(1).rsplit(".", 1)[-1])
+    bracket = re.search(r"\[([^\]]+)\]", desc)
+    if not unit and bracket:
+        unit = bracket.group(1)
+    short_desc = re.split(r" \[|;|:", desc, maxsplit=1)[0].strip()
+    if m.group(2) is not None and "hip, knee, ankle" in short_desc:
+        joint = vocabulary.JOINTS[min(int(m.group(2)), 2)]
+        short_desc = short_desc.replace("hip, knee, ankle", joint)
+    return short_desc[:40], unit
 
 
 def allowed_keys(loc: tuple) -> list[str]:

@@ -32,6 +32,7 @@ from hexapod.plant import kernel, loop, mjc
 from hexapod.plant.model import build_mjcf
 from hexapod.plant.soil import soil_params
 from hexapod.scenario import Scenario
+from hexapod.vocabulary import timeseries_columns
 
 CHUNK_SAMPLES = 250  # timeseries rows handed to the observers at a time
 SAMPLES_PER_CALL = 25  # rows per call of the compiled loop (Ctrl-C latency)
@@ -53,13 +54,6 @@ class Sink(Protocol):
     def close(self, metrics: dict[str, Any] | None) -> None: ...
 
 
-def timeseries_columns(legs: int) -> tuple[str, ...]:
-    cols = ["t"]
-    for i in range(legs):
-        cols += [f"L{i + 1}.{c}" for c in kernel.LEG_COLUMNS]
-    return (*cols, *kernel.GLOBAL_COLUMNS)
-
-
 @dataclass
 class SimResult:
     scenario: Scenario
@@ -72,7 +66,7 @@ class SimResult:
 
     @property
     def t(self) -> np.ndarray:
-        return self["t"]
+        return self["t_s"]
 
 
 def analysis_window(scenario: Scenario) -> tuple[float, float]:
@@ -342,7 +336,7 @@ class Simulation:
         if not (np.isfinite(last_row).all() and np.isfinite(qvel).all()):
             raise SimulationDiverged(t, "non-finite state; try a smaller simulation.dt_s")
         n = self.scenario.robot.legs
-        first = kernel.LEG_COLUMNS.index("heel_depth")
+        first = kernel.LEG_COLUMNS.index("heel.depth_m")
         legs = last_row[1 : 1 + n * kernel.NLEGCOL].reshape(n, kernel.NLEGCOL)
         depths = legs[:, first : first + 2]
         if depths.max() > MAX_DEPTH_M:

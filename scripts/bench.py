@@ -2,7 +2,7 @@
 
     python scripts/bench.py [--quick] [--workers 2] [--repeats 3] [--out docs]
 
-The same as ``hexapod bench``; see :mod:`hexapod.bench` for what is measured. The full run
+The same as ``hexapod bench``; see :mod:`hexapod.studies.bench` for what is measured. The full run
 takes about twenty minutes on a 2-core machine (the convergence section's 5e-7 s references).
 """
 

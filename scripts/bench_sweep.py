@@ -3,7 +3,7 @@
     python scripts/bench_sweep.py [--runs 8] [--duration 1.0] [--out docs]
 
 The same sweep (the passive-ankle K_3 values, short walks) is run serially in this process
-(the floor: ``hexapod.sweep.execute`` in a loop), then with the local backend on 1 and 2
+(the floor: ``hexapod.studies.sweep.execute`` in a loop), then with the local backend on 1 and 2
 workers and the Ray backend (a local Ray started here, 1 and 2 CPUs, temporary HOME). The
 overhead per run is (wall x workers - serial wall) / runs: the time a backend spends on
 anything but simulating (process start, imports, model build, transfer, bookkeeping).
@@ -28,8 +28,9 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=1.0)
     ap.add_argument("--out", type=Path, default=Path("docs"))
     args = ap.parse_args(argv)
-    from hexapod import bench
-    from hexapod import sweep as sw
+    from hexapod.studies import backend as bk
+    from hexapod.studies import bench
+    from hexapod.studies import sweep as sw
 
     tmp = Path(tempfile.mkdtemp(prefix="hexapod-sweep-bench-"))
     os.environ.setdefault("RAY_AUTH_MODE", "disabled")
@@ -43,10 +44,10 @@ def main(argv=None) -> int:
     })  # fmt: skip
     jobs = [{"index": r.index, "key": r.key, "scenario": r.scenario.to_dict(), "keep": None}
             for r in spec.runs]  # fmt: skip
-    sw.execute(jobs[0])  # warm: load the compiled loop once, as a long sweep would
+    bk.execute(jobs[0])  # warm: load the compiled loop once, as a long sweep would
     t0 = time.perf_counter()
     for job in jobs:
-        assert sw.execute(job)["status"] == "ok"
+        assert bk.execute(job)["status"] == "ok"
     serial = time.perf_counter() - t0
     rows = [{"backend": "serial (one process)", "workers": 1, "wall_s": serial, "start_s": 0.0}]
     for name, workers in (("local", 1), ("local", 2), ("ray", 1), ("ray", 2)):
@@ -59,7 +60,7 @@ def main(argv=None) -> int:
             ray.shutdown()
             start = time.perf_counter() - t0
         out = tmp / f"{name}-{workers}"
-        backend = sw.make_backend(name, workers, None)
+        backend = bk.make_backend(name, workers, None)
         t0 = time.perf_counter()
         res = sw.run_sweep(spec, out, backend, progress=False)
         wall = time.perf_counter() - t0

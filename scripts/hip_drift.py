@@ -39,8 +39,8 @@ def split(res) -> dict[str, float]:
     parts: dict[str, list[float]] = {"slip": [], "leg": [], "swing": [], "touchdown toe": []}
     for i, phase in enumerate(phases):
         p = f"L{i + 1}."
-        eh = res[p + "hip_x"] - res[p + "hip_x_des"]
-        et = res[p + "toe_x"] - res[p + "toe_x_des"]
+        eh = res[p + "hip.x_m"] - res[p + "hip.x_des_m"]
+        et = res[p + "toe.x_m"] - res[p + "toe.x_des_m"]
         for td, lo in support_intervals(float(phase), cycle, beta, float(t[-1])):
             if td < t0 - 1e-9 or td + cycle > t[-1]:
                 continue
@@ -64,7 +64,7 @@ def main() -> None:
         m, t = res.metrics, res.t
         t0, t1 = analysis_window(res.scenario)
         sel = (t >= t0) & (t < t1)
-        plan_speed = np.polyfit(t[sel], res["L1.hip_x_des"][sel], 1)[0]
+        plan_speed = np.polyfit(t[sel], res["L1.hip.x_des_m"][sel], 1)[0]
         s = split(res)
         print(f"| {name} | {plan_speed:.4f} | {m['mean_forward_speed_m_s']:.4f} | "
               f"{1e3 * m['hip_drift_x_m_per_cycle']:.2f} | {1e3 * s['slip']:+.2f} | "

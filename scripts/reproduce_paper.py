@@ -2,7 +2,7 @@
 
     python scripts/reproduce_paper.py [--quick] [--workers 2] [--out docs/study]
 
-The same as ``hexapod study paper``; see :mod:`hexapod.study`. About 15 minutes on 2 cores.
+The same as ``hexapod study paper``; see :mod:`hexapod.studies.paper`. About 15 minutes on 2 cores.
 """
 
 import sys

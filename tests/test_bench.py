@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 import math
 
-from hexapod import bench
 from hexapod.sim import timeseries_columns
+from hexapod.studies import bench
 
 
 def test_quick_benchmark_writes_every_section(tmp_path):

@@ -42,7 +42,7 @@ def test_run_writes_scenario_metrics_and_timeseries(tmp_path):
     assert metrics["fine_steps"] < metrics["steps"] < 5000  # adaptive: 1e-4 s away from contact
     columns, data = read_timeseries(out / "timeseries.csv")
     assert columns == timeseries_columns(6)
-    assert columns[:4] == ("t", "L1.hip_x", "L1.hip_z", "L1.hip_x_des")
+    assert columns[:4] == ("t_s", "L1.hip.x_m", "L1.hip.z_m", "L1.hip.x_des_m")
     assert data.shape == (50, len(columns))  # duration x rate samples
     np.testing.assert_allclose(data[:, 0], np.arange(50) * 1e-3, atol=1e-12)
 
@@ -60,20 +60,28 @@ def test_timeseries_columns_hold_what_their_names_say(tmp_path):
         p = f"L{leg}."
         for k in (0, 17, 49):
             at = lambda name: col(p + name)[k]  # noqa: B023, E731
-            xt, zt, xa, za = forward(at("q1"), at("q2"), at("q3"), 0.5, 0.5, 0.1)
-            hx, hz = at("hip_x"), at("hip_z")
-            np.testing.assert_allclose([hx + xt, hz + zt], [at("toe_x"), at("toe_z")], atol=1e-8)
-            np.testing.assert_allclose([hx + xa, hz + za], [at("heel_x"), at("heel_z")], atol=1e-8)
-            xt, zt, _, _ = forward(at("q1_des"), at("q2_des"), at("q3_des"), 0.5, 0.5, 0.1)
-            hx, hz = at("hip_x_des"), at("hip_z_des")
+            xt, zt, xa, za = forward(
+                at("hip.q_rad"), at("knee.q_rad"), at("ankle.q_rad"), 0.5, 0.5, 0.1
+            )
+            hx, hz = at("hip.x_m"), at("hip.z_m")
             np.testing.assert_allclose(
-                [hx + xt, hz + zt], [at("toe_x_des"), at("toe_z_des")], atol=1e-8
+                [hx + xt, hz + zt], [at("toe.x_m"), at("toe.z_m")], atol=1e-8
+            )
+            np.testing.assert_allclose(
+                [hx + xa, hz + za], [at("heel.x_m"), at("heel.z_m")], atol=1e-8
+            )
+            xt, zt, _, _ = forward(
+                at("hip.q_des_rad"), at("knee.q_des_rad"), at("ankle.q_des_rad"), 0.5, 0.5, 0.1
+            )
+            hx, hz = at("hip.x_des_m"), at("hip.z_des_m")
+            np.testing.assert_allclose(
+                [hx + xt, hz + zt], [at("toe.x_des_m"), at("toe.z_des_m")], atol=1e-8
             )
         for pt in ("heel", "toe"):
-            pushing = col(p + f"{pt}_contact") > 0
-            assert np.all(col(p + f"{pt}_fz")[pushing] > 0)
-            assert np.all(col(p + f"{pt}_fz")[~pushing] == 0)
-            assert np.all(col(p + f"{pt}_depth")[pushing] > -1e-4)
+            pushing = col(p + f"{pt}.contact") > 0
+            assert np.all(col(p + f"{pt}.fz_N")[pushing] > 0)
+            assert np.all(col(p + f"{pt}.fz_N")[~pushing] == 0)
+            assert np.all(col(p + f"{pt}.depth_m")[pushing] > -1e-4)
 
 
 def test_model_command_writes_the_builders_mjcf(tmp_path):

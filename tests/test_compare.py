@@ -10,9 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from hexapod import vocabulary as V
 from hexapod.cli import main
-from hexapod.comparison import INDICES, compare
 from hexapod.scenario import paper_scenarios
+from hexapod.studies.compare import compare
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["simulation.duration_s=0.4", "simulation.dt_s=2e-5"]
@@ -35,21 +36,26 @@ def test_comparison_writes_table_csv_figures_and_runs(paper_comparison):
         data = (out / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) < 300_000
     md = (out / "comparison.md").read_text()
-    assert "![torques](torques.png)" in md and "| energy per distance E_av | J/m |" in md
+    assert "![torques](torques.png)" in md and "| energy per distance | J/m |" in md
     rows = list(csv.reader((out / "comparison.csv").open()))
-    assert rows[0] == ["index", "unit", *cmp.names, "ratio_paper_passive_ankle"]
-    assert len(rows) == 1 + len(INDICES)
+    assert rows[0] == ["key", "index", "unit", *cmp.names, "ratio_paper_passive_ankle"]
+    assert len(rows) == 1 + len(V.COMPARED)
+    e_row = next(r for r in rows if r[0] == "energy_per_distance_J_m")
+    assert e_row[1:3] == ["energy per distance", "J/m"]
+    hip_row = next(r for r in rows if r[0] == "hip_error_rms_x_m")
+    assert hip_row[2] == "m"  # SI in the CSV (mm only in the reports)
 
 
 def test_table_values_and_ratios_are_the_runs_metrics(paper_comparison):
     cmp = paper_comparison
     metrics = [json.loads((cmp.out / n / "metrics.json").read_text()) for n in cmp.names]
-    row = next(r for r in cmp.table if r["index"] == "energy per distance E_av")
+    row = next(r for r in cmp.table if r["key"] == "energy_per_distance_J_m")
     e = [m["energy_per_distance_J_m"] for m in metrics]
     assert row["values"] == pytest.approx(e)
     assert row["ratios"][1] == pytest.approx(e[1] / e[0])
-    hip = next(r for r in cmp.table if r["index"] == "hip error RMS x")
-    assert hip["values"][0] == pytest.approx(1e3 * metrics[0]["hip_error_rms_x_m"])
+    hip = next(r for r in cmp.table if r["key"] == "hip_error_rms_x_m")
+    assert hip["values"][0] == pytest.approx(metrics[0]["hip_error_rms_x_m"])
+    assert hip["unit"] == "mm" and hip["si_unit"] == "m"
 
 
 def test_cli_compare_prints_the_table(tmp_path):
@@ -59,7 +65,7 @@ def test_cli_compare_prints_the_table(tmp_path):
                           *[x for s in SHORT for x in ("--set", s)], "--out", str(tmp_path)],
                          capture_output=True, text=True)  # fmt: skip
     assert out.returncode == 0, out.stderr
-    assert "energy per distance E_av" in out.stdout and "ratio 2" in out.stdout
+    assert "energy per distance" in out.stdout and "ratio 2" in out.stdout
     assert (tmp_path / "comparison.md").is_file()
 
 

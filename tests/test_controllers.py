@@ -105,8 +105,8 @@ def test_the_kernel_filters_the_applied_foot_forces(tau):
     alpha, w = sensor_decay(1e-4, tau), sensor_ramp_weight(1e-4, tau)
     pushing = 0
     for leg in range(1, 7):
-        for part in ("heel_fx", "heel_fz", "toe_fx", "toe_fz"):
-            f, fs = res[f"L{leg}.{part}"], res[f"L{leg}.{part}_sensed"]
+        for part in ("heel.fx", "heel.fz", "toe.fx", "toe.fz"):
+            f, fs = res[f"L{leg}.{part}_N"], res[f"L{leg}.{part}_sensed_N"]
             expected = alpha * fs[:-1] + (1 - alpha - w) * f[:-1] + w * f[1:]
             np.testing.assert_allclose(fs[1:], expected, rtol=1e-12, atol=1e-9)
             pushing += int((f > 0).sum())

@@ -27,10 +27,11 @@ from hypothesis import strategies as st
 from pydantic import BaseModel
 
 from hexapod import safeyaml
-from hexapod import sweep as sw
 from hexapod.cli import main
 from hexapod.runner import FolderTaken, claim_folder
 from hexapod.scenario import NAME_PATTERN, Scenario, load_scenario, slug
+from hexapod.studies import backend as bk
+from hexapod.studies import sweep as sw
 
 ROOT = Path(__file__).resolve().parents[1]
 HEXAPOD = [sys.executable, "-m", "hexapod"]
@@ -533,10 +534,20 @@ def test_a_folder_is_claimed_once(tmp_path):
 
 
 def test_compare_gives_each_run_its_own_folder(tmp_path, monkeypatch):
-    from hexapod import comparison
+    from hexapod.studies import backend
+    from hexapod.studies import compare as comparison
 
     made = []
-    monkeypatch.setattr(comparison, "_run_one", lambda job: made.append(job[1]) or _fake(job))
+
+    class Inline:  # the backend's contract, in this process: rows of fake runs
+        def run(self, jobs):
+            for job in jobs:
+                made.append(job["out"])
+                Path(job["out"]).mkdir()
+                yield {"index": job["index"], "key": job["key"], "status": "diverged",
+                       "metrics": {"status": "diverged"}, "error": "x", "attempts": 1}  # fmt: skip
+
+    monkeypatch.setattr(backend, "make_backend", lambda *a, **k: Inline())
     monkeypatch.setattr(comparison, "_figures", lambda cmp, scns: [])
     a = Scenario(name="a")
     res = comparison.compare([a, a, Scenario(name="a-2")], tmp_path / "c", workers=1)
@@ -545,15 +556,9 @@ def test_compare_gives_each_run_its_own_folder(tmp_path, monkeypatch):
         "a-2",
         "a-2-2",
     ]
+    assert [o.status for o in res.outcomes] == ["diverged"] * 3
     with pytest.raises(FolderTaken):
         comparison.compare([a, a], tmp_path / "c", workers=1)
-
-
-def _fake(job):
-    from hexapod.runner import RunOutcome
-
-    Path(job[1]).mkdir()
-    return RunOutcome(Path(job[1]), "diverged", {"status": "diverged"}, "x")
 
 
 # -- faults (subprocesses) ---------------------------------------------------------------
@@ -710,13 +715,13 @@ def test_an_address_that_does_not_answer_times_out():
             fillers.append(c)
         time.sleep(0.1)
         try:
-            with pytest.raises(sw.BackendError, match=r"no answer within 0.3 s"):
-                sw._probe(f"127.0.0.1:{port}", 0.3)
+            with pytest.raises(bk.BackendError, match=r"no answer within 0.3 s"):
+                bk._probe(f"127.0.0.1:{port}", 0.3)
         finally:
             for c in fillers:
                 c.close()
-    with pytest.raises(sw.BackendError, match="must be 'auto', host:port"):
-        sw._probe("ray://", 0.3)
+    with pytest.raises(bk.BackendError, match="must be 'auto', host:port"):
+        bk._probe("ray://", 0.3)
 
 
 def test_validate_into_a_closed_pipe(tmp_path):

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hexapod.bench import user_law_scenario
 from hexapod.scenario import ScenarioError, load_scenario, scenario_from_dict
 from hexapod.sim import simulate
+from hexapod.studies.bench import user_law_scenario
 from tests.conftest import scenario
 
 ROOT = Path(__file__).resolve().parents[1]

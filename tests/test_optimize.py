@@ -15,10 +15,10 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hexapod import optimize as op
-from hexapod import sweep as sw
 from hexapod.cli import main
 from hexapod.scenario import load_scenario
+from hexapod.studies import backend as bk
+from hexapod.studies import optimize as op
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = {"simulation.duration_s": 0.5, "output.rerun": False, "output.mcap": False}
@@ -135,7 +135,7 @@ def test_without_the_constraint_the_unconstrained_optimum(tmp_path):
 
 def test_seeded_rerun_is_identical_and_resume_computes_nothing_twice(tmp_path):
     spec = _spec(tmp_path, popsize=4, maxiter=6)
-    first = op.run_optimization(spec, tmp_path / "a", sw.LocalBackend(2, analytic),
+    first = op.run_optimization(spec, tmp_path / "a", bk.LocalBackend(2, analytic),
                                 progress=False)  # fmt: skip
     again = op.run_optimization(spec, tmp_path / "b", Serial(), progress=False)
     assert _evals(again) == _evals(first)  # same seed, other backend: the same search
@@ -165,7 +165,7 @@ def test_seeded_rerun_is_identical_and_resume_computes_nothing_twice(tmp_path):
 def test_ray_gives_the_same_evaluations(tmp_path, ray_local):
     spec = _spec(tmp_path, popsize=2, maxiter=2)
     local = op.run_optimization(spec, tmp_path / "local", Serial(), progress=False)
-    ray = op.run_optimization(spec, tmp_path / "ray", sw.RayBackend(2, execute_fn=analytic),
+    ray = op.run_optimization(spec, tmp_path / "ray", bk.RayBackend(2, execute_fn=analytic),
                               progress=False)  # fmt: skip
     assert _evals(ray) == _evals(local)
     assert ray.best["params"] == local.best["params"]

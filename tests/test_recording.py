@@ -131,8 +131,8 @@ def test_leg_strips_are_the_forward_kinematics_of_the_logged_angles(run_dir):
         assert len(strips[k]) == rob.legs
         for i in range(rob.legs):
             leg = f"L{i + 1}."
-            q1, q2, q3 = (row[col(leg + q)] for q in ("q1", "q2", "q3"))
-            hx, hz = row[col(leg + "hip_x")], row[col(leg + "hip_z")]
+            q1, q2, q3 = (row[col(leg + q)] for q in ("hip.q_rad", "knee.q_rad", "ankle.q_rad"))
+            hx, hz = row[col(leg + "hip.x_m")], row[col(leg + "hip.z_m")]
             xt, zt, xa, za = forward(q1, q2, q3, l1, l2, l3)
             knee = (hx + l1 * np.sin(q1), hz - l1 * np.cos(q1))
             want = [(hx, hz), knee, (hx + xa, hz + za), (hx + xt, hz + zt)]  # hip .. toe
@@ -164,22 +164,22 @@ def test_rerun_values_are_the_csv_values(run_dir):
     ent = _rrd(run_dir / "run.rrd")
     q = np.array(_column(ent["/plots/angles/L2"]["chunks"], "scalars"))
     # series: hip planned, hip, knee planned, knee, ankle planned, ankle
-    np.testing.assert_allclose(q[:, 3], data[:, col("L2.q2")], rtol=1e-9)
-    np.testing.assert_allclose(q[:, 2], data[:, col("L2.q2_des")], rtol=1e-9)
+    np.testing.assert_allclose(q[:, 3], data[:, col("L2.knee.q_rad")], rtol=1e-9)
+    np.testing.assert_allclose(q[:, 2], data[:, col("L2.knee.q_des_rad")], rtol=1e-9)
     tau = np.array(_column(ent["/plots/torques/L5"]["chunks"], "scalars"))
-    np.testing.assert_allclose(tau[:, 1], data[:, col("L5.tau1_mean")], rtol=1e-9)
-    np.testing.assert_allclose(tau[:, 0], data[:, col("L5.tau1_cmd")], rtol=1e-9)
+    np.testing.assert_allclose(tau[:, 1], data[:, col("L5.hip.tau_mean_Nm")], rtol=1e-9)
+    np.testing.assert_allclose(tau[:, 0], data[:, col("L5.hip.tau_cmd_Nm")], rtol=1e-9)
     assert np.all(tau[:, 6] == 400.0) and np.all(tau[:, 7] == -400.0)
     fz = np.array(_column(ent["/plots/forces/L3"]["chunks"], "scalars"))
-    np.testing.assert_allclose(fz[:, 2], data[:, col("L3.toe_fz_mean")], rtol=1e-9)
+    np.testing.assert_allclose(fz[:, 2], data[:, col("L3.toe.fz_mean_N")], rtol=1e-9)
     err = np.array(_column(ent["/plots/hip_error/L1"]["chunks"], "scalars"))
-    want = data[:, col("L1.hip_z")] - data[:, col("L1.hip_z_des")]
+    want = data[:, col("L1.hip.z_m")] - data[:, col("L1.hip.z_des_m")]
     np.testing.assert_allclose(err[:, 1], want, atol=1e-9)
     np.testing.assert_allclose(_times(ent["/plots/power"]["chunks"]), data[:, 0], atol=1e-9)
     depth = np.array(_column(ent["/plots/depth/L2"]["chunks"], "scalars"))  # L2 swings
-    want = np.maximum(data[:, col("L2.toe_depth")], 0.0)  # in the soil; 0 above it
+    want = np.maximum(data[:, col("L2.toe.depth_m")], 0.0)  # in the soil; 0 above it
     np.testing.assert_allclose(depth[:, 1], want, rtol=1e-9, atol=1e-15)
-    assert depth.max() < 1e-3 < data[:, col("L2.toe_z")].max()  # um, not the swing height
+    assert depth.max() < 1e-3 < data[:, col("L2.toe.z_m")].max()  # um, not the swing height
 
 
 def _decoder(schema):
@@ -234,18 +234,18 @@ def test_interval_means_give_the_integral_means_of_the_metrics(run_dir):
     assert w.sum() == round((t1 - t0) * 1000)
     col = lambda name: data[w, columns.index(name)]  # noqa: E731
     weight = metrics["mean_vertical_ground_force_N"]
-    fz = sum(col(f"L{i}.heel_fz_mean") + col(f"L{i}.toe_fz_mean") for i in LEGS)
+    fz = sum(col(f"L{i}.heel.fz_mean_N") + col(f"L{i}.toe.fz_mean_N") for i in LEGS)
     assert fz.mean() == pytest.approx(weight, rel=1e-8)
-    sampled = sum(col(f"L{i}.heel_fz") + col(f"L{i}.toe_fz") for i in LEGS)
+    sampled = sum(col(f"L{i}.heel.fz_N") + col(f"L{i}.toe.fz_N") for i in LEGS)
     assert abs(sampled.mean() / weight - 1) > 1e-5  # what the instantaneous samples give
-    power = sum(col(f"L{i}.motor_power_W_mean") for i in LEGS)
+    power = sum(col(f"L{i}.motors.power_mean_W") for i in LEGS)
     assert power.mean() == pytest.approx(metrics["mean_abs_power_W"], rel=1e-8)
-    for j, joint in enumerate(("hip", "knee", "ankle")):
-        ms = np.mean([col(f"L{i}.tau{j + 1}_rms") ** 2 for i in LEGS])
+    for joint in ("hip", "knee", "ankle"):
+        ms = np.mean([col(f"L{i}.{joint}.tau_rms_Nm") ** 2 for i in LEGS])
         assert np.sqrt(ms) == pytest.approx(metrics["torque_rms_Nm"][joint], rel=1e-8)
-        peak = max(col(f"L{i}.tau{j + 1}_peak").max() for i in LEGS)  # a max, not a mean
+        peak = max(col(f"L{i}.{joint}.tau_peak_Nm").max() for i in LEGS)  # a max, not a mean
         assert peak == pytest.approx(metrics["torque_peak_Nm"][joint], rel=1e-9)
-        sampled = max(np.abs(col(f"L{i}.tau{j + 1}")).max() for i in LEGS)
+        sampled = max(np.abs(col(f"L{i}.{joint}.tau_Nm")).max() for i in LEGS)
         assert sampled <= peak * (1 + 1e-9)
     ent = _rrd(run_dir / "run.rrd")  # the same from the recordings
     rrd = sum(np.array(_column(ent[f"/plots/forces/L{i}"]["chunks"], "scalars"))[:, [0, 2]]
@@ -253,7 +253,7 @@ def test_interval_means_give_the_integral_means_of_the_metrics(run_dir):
     assert rrd[w].mean() == pytest.approx(weight, rel=1e-9)
     _, _, _, messages = _mcap(run_dir / "run.mcap")
     bodies = [b for _, b in messages["/contact_forces"]]
-    mcap = np.array([sum(getattr(getattr(b, f"L{i}"), p).fz_mean for i in LEGS
+    mcap = np.array([sum(getattr(getattr(b, f"L{i}"), p).fz_mean_N for i in LEGS
                          for p in ("heel", "toe")) for b in bodies])  # fmt: skip
     assert mcap[w].mean() == pytest.approx(weight, rel=1e-12)
 
@@ -266,7 +266,7 @@ def test_interval_power_of_a_passive_ankle_leaves_the_ankle_out():
         {"ankle": {"mode": "passive"}, "simulation": {"duration_s": 0.2, "skip_cycles": 0}}
     )
     res = simulate(scn)
-    power = sum(res[f"L{i}.motor_power_W_mean"] for i in LEGS)
+    power = sum(res[f"L{i}.motors.power_mean_W"] for i in LEGS)
     assert power.mean() == pytest.approx(res.metrics["mean_abs_power_W"], rel=1e-10)
     assert abs(res["power_W"].mean() / power.mean() - 1) > 1e-3  # all joints, sampled
 
@@ -289,12 +289,16 @@ def test_mcap_channels_schemas_counts_and_values(run_dir):
     columns, data = read_timeseries(run_dir / "timeseries.csv")
     for k in (0, 123, SAMPLES - 1):
         log_time, body = messages["/joints"][k]
-        assert log_time == round(data[k, 0] * 1e9) and body.t == pytest.approx(
+        assert log_time == round(data[k, 0] * 1e9) and body.t_s == pytest.approx(
             data[k, 0], abs=1e-12
         )
         # the CSV holds 10 significant digits, the recordings the full double
-        assert body.L4.ankle.q == pytest.approx(data[k, columns.index("L4.q3")], rel=1e-9)
-        assert body.L6.hip.q_des == pytest.approx(data[k, columns.index("L6.q1_des")], rel=1e-9)
+        assert body.L4.ankle.q_rad == pytest.approx(
+            data[k, columns.index("L4.ankle.q_rad")], rel=1e-9
+        )
+        assert body.L6.hip.q_des_rad == pytest.approx(
+            data[k, columns.index("L6.hip.q_des_rad")], rel=1e-9
+        )
         _, power = messages["/power"][k]
         assert power.power_W == pytest.approx(data[k, columns.index("power_W")], rel=1e-9)
 
@@ -328,8 +332,8 @@ def test_chaining_tf_gives_the_logged_heel_and_toe(run_dir):
         for i in LEGS:
             for point, frame in (("heel", f"L{i}_foot"), ("toe", f"L{i}_toe")):
                 x, yy, z = _apply(frames, frame)
-                assert x == pytest.approx(row[columns.index(f"L{i}.{point}_x")], abs=1e-8)
-                assert z == pytest.approx(row[columns.index(f"L{i}.{point}_z")], abs=1e-8)
+                assert x == pytest.approx(row[columns.index(f"L{i}.{point}.x_m")], abs=1e-8)
+                assert z == pytest.approx(row[columns.index(f"L{i}.{point}.z_m")], abs=1e-8)
                 assert yy == pytest.approx(y[i - 1], abs=1e-12)
 
 
@@ -350,12 +354,14 @@ def test_contact_markers_are_at_the_logged_heel_and_toe(run_dir):
             for p, point in enumerate(("heel", "toe")):
                 sphere = entity.spheres[2 * (i - 1) + p]
                 arrow = entity.arrows[2 * (i - 1) + p]
-                x, z = row[col(f"L{i}.{point}_x")], row[col(f"L{i}.{point}_z")]
+                x, z = row[col(f"L{i}.{point}.x_m")], row[col(f"L{i}.{point}.z_m")]
                 assert sphere.pose.position.x == pytest.approx(x, abs=1e-8)
                 assert sphere.pose.position.z == pytest.approx(z, abs=1e-8)
-                pushing = row[col(f"L{i}.{point}_contact")] > 0.5
+                pushing = row[col(f"L{i}.{point}.contact")] > 0.5
                 assert (sphere.color.g > 0.7) == pushing
-                f = np.hypot(row[col(f"L{i}.{point}_fx_mean")], row[col(f"L{i}.{point}_fz_mean")])
+                f = np.hypot(
+                    row[col(f"L{i}.{point}.fx_mean_N")], row[col(f"L{i}.{point}.fz_mean_N")]
+                )
                 assert arrow.shaft_length == pytest.approx(2e-3 * f, rel=1e-8, abs=1e-12)
 
 
@@ -394,12 +400,12 @@ def test_mcap_json_stays_valid_with_non_finite_values(tmp_path):
     sink.start(columns, scn)
     rows = np.zeros((3, len(columns)))
     rows[:, 0] = [0.0, 0.001, 0.002]
-    rows[1, columns.index("L1.q1")] = np.nan
+    rows[1, columns.index("L1.hip.q_rad")] = np.nan
     sink.write(rows)
     sink.close({"energy_per_distance_J_m": float("inf"), "distance_m": float("nan")})
     _, counts, _, messages = _mcap(tmp_path / "run.mcap", ("/joints", "/metrics", "/scenario"))
     assert counts["/joints"] == 3
-    assert np.isnan(messages["/joints"][1][1].L1.hip.q)  # protobuf carries NaN as it is
+    assert np.isnan(messages["/joints"][1][1].L1.hip.q_rad)  # protobuf carries NaN as it is
     metrics = _strict_json(messages["/metrics"][0][1])
     assert metrics == {"energy_per_distance_J_m": None, "distance_m": None}
     assert _strict_json(messages["/scenario"][0][1])["name"] == scn.name

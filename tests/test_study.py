@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from hexapod import study
 from hexapod.sim import simulate
+from hexapod.studies import paper as study
 from tests.conftest import scenario
 
 T = np.arange(0.0, 2.0, 1e-3)
@@ -158,7 +158,7 @@ def test_the_instantaneous_sensor_takes_its_measured_error_as_tolerance():
     uses the measured error against the reference step when it exceeds the tolerance."""
     import json
 
-    from hexapod.bench import INDICES
+    from hexapod.studies.bench import INDICES
 
     tol = {lbl: t for lbl, _, t in INDICES}
     assert study.tolerances("lag, self-consistent") == tol
@@ -167,4 +167,6 @@ def test_the_instantaneous_sensor_takes_its_measured_error_as_tolerance():
     errs = next(r for r in rows if r["scheme"] == "default")["relative_error"]
     inst = study.tolerances("instant, support")
     assert inst == {lbl: max(t, abs(errs[lbl])) for lbl, t in tol.items()}
-    assert inst["hip x err"] > tol["hip x err"]  # the ideal sensor's touchdown is not converged
+    assert (
+        inst["hip_error_rms_x_m"] > tol["hip_error_rms_x_m"]
+    )  # the ideal sensor's touchdown is not converged

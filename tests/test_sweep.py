@@ -17,8 +17,9 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hexapod import sweep as sw
 from hexapod.cli import main
+from hexapod.studies import backend as bk
+from hexapod.studies import sweep as sw
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = {"simulation.duration_s": 0.2, "output.rerun": False, "output.mcap": False}
@@ -96,7 +97,7 @@ def test_local_sweep_resumes_and_records_a_failing_run(tmp_path):
     spec = _sweep(tmp_path, grid={"robot.body_stiffness_x_N_m": [1e5, 1e12, 2e5]},
                   set={**SHORT, "simulation.dt_s": 1e-4})  # fmt: skip
     out = tmp_path / "out"
-    res = sw.run_sweep(spec, out, sw.LocalBackend(2), progress=False)
+    res = sw.run_sweep(spec, out, bk.LocalBackend(2), progress=False)
     assert (res.computed, res.skipped) == (3, 0)
     assert [r["status"] for r in res.rows] == ["ok", "diverged", "ok"]
     assert "diverged at t =" in res.rows[1]["error"]
@@ -106,13 +107,13 @@ def test_local_sweep_resumes_and_records_a_failing_run(tmp_path):
     assert (out / "results.csv").read_text().count("\n") == 4
     assert (out / "plot_robot.body_stiffness_x_N_m.png").exists()
     # the same sweep again: nothing is computed twice
-    again = sw.run_sweep(spec, out, sw.LocalBackend(2), progress=False)
+    again = sw.run_sweep(spec, out, bk.LocalBackend(2), progress=False)
     assert (again.computed, again.skipped) == (0, 3)
     assert _metrics(again.rows) == _metrics(res.rows)
     # a lost row (say, a run killed with the machine) is computed again, alone
     lines = (out / "results.jsonl").read_text().splitlines()
     (out / "results.jsonl").write_text("\n".join(lines[:2]) + "\n" + lines[2][:40])  # torn
-    third = sw.run_sweep(spec, out, sw.LocalBackend(1), progress=False)
+    third = sw.run_sweep(spec, out, bk.LocalBackend(1), progress=False)
     assert (third.computed, third.skipped) == (1, 2)
     assert _metrics(third.rows) == _metrics(res.rows)  # one worker or two: the same numbers
 
@@ -123,12 +124,12 @@ def killer(markers, job):
     if job["index"] == 2 or (job["index"] == 1 and not marker.exists()):
         marker.touch()
         os.kill(os.getpid(), signal.SIGKILL)
-    return sw.execute(job)
+    return bk.execute(job)
 
 
 def test_a_killed_worker_costs_only_its_run(tmp_path):
     spec = _sweep(tmp_path, grid={"ankle.stiffness_Nm_rad": [1.0, 2.0, 3.0, 4.0]})
-    backend = sw.LocalBackend(2, functools.partial(killer, str(tmp_path)))
+    backend = bk.LocalBackend(2, functools.partial(killer, str(tmp_path)))
     res = sw.run_sweep(spec, tmp_path / "out", backend, progress=False)
     by_index = {r["index"]: r for r in res.rows}
     assert [by_index[i]["status"] for i in range(4)] == ["ok", "ok", "died", "ok"]
@@ -172,8 +173,8 @@ def test_ray_missing_is_a_usage_error(monkeypatch, capsys):
 def test_ray_and_local_give_identical_tables(tmp_path, ray_local):
     spec = _sweep(tmp_path, grid={"ankle.stiffness_Nm_rad": [0.5, 50.0]},
                   zip={"control.kp[0]": [7000, 9000]})  # fmt: skip
-    local = sw.run_sweep(spec, tmp_path / "local", sw.LocalBackend(2), progress=False)
-    ray = sw.run_sweep(spec, tmp_path / "ray", sw.RayBackend(2), progress=False)
+    local = sw.run_sweep(spec, tmp_path / "local", bk.LocalBackend(2), progress=False)
+    ray = sw.run_sweep(spec, tmp_path / "ray", bk.RayBackend(2), progress=False)
     assert [r["status"] for r in ray.rows] == ["ok"] * 4
     assert _metrics(ray.rows) == _metrics(local.rows)
     assert all(math.isfinite(r["energy_per_distance_J_m"]) for r in ray.rows)
@@ -181,7 +182,7 @@ def test_ray_and_local_give_identical_tables(tmp_path, ray_local):
 
 def test_ray_worker_killed_is_retried_then_recorded(tmp_path, ray_local):
     spec = _sweep(tmp_path, grid={"ankle.stiffness_Nm_rad": [1.0, 2.0, 3.0]})
-    backend = sw.RayBackend(2, execute_fn=functools.partial(killer, str(tmp_path)))
+    backend = bk.RayBackend(2, execute_fn=functools.partial(killer, str(tmp_path)))
     res = sw.run_sweep(spec, tmp_path / "out", backend, progress=False)
     status = {r["index"]: r["status"] for r in res.rows}
     assert status == {0: "ok", 1: "ok", 2: "died"}, [r["error"] for r in res.rows]

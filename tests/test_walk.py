@@ -20,7 +20,7 @@ METRIC_KEYS = {
 
 
 def _leg_contact(res, leg):
-    return (res[f"L{leg}.heel_contact"] > 0) | (res[f"L{leg}.toe_contact"] > 0)
+    return (res[f"L{leg}.heel.contact"] > 0) | (res[f"L{leg}.toe.contact"] > 0)
 
 
 def test_metrics_are_complete(default_walk):
@@ -48,7 +48,7 @@ def test_mean_vertical_ground_force_equals_weight(default_walk):
     res = default_walk
     t = res.t
     win = (t >= 1.0) & (t < 3.0)
-    fz = sum(res[f"L{i}.heel_fz"] + res[f"L{i}.toe_fz"] for i in range(1, 7))
+    fz = sum(res[f"L{i}.heel.fz_N"] + res[f"L{i}.toe.fz_N"] for i in range(1, 7))
     assert fz[win].mean() == pytest.approx(m["weight_N"], rel=0.02)
 
 
@@ -112,7 +112,7 @@ def test_measured_duty_factor_and_its_gap_to_beta(default_walk):
         assert first, f"leg {leg}: no early landing"
         for x in first:
             k = np.searchsorted(t, x)
-            assert res[f"L{leg}.hip_z"][k] < res[f"L{leg}.hip_z_des"][k] - 1e-3
+            assert res[f"L{leg}.hip.z_m"][k] < res[f"L{leg}.hip.z_des_m"][k] - 1e-3
 
 
 def test_two_runs_give_identical_outputs():
@@ -135,7 +135,7 @@ def test_standing_penetration_equals_the_static_value():
     for dt in (1e-4, 5e-5):
         res = simulate(scenario(*overrides, f"simulation.dt_s={dt}"))
         last = res.t > 9.5
-        d = np.mean([res[f"L{i}.{p}_depth"][last].mean() for i in range(1, 7)
+        d = np.mean([res[f"L{i}.{p}.depth_m"][last].mean() for i in range(1, 7)
                      for p in ("heel", "toe")])  # fmt: skip
         depths.append(d)
         assert d == pytest.approx(expected, rel=0.01)
@@ -180,7 +180,7 @@ def test_hip_drift_metrics_match_a_line_fitted_to_the_logged_trace(default_walk)
     sel = (t >= m["window_s"][0]) & (t < m["window_s"][1])
     slopes, resid = [], []
     for leg in range(1, 7):
-        e = res[f"L{leg}.hip_x"][sel] - res[f"L{leg}.hip_x_des"][sel]
+        e = res[f"L{leg}.hip.x_m"][sel] - res[f"L{leg}.hip.x_des_m"][sel]
         fit = np.polyfit(t[sel], e, 1)
         slopes.append(fit[0])
         resid.append(e - np.polyval(fit, t[sel]))

@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hexapod import vocabulary as V
 from hexapod.observers.outputs import _jsonable
 from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout
 
@@ -104,11 +105,11 @@ class _Geometry:
         c = self.col
         r = rows.shape[0]
         y = np.broadcast_to(self.y, (r, self.n))
-        hip = np.stack([rows[:, c("hip_x")], y, rows[:, c("hip_z")]], axis=-1)
-        q1 = rows[:, c("q1")]
+        hip = np.stack([rows[:, c("hip.x_m")], y, rows[:, c("hip.z_m")]], axis=-1)
+        q1 = rows[:, c("hip.q_rad")]
         knee = hip + self.l1 * np.stack([np.sin(q1), np.zeros_like(q1), -np.cos(q1)], axis=-1)
-        heel = np.stack([rows[:, c("heel_x")], y, rows[:, c("heel_z")]], axis=-1)
-        toe = np.stack([rows[:, c("toe_x")], y, rows[:, c("toe_z")]], axis=-1)
+        heel = np.stack([rows[:, c("heel.x_m")], y, rows[:, c("heel.z_m")]], axis=-1)
+        toe = np.stack([rows[:, c("toe.x_m")], y, rows[:, c("toe.z_m")]], axis=-1)
         return hip, knee, heel, toe
 
     def contacts(self, rows):
@@ -118,10 +119,10 @@ class _Geometry:
         _, _, heel, toe = self.points(rows)
         pts = np.stack([heel, toe], axis=2).reshape(rows.shape[0], 2 * self.n, 3)
         zeros = np.zeros((rows.shape[0], self.n))
-        f_heel = np.stack([rows[:, c("heel_fx_mean")], zeros, rows[:, c("heel_fz_mean")]], -1)
-        f_toe = np.stack([rows[:, c("toe_fx_mean")], zeros, rows[:, c("toe_fz_mean")]], -1)
+        f_heel = np.stack([rows[:, c("heel.fx_mean_N")], zeros, rows[:, c("heel.fz_mean_N")]], -1)
+        f_toe = np.stack([rows[:, c("toe.fx_mean_N")], zeros, rows[:, c("toe.fz_mean_N")]], -1)
         forces = np.stack([f_heel, f_toe], axis=2).reshape(rows.shape[0], 2 * self.n, 3)
-        push = np.stack([rows[:, c("heel_contact")], rows[:, c("toe_contact")]], axis=2)
+        push = np.stack([rows[:, c("heel.contact")], rows[:, c("toe.contact")]], axis=2)
         return pts, forces, push.reshape(rows.shape[0], 2 * self.n) > 0.5
 
 
@@ -171,45 +172,27 @@ def scenario_markdown(scenario) -> str:
     )
 
 
-#: unit of a metric from the end of its name (SI, as in metrics.json)
-_UNITS = (("_J_m", "J/m"), ("_m_s", "m/s"), ("_Nm", "N m"), ("_W", "W"), ("_N", "N"),
-          ("_us", "us"), ("_m", "m"), ("_s", "s"))  # fmt: skip
-_PER_STEP = {"us_per_step": "us"}
-
-
-def _unit(name: str) -> str:
-    if name in _PER_STEP:
-        return _PER_STEP[name]
-    for suffix, unit in _UNITS:
-        if name.endswith(suffix):
-            return unit
-    return ""
-
-
-def _fmt(v) -> str:
-    if isinstance(v, bool) or v is None:
-        return str(v)
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
-
-
 def metrics_markdown(metrics) -> str:
-    """The metrics as a table: name, value(s) with 4 significant digits, unit."""
+    """The metrics as a table: the vocabulary's label and symbol, the value in its display
+    unit and format, the metrics.json key (per-leg lists in one row, legs L1, L2, ...)."""
     if not metrics:
         return "# Metrics\n\nThe run did not finish (diverged or interrupted).\n"
-    lines = ["# Metrics", "", "| metric | value | unit |", "|---|---|---|"]
-    for name, value in metrics.items():
-        if isinstance(value, dict):
-            text = ", ".join(f"{k} {_fmt(v)}" for k, v in value.items())
-        elif isinstance(value, list | tuple):
-            text = " ".join(_fmt(v) for v in value)
-        else:
-            text = _fmt(value)
-        lines.append(f"| {name} | {text} | {_unit(name)} |")
-    return "\n".join(lines) + "\n\nPer-joint values hip, knee, ankle; per-leg lists L1, L2, ...\n"
+    lines = ["# Metrics", "", "| index | value | unit | key |", "|---|---|---|---|"]
+    for key, value in metrics.items():
+        if key in V.PER_LEG and isinstance(value, list | tuple):
+            ix = V.PER_LEG[key]
+            text = " ".join(ix.text(v) for v in value)
+            lines.append(f"| {ix.label} | {text} | {ix.shown_unit} | {key}.L1 ... |")
+            continue
+        flat = V.flatten({key: value}) if not isinstance(value, str) else {key: value}
+        for name, v in flat.items():
+            if not V.known(name):
+                continue
+            ix = V.index(name)
+            sym = f" {ix.symbol}" if ix.symbol else ""
+            lines.append(f"| {ix.label}{sym} | {ix.text(v) if name != 'status' else v} | "
+                         f"{ix.shown_unit} | {name} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
 
 
 # ----------------------------------------------------------------------------- Rerun
@@ -310,18 +293,18 @@ def _series_styles(n: int):
     for i in range(n):
         leg = f"L{i + 1}"
         names, colors, widths, cols = [], [], [], []
-        for k, j in enumerate(JOINTS):  # planned: a wide pale band under the actual line
-            names += [f"{j} planned", j]
+        for j in JOINTS:  # planned: a wide pale band under the actual line
+            cols += [f"{leg}.{j}.q_des_rad", f"{leg}.{j}.q_rad"]
+            names += cols[-2:]
             colors += [_pale(JOINT_RGB[j], 90), (*JOINT_RGB[j], 255)]
             widths += [4.0, 1.5]  # (a wider line draws miter spikes at sharp corners)
-            cols += [f"{leg}.q{k + 1}_des", f"{leg}.q{k + 1}"]
         out.append((f"/plots/angles/{leg}", names, colors, widths, cols))
         names, colors, widths, cols = [], [], [], []
-        for k, j in enumerate(JOINTS):  # commanded: a thin pale line under the applied
-            names += [f"{j} commanded", f"{j} applied"]
+        for j in JOINTS:  # commanded: a thin pale line under the applied
+            cols += [f"{leg}.{j}.tau_cmd_Nm", f"{leg}.{j}.tau_mean_Nm"]
+            names += cols[-2:]
             colors += [_pale(JOINT_RGB[j], 120), (*JOINT_RGB[j], 255)]
             widths += [1.0, 1.5]
-            cols += [f"{leg}.tau{k + 1}_cmd", f"{leg}.tau{k + 1}_mean"]
         names += ["+tau_max", "-tau_max"]
         colors += [(*LIMIT_RGB, 255)] * 2
         widths += [1.5, 1.5]
@@ -329,17 +312,19 @@ def _series_styles(n: int):
         out.append((f"/plots/torques/{leg}", names, colors, widths, cols))
         names, colors, widths, cols = [], [], [], []
         for p in ("heel", "toe"):
-            names += [f"{p} fz", f"{p} fx"]
+            cols += [f"{leg}.{p}.fz_mean_N", f"{leg}.{p}.fx_mean_N"]
+            names += cols[-2:]
             colors += [(*POINT_RGB[p], 255), _pale(POINT_RGB[p], 140)]
             widths += [2.0, 1.0]
-            cols += [f"{leg}.{p}_fz_mean", f"{leg}.{p}_fx_mean"]
         out.append((f"/plots/forces/{leg}", names, colors, widths, cols))
-        out.append((f"/plots/depth/{leg}", ["heel", "toe"],
+        cols = [f"{leg}.heel.penetration_m", f"{leg}.toe.penetration_m"]
+        out.append((f"/plots/depth/{leg}", cols,
                     [(*POINT_RGB["heel"], 255), (*POINT_RGB["toe"], 255)], [2.0, 2.0],
-                    [f"{leg}.heel_penetration", f"{leg}.toe_penetration"]))  # fmt: skip
-        out.append((f"/plots/hip_error/{leg}", ["x - x planned", "z - z planned"],
+                    cols))  # fmt: skip
+        cols = [f"{leg}.hip.x_err_m", f"{leg}.hip.z_err_m"]
+        out.append((f"/plots/hip_error/{leg}", cols,
                     [(*AXIS_RGB["x"], 255), (*AXIS_RGB["z"], 255)], [2.0, 2.0],
-                    [f"{leg}.hip_x_err", f"{leg}.hip_z_err"]))  # fmt: skip
+                    cols))  # fmt: skip
     return out
 
 
@@ -412,7 +397,7 @@ class RerunSink(_Buffered):
         static(
             "/plots/power",
             rr.SeriesLines(
-                names=["motor joints, interval mean", "all joints, at the sample"],
+                names=["power_mean_W", "power_W"],
                 colors=[(240, 228, 66, 255), (86, 180, 233, 150)],
                 widths=[2.0, 1.0],
             ),
@@ -436,11 +421,11 @@ class RerunSink(_Buffered):
         for i in range(self.g.n):
             leg = f"L{i + 1}"
             for a in ("x", "z"):
-                extra[f"{leg}.hip_{a}_err"] = rows[:, pos[f"{leg}.hip_{a}"]] - rows[
-                    :, pos[f"{leg}.hip_{a}_des"]]  # fmt: skip
+                extra[f"{leg}.hip.{a}_err_m"] = rows[:, pos[f"{leg}.hip.{a}_m"]] - rows[
+                    :, pos[f"{leg}.hip.{a}_des_m"]]  # fmt: skip
             for point in ("heel", "toe"):  # depth in the soil; 0 above it (not its height)
-                depth = rows[:, pos[f"{leg}.{point}_depth"]]
-                extra[f"{leg}.{point}_penetration"] = np.maximum(depth, 0.0)
+                depth = rows[:, pos[f"{leg}.{point}.depth_m"]]
+                extra[f"{leg}.{point}.penetration_m"] = np.maximum(depth, 0.0)
         return extra
 
     def _send(self, rows: np.ndarray) -> None:
@@ -457,10 +442,10 @@ class RerunSink(_Buffered):
         for entity, _, _, _, cols in self.series:
             v = np.stack([extra[c] if c in extra else rows[:, pos[c]] for c in cols], 1)
             send(entity, idx, scalars(scalars=v))
-        contact = np.maximum(rows[:, g.col("heel_contact")], rows[:, g.col("toe_contact")])
+        contact = np.maximum(rows[:, g.col("heel.contact")], rows[:, g.col("toe.contact")])
         gait = np.where(contact > 0.5, (n - np.arange(n))[None, :], np.nan)  # leg 1 on top
         send("/plots/gait", idx, scalars(scalars=gait))
-        motor = rows[:, g.col("motor_power_W_mean")].sum(axis=1)
+        motor = rows[:, g.col("motors.power_mean_W")].sum(axis=1)
         send("/plots/power", idx, scalars(scalars=np.stack([motor, rows[:, g.power]], 1)))
 
     def _scene(self, rows: np.ndarray) -> None:
@@ -516,22 +501,36 @@ class RerunSink(_Buffered):
 #: The sample-rate channels: topic -> (protobuf message name, {group: {field: column}})
 #: per leg; a column is a per-leg timeseries column (``L<i>.`` prefix added) or a derived
 #: one (``@``). Every message: ``t`` [s], then ``L1`` .. ``Ln``, each with its groups.
-MCAP_CHANNELS = {
-    "/joints": ("hexapod.JointAngles", {
-        j: {"q": f"q{a + 1}", "q_des": f"q{a + 1}_des"} for a, j in enumerate(JOINTS)}),
-    "/torques": ("hexapod.JointTorques", {
-        j: {"tau": f"tau{a + 1}", "tau_cmd": f"tau{a + 1}_cmd", "tau_mean": f"tau{a + 1}_mean",
-            "tau_rms": f"tau{a + 1}_rms", "tau_peak": f"tau{a + 1}_peak"}
-        for a, j in enumerate(JOINTS)}),
-    "/contact_forces": ("hexapod.ContactForces", {
-        p: {"fx": f"{p}_fx", "fz": f"{p}_fz", "fx_mean": f"{p}_fx_mean",
-            "fz_mean": f"{p}_fz_mean", "contact": f"{p}_contact", "depth": f"{p}_depth"}
-        for p in ("heel", "toe")}),
-    "/hips": ("hexapod.Hips", {"hip": {
-        "x": "hip_x", "z": "hip_z", "x_des": "hip_x_des", "z_des": "hip_z_des",
-        "x_error": "@hip_x_err", "z_error": "@hip_z_err"}}),
-}  # fmt: skip
-POWER_FIELDS = ("t", "power_W", "motor_power_W_mean")
+def _mcap_channels() -> dict:
+    """topic -> (message name, {part: {field: column}}) from the vocabulary's channels;
+    the field is the channel's quantity (``q_rad``), so the Foxglove path of a value is its
+    column's name: ``/joints.L1.hip.q_rad`` for ``L1.hip.q_rad``."""
+    groups = {
+        "/joints": ("hexapod.JointAngles", JOINTS, ("q_rad", "q_des_rad")),
+        "/torques": ("hexapod.JointTorques", JOINTS,
+                     ("tau_Nm", "tau_cmd_Nm", "tau_mean_Nm", "tau_rms_Nm", "tau_peak_Nm")),
+        "/contact_forces": ("hexapod.ContactForces", V.POINTS,
+                            ("fx_N", "fz_N", "fx_mean_N", "fz_mean_N", "contact", "depth_m")),
+        "/hips": ("hexapod.Hips", ("hip",),
+                  ("x_m", "z_m", "x_des_m", "z_des_m", "x_err_m", "z_err_m")),
+    }  # fmt: skip
+    derived = {c.name for c in V.DERIVED_CHANNELS}
+    out = {}
+    for topic, (message, parts, quantities) in groups.items():
+        fields = {}
+        for part in parts:
+            names = {q: f"{part}.{q}" for q in quantities}
+            for q, name in names.items():
+                V.channel(name)  # every field is a channel of the vocabulary
+                if name in derived:
+                    names[q] = "@" + name
+            fields[part] = names
+        out[topic] = (message, fields)
+    return out
+
+
+MCAP_CHANNELS = _mcap_channels()
+POWER_FIELDS = ("t_s", "power_W", "power_mean_W")
 
 
 def _varint(n: int) -> bytes:
@@ -677,7 +676,7 @@ class _ProtoChannel:
 def _channel_tree(fields: dict, legs: int) -> list:
     group = [(f, None) for f in next(iter(fields.values()))]
     leg = [(g, ("Group", group)) for g in fields]
-    return [("t", None)] + [(f"L{i + 1}", ("Leg", leg)) for i in range(legs)]
+    return [("t_s", None)] + [(f"L{i + 1}", ("Leg", leg)) for i in range(legs)]
 
 
 def _layout_tree(panels: list[str], direction: str):
@@ -721,25 +720,26 @@ def foxglove_layout(legs: int) -> dict:
         return pid
 
     kinds = (
-        ("joint angles [rad]", "/joints", [(f"{j}.{f}", f"{j} {f}") for j in JOINTS
-                                           for f in ("q", "q_des")]),
+        ("joint angles [rad]", "/joints", [f"{j}.{f}" for j in JOINTS
+                                           for f in ("q_rad", "q_des_rad")]),
         ("joint torques, interval means [N m]", "/torques",
-         [(f"{j}.tau_mean", f"{j} tau") for j in JOINTS]),
+         [f"{j}.tau_mean_Nm" for j in JOINTS]),
         ("ground forces, interval means [N]", "/contact_forces",
-         [(f"{p}.{f}", f"{p} {f}") for p in ("heel", "toe") for f in ("fz_mean", "fx_mean")]),
-        ("hip error [m]", "/hips", [("hip.x_error", "x error"), ("hip.z_error", "z error")]),
+         [f"{p}.{f}" for p in V.POINTS for f in ("fz_mean_N", "fx_mean_N")]),
+        ("hip error [m]", "/hips", ["hip.x_err_m", "hip.z_err_m"]),
     )  # fmt: skip
     for k, (title, topic, fields) in enumerate(kinds):
+        # each series labelled with its column's name (as in timeseries.csv)
         ids = [
             plot(f"Plot!{k}L{i + 1}", f"L{i + 1} {title}",
-                 [(f"{topic}.L{i + 1}.{f}", label) for f, label in fields])
+                 [(f"{topic}.L{i + 1}.{f}", f"L{i + 1}.{f}") for f in fields])
             for i in range(legs)
         ]  # fmt: skip
         tabs.append({"title": title, "layout": _layout_tree(ids, "column")})
     power = plot(
         "Plot!power",
         "power [W]",
-        [("/power.power_W", "all joints"), ("/power.motor_power_W_mean", "motor, mean")],
+        [("/power.power_W", "power_W"), ("/power.power_mean_W", "power_mean_W")],
     )
     tabs.append({"title": "power", "layout": power})
     config["Tab!plots"] = {"activeTabIdx": 0, "tabs": tabs}
@@ -816,7 +816,7 @@ class McapSink(_Buffered):
         for topic, (full_name, fields) in MCAP_CHANNELS.items():
             channel = _ProtoChannel(foxglove, ctx, topic, full_name, _channel_tree(fields, n))
             first = len(index)
-            index.append((pos["t"], None))
+            index.append((pos["t_s"], None))
             for i in range(n):
                 for items in fields.values():
                     for col in items.values():
@@ -861,11 +861,11 @@ class McapSink(_Buffered):
         l1, l2, l3 = self.lengths
         r, n = rows.shape[0], g.n
         zeros, ones = np.zeros((r, n)), np.ones((r, n))
-        q = [rows[:, g.col(f"q{k}")] for k in (1, 2, 3)]
+        q = [rows[:, g.col(f"{j}.q_rad")] for j in JOINTS]
         half = [(-np.sin(a / 2.0), np.cos(a / 2.0)) for a in q]
         y = np.broadcast_to(g.y, (r, n))
         per_frame = [  # translation x, y, z, rotation x, y, z, w: (r, n) each
-            (rows[:, g.col("hip_x")], y, rows[:, g.col("hip_z")], zeros, zeros, zeros, ones),
+            (rows[:, g.col("hip.x_m")], y, rows[:, g.col("hip.z_m")], zeros, zeros, zeros, ones),
             (zeros, zeros, zeros, zeros, half[0][0], zeros, half[0][1]),
             (zeros, zeros, -l1 * ones, zeros, half[1][0], zeros, half[1][1]),
             (zeros, zeros, -l2 * ones, zeros, half[2][0], zeros, half[2][1]),
@@ -952,13 +952,13 @@ class McapSink(_Buffered):
             self._log_contacts(srows, sns)
         err = {}
         for a in ("x", "z"):
-            err[f"@hip_{a}_err"] = rows[:, g.col(f"hip_{a}")] - rows[:, g.col(f"hip_{a}_des")]
+            err[f"@hip.{a}_err_m"] = rows[:, g.col(f"hip.{a}_m")] - rows[:, g.col(f"hip.{a}_des_m")]
         values = np.empty((rows.shape[0], len(self.index) + 3))
         for k, (col, leg) in enumerate(self.index):
             values[:, k] = rows[:, col] if leg is None else err[col][:, leg]
         values[:, -3] = rows[:, 0]
         values[:, -2] = rows[:, g.power]
-        values[:, -1] = rows[:, g.col("motor_power_W_mean")].sum(axis=1)
+        values[:, -1] = rows[:, g.col("motors.power_mean_W")].sum(axis=1)
         for channel, first, last in self.sample_channels:
             channel.log(values[:, first:last], ns)
         self.power.log(values[:, -3:], ns)

@@ -57,36 +57,25 @@ from numba import types
 from numba.extending import overload
 
 from hexapod import laws as L
+from hexapod import vocabulary as V
 from hexapod.planner.trajectory import PLAN_FIELDS, plan_legs
 from hexapod.plant import soil as S
 from hexapod.plant.mjc import call_law
+from hexapod.vocabulary import LEG_COLUMNS
 
-#: Per-leg timeseries columns (SI units; contact flags 0/1; depth = penetration [m]).
-LEG_COLUMNS = (
-    "hip_x", "hip_z", "hip_x_des", "hip_z_des",
-    "q1", "q2", "q3", "q1_des", "q2_des", "q3_des",
-    "tau1", "tau2", "tau3", "tau1_cmd", "tau2_cmd", "tau3_cmd",
-    "heel_fx", "heel_fz", "toe_fx", "toe_fz", "heel_contact", "toe_contact",
-    "toe_x", "toe_z", "toe_x_des", "toe_z_des",
-    "heel_x", "heel_z", "heel_depth", "toe_depth",
-    "heel_fx_sensed", "heel_fz_sensed", "toe_fx_sensed", "toe_fz_sensed",
-    # interval means over the sample interval [t, t + 1/rate_hz) (see IVL_COLUMNS)
-    "heel_fx_mean", "heel_fz_mean", "toe_fx_mean", "toe_fz_mean",
-    "tau1_mean", "tau2_mean", "tau3_mean", "tau1_rms", "tau2_rms", "tau3_rms",
-    "motor_power_W_mean", "tau1_peak", "tau2_peak", "tau3_peak",
-)  # fmt: skip
+#: Per-leg timeseries columns: the names of :data:`hexapod.vocabulary.LEG_CHANNELS`.
 NLEGCOL = len(LEG_COLUMNS)
-GLOBAL_COLUMNS = ("power_W",)
+GLOBAL_COLUMNS = tuple(c.name for c in V.GLOBAL_CHANNELS)
 #: The per-leg columns that are averages over a sample interval, not instantaneous values:
 #: the integral of the quantity over the physics steps of the interval divided by its
-#: length (``*_rms``: the square root of the mean square; ``motor_power_W_mean``: the sum
-#: of |tau_m qdot| over the motor-driven joints, as ``mean_abs_power_W``; ``*_peak``: the
+#: length (``*_rms_*``: the square root of the mean square; ``motors.power_mean_W``: the sum
+#: of |tau_m qdot| over the motor-driven joints, as ``mean_abs_power_W``; ``*_peak_*``: the
 #: largest |tau_m| of the interval's steps, a maximum, not a mean). The kernel
 #: writes into each sample row the means over the interval that *ends* there (written at
 #: the sample step, when that interval is complete, :func:`interval_leg`) and
 #: :class:`hexapod.sim.IntervalMeans` moves them one row up, so that a row at t holds the
 #: means over [t, t + 1/rate_hz) (the last row: up to the end of the run).
-IVL_COLUMNS = LEG_COLUMNS[LEG_COLUMNS.index("heel_fx_mean") :]
+IVL_COLUMNS = LEG_COLUMNS[LEG_COLUMNS.index("heel.fx_mean_N") :]
 
 
 def _run(first: str, names: tuple[str, ...] = ()) -> int:
@@ -99,18 +88,18 @@ def _run(first: str, names: tuple[str, ...] = ()) -> int:
 
 
 # Log columns (offsets within a leg's block), derived from the names.
-LC_HIP = _run("hip_x", ("hip_z", "hip_x_des", "hip_z_des"))
-LC_Q = _run("q1", ("q2", "q3"))
-LC_QDES = _run("q1_des", ("q2_des", "q3_des"))
-LC_TAU = _run("tau1", ("tau2", "tau3"))
-LC_TAUCMD = _run("tau1_cmd", ("tau2_cmd", "tau3_cmd"))
-LC_FORCE = _run("heel_fx", ("heel_fz", "toe_fx", "toe_fz"))
-LC_CONTACT = _run("heel_contact", ("toe_contact",))
-LC_TOE = _run("toe_x", ("toe_z", "toe_x_des", "toe_z_des"))
-LC_HEEL = _run("heel_x", ("heel_z",))
-LC_DEPTH = _run("heel_depth", ("toe_depth",))
-LC_SENSED = _run("heel_fx_sensed", ("heel_fz_sensed", "toe_fx_sensed", "toe_fz_sensed"))
-LOG_IVL = _run("heel_fx_mean", IVL_COLUMNS[1:])  # the interval means, in ACC_IVL order
+LC_HIP = _run("hip.x_m", ("hip.z_m", "hip.x_des_m", "hip.z_des_m"))
+LC_Q = _run("hip.q_rad", ("knee.q_rad", "ankle.q_rad"))
+LC_QDES = _run("hip.q_des_rad", ("knee.q_des_rad", "ankle.q_des_rad"))
+LC_TAU = _run("hip.tau_Nm", ("knee.tau_Nm", "ankle.tau_Nm"))
+LC_TAUCMD = _run("hip.tau_cmd_Nm", ("knee.tau_cmd_Nm", "ankle.tau_cmd_Nm"))
+LC_FORCE = _run("heel.fx_N", ("heel.fz_N", "toe.fx_N", "toe.fz_N"))
+LC_CONTACT = _run("heel.contact", ("toe.contact",))
+LC_TOE = _run("toe.x_m", ("toe.z_m", "toe.x_des_m", "toe.z_des_m"))
+LC_HEEL = _run("heel.x_m", ("heel.z_m",))
+LC_DEPTH = _run("heel.depth_m", ("toe.depth_m",))
+LC_SENSED = _run("heel.fx_sensed_N", ("heel.fz_sensed_N", "toe.fx_sensed_N", "toe.fz_sensed_N"))
+LOG_IVL = _run("heel.fx_mean_N", IVL_COLUMNS[1:])  # the interval means, in ACC_IVL order
 
 # Plan columns (hexapod.planner.trajectory.PLAN_FIELDS).
 PL_HIP_X, PL_HIP_Z = PLAN_FIELDS.index("hip_x"), PLAN_FIELDS.index("hip_z")

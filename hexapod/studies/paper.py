@@ -16,7 +16,7 @@ static on all points, static on the support legs' points, or self-consistent) an
 verdict per reading computed from the numbers: reproduced, partly, tie or not reproduced.
 A difference between the ankles counts only when it exceeds its margin (:func:`compare`):
 the larger of the index's convergence tolerance and the spread of the tiny perturbations,
-both from :mod:`hexapod.bench` (``INDICES``, ``PERTURBATIONS``). The K_3 x B_3 section runs
+both from :mod:`hexapod.studies.bench` (``INDICES``, ``PERTURBATIONS``). The K_3 x B_3 section runs
 with the 1 ms sensor under the three Delta_max readings (:data:`K3_READINGS`).
 """
 
@@ -31,7 +31,9 @@ from typing import Any
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from hexapod import vocabulary as V
+
+ROOT = Path(__file__).resolve().parents[2]
 K3_VALUES = (0.0, 0.1, 0.5, 1.0, 3.0, 5.0, 10.0, 100.0, 1000.0)
 B3_VALUES = (0.5, 2.5, 10.0)
 GAITS = (
@@ -123,10 +125,10 @@ def foot_behaviour(result) -> dict[str, Any]:
             rows.append(
                 stance_behaviour(
                     t,
-                    result[p + "heel_contact"],
-                    result[p + "toe_contact"],
-                    result[p + "heel_z"],
-                    result[p + "toe_z"],
+                    result[p + "heel.contact"],
+                    result[p + "toe.contact"],
+                    result[p + "heel.z_m"],
+                    result[p + "toe.z_m"],
                     w,
                     lo,
                 )
@@ -300,7 +302,8 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
     if job.get("behaviour"):
         row["behaviour"] = foot_behaviour(res)
     if job.get("traces"):
-        row["traces"] = {k: res[k].tolist() for k in ("t", "L1.tau1", "L1.tau2", "L1.tau3")}
+        row["traces"] = {k: res[k].tolist() for k in ("t_s", "L1.hip.tau_Nm", "L1.knee.tau_Nm",
+                                                         "L1.ankle.tau_Nm")}  # fmt: skip
     return row
 
 
@@ -309,9 +312,9 @@ def run_label(case: str, reading: str, perturbation: str | None = None) -> str:
 
 
 def _jobs(quick: bool) -> list[dict[str, Any]]:
-    from hexapod.bench import PERTURBATIONS, perturbed
     from hexapod.scenario import load_scenario
     from hexapod.sim import Simulation
+    from hexapod.studies.bench import PERTURBATIONS, perturbed
 
     dur = ["simulation.duration_s=2.0"] if quick else []
     off = ["output.rerun=false", "output.mcap=false"]
@@ -384,7 +387,7 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 def run_study(out: Path, workers: int = 2, quick: bool = False, progress=True) -> dict[str, Any]:
     """Run every experiment and write the report into ``out``."""
-    from hexapod.sweep import LocalBackend
+    from hexapod.studies.backend import LocalBackend
 
     out.mkdir(parents=True, exist_ok=True)
     jobs = _jobs(quick)
@@ -410,31 +413,22 @@ def render_study(out: Path) -> dict[str, Any]:
     return report
 
 
-#: The passive-vs-motor indices: (label, unit, flattened metrics key, the INDICES label of
-#: hexapod.bench whose convergence tolerance applies, display scale, display unit). The two
-#: hip-drift indices have no convergence check of their own: they take the plain hip x
-#: error's tolerance (3 %).
+#: The passive-vs-motor indices (flattened metrics keys; label, unit and display from
+#: :mod:`hexapod.vocabulary`), compared with a margin: the index's convergence tolerance
+#: (:data:`hexapod.studies.bench.INDICES`) or, for the two hip-drift indices that have no
+#: convergence check of their own, the plain hip x error's (TOLERANCE_OF).
 ANKLE_INDICES = (
-    ("mean absolute power", "W", "mean_abs_power_W", "power", 1.0, "W"),
-    ("energy per distance E_av", "J/m", "energy_per_distance_J_m", "E_av", 1.0, "J/m"),
-    ("hip error RMS x", "m", "hip_error_rms_x_m", "hip x err", 1e3, "mm"),
-    ("hip error RMS z", "m", "hip_error_rms_z_m", "hip z err", 1e3, "mm"),
-    ("hip x drift per cycle", "m", "hip_drift_x_m_per_cycle", "hip x err", 1e3, "mm"),
-    ("hip x error RMS about its drift", "m", "hip_error_detrended_rms_x_m", "hip x err", 1e3,
-     "mm"),
-    ("hip torque RMS", "Nm", "torque_rms_Nm.hip", "hip torque RMS", 1.0, "Nm"),
-    ("knee torque RMS", "Nm", "torque_rms_Nm.knee", "knee torque RMS", 1.0, "Nm"),
-    ("ankle torque RMS", "Nm", "torque_rms_Nm.ankle", "ankle torque RMS", 1.0, "Nm"),
-    ("max penetration", "m", "max_penetration_m", "max penetration", 1e6, "um"),
+    "mean_abs_power_W", "energy_per_distance_J_m", "hip_error_rms_x_m", "hip_error_rms_z_m",
+    "hip_drift_x_m_per_cycle", "hip_error_detrended_rms_x_m", "torque_rms_Nm.hip",
+    "torque_rms_Nm.knee", "torque_rms_Nm.ankle", "max_penetration_m",
 )  # fmt: skip
+TOLERANCE_OF = {"hip_drift_x_m_per_cycle": "hip_error_rms_x_m",
+                "hip_error_detrended_rms_x_m": "hip_error_rms_x_m"}  # fmt: skip
 #: Reported without a margin (no convergence tolerance: the peaks saturate at tau_max).
 ANKLE_PLAIN = (
-    ("hip torque peak", "Nm", "torque_peak_Nm.hip"),
-    ("knee torque peak", "Nm", "torque_peak_Nm.knee"),
-    ("hip saturated", "fraction of time", "saturated_fraction.hip"),
-    ("knee saturated", "fraction of time", "saturated_fraction.knee"),
-    ("forward speed", "m/s", "mean_forward_speed_m_s"),
-)
+    "torque_peak_Nm.hip", "torque_peak_Nm.knee", "saturated_fraction.hip",
+    "saturated_fraction.knee", "mean_forward_speed_m_s",
+)  # fmt: skip
 
 
 #: The case of ``docs/bench.json`` that measures the instantaneous sensor's convergence.
@@ -442,11 +436,11 @@ INSTANT_BENCH_CASE = "ideal sensor, motor ankle"
 
 
 def tolerances(reading: str) -> dict[str, float]:
-    """The relative tolerance of each index of :data:`hexapod.bench.INDICES` in ``reading``:
+    """The relative tolerance of each index of :data:`hexapod.studies.bench.INDICES` in ``reading``:
     its convergence tolerance, or, where the default numerics are not converged (the
     instantaneous sensor: ``docs/bench.json`` case :data:`INSTANT_BENCH_CASE`), the measured
     error of the default numerics against the reference step when that is larger."""
-    from hexapod.bench import INDICES
+    from hexapod.studies.bench import INDICES
 
     tol = {lbl: t for lbl, _, t in INDICES}
     bench = ROOT / "docs" / "bench.json"
@@ -456,12 +450,15 @@ def tolerances(reading: str) -> dict[str, float]:
     if not sec:
         return tol
     errs = next(r for r in sec["rows"] if r["scheme"] == "default")["relative_error"]
-    return {lbl: max(t, abs(errs.get(lbl, 0.0))) for lbl, t in tol.items()}
+    missing = [k for k in tol if k not in errs]
+    if missing:
+        raise ValueError(f"{bench} has no relative error of {missing}: re-run hexapod bench")
+    return {k: max(t, abs(errs[k])) for k, t in tol.items()}
 
 
 def _ankle_comparisons(rows, readings) -> dict[str, dict[str, dict[str, Any]]]:
     """reading -> index label -> :func:`compare` of motor (a) against passive (b)."""
-    from hexapod.bench import PERTURBATIONS
+    from hexapod.studies.bench import PERTURBATIONS
 
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for reading in readings:
@@ -472,16 +469,18 @@ def _ankle_comparisons(rows, readings) -> dict[str, dict[str, dict[str, Any]]]:
             continue
         out[reading] = {}
         tol = tolerances(reading)
-        for label, _unit, key, tol_label, _, _ in ANKLE_INDICES:
+        for key in ANKLE_INDICES:
             vals = {c: [r["metrics"][key] for r in rs] for c, rs in runs.items()}
             spread = {c: max(v) - min(v) for c, v in vals.items()}
-            out[reading][label] = compare(vals["motor ankle"][0], vals["passive ankle"][0],
-                                          spread["motor ankle"], spread["passive ankle"],
-                                          tol[tol_label])  # fmt: skip
+            out[reading][key] = compare(vals["motor ankle"][0], vals["passive ankle"][0],
+                                        spread["motor ankle"], spread["passive ankle"],
+                                        tol[TOLERANCE_OF.get(key, key)])  # fmt: skip
     return out
 
 
-def _fmt_cmp(c: dict[str, Any], scale: float, unit: str) -> str:
+def _fmt_cmp(c: dict[str, Any], key: str) -> str:
+    ix = V.index(key)
+    scale, unit = ix.scale, ix.shown_unit
     digits = 2 if scale * max(abs(c["a"]), abs(c["b"])) < 100 else 1
     f = lambda v: f"{scale * v:.{digits}f}"  # noqa: E731
     return (f"{f(c['a'])} vs {f(c['b'])} {unit} (diff {f(c['difference'])} "
@@ -494,7 +493,7 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hexapod.bench import INDICES, PERTURBATIONS, REFERENCE_DT
+    from hexapod.studies.bench import INDICES, PERTURBATIONS, REFERENCE_DT
 
     readings = [r for r in READINGS if any(v.get("info", {}).get("reading") == r
                                            for v in rows.values())]  # fmt: skip
@@ -517,11 +516,10 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
     md: list[str] = []
     # 1. passive vs motor ------------------------------------------------------------------
     cmp = _ankle_comparisons(rows, readings)
-    label_of = {lbl: (scale, unit) for lbl, _, _, _, scale, unit in ANKLE_INDICES}
 
-    def cells(reading, labels):
-        return "; ".join(f"{lbl}: " + _fmt_cmp(cmp[reading][lbl], *label_of[lbl])
-                         for lbl in labels)  # fmt: skip
+    def cells(reading, keys):
+        return "; ".join(f"{V.index(k).label}: " + _fmt_cmp(cmp[reading][k], k)
+                         for k in keys)  # fmt: skip
 
     def per(labels, extra=None):
         res = {}
@@ -535,11 +533,11 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
     margin_rule = ("lower by more than the margin: the larger of the index's convergence "
                    "tolerance and the perturbation spread of the difference")  # fmt: skip
     finding("The motor-driven ankle needs less mean power than the passive one",
-            per(["mean absolute power", "energy per distance E_av"]), margin_rule)  # fmt: skip
+            per(["mean_abs_power_W", "energy_per_distance_J_m"]), margin_rule)  # fmt: skip
     finding("... and tracks the hip trajectory better (the paper's RMS x and z)",
-            per(["hip error RMS x", "hip error RMS z"]), margin_rule)  # fmt: skip
+            per(["hip_error_rms_x_m", "hip_error_rms_z_m"]), margin_rule)  # fmt: skip
     finding("... (the hip x error split: drift per cycle, RMS about the drift)",
-            per(["hip x drift per cycle", "hip x error RMS about its drift"]),
+            per(["hip_drift_x_m_per_cycle", "hip_error_detrended_rms_x_m"]),
             margin_rule)  # fmt: skip
 
     def peaks(reading, v):
@@ -549,23 +547,25 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
         return "partly" if (v == "reproduced" and equal) else v
 
     finding("... with lower joint torques",
-            per(["hip torque RMS", "knee torque RMS"], peaks),
+            per(["torque_rms_Nm.hip", "torque_rms_Nm.knee"], peaks),
             margin_rule + "; 'partly' at best when both peaks saturate at tau_max = 400 Nm "
             "(the peaks cannot differ)")  # fmt: skip
     ankle_csv = []
     for reading, c in cmp.items():
         m = rows[run_label("motor ankle", reading)]
         p = rows[run_label("passive ankle", reading)]
-        for lbl, unit, _key, _tol, _, _ in ANKLE_INDICES:
-            ankle_csv.append({"reading": reading, "index": lbl, "unit": unit,
-                              "motor_ankle": c[lbl]["a"], "passive_ankle": c[lbl]["b"],
-                              "passive_minus_motor": c[lbl]["difference"],
-                              "tolerance_margin": c[lbl]["tolerance_margin"],
-                              "spread_margin": c[lbl]["spread_margin"],
-                              "margin": c[lbl]["margin"],
-                              "outcome": c[lbl]["outcome"]})  # fmt: skip
-        for lbl, unit, key in ANKLE_PLAIN:
-            ankle_csv.append({"reading": reading, "index": lbl, "unit": unit,
+        for key in ANKLE_INDICES:  # SI values; key, label and unit from the vocabulary
+            ankle_csv.append({"reading": reading, "key": key, "index": V.index(key).label,
+                              "unit": V.index(key).unit,
+                              "motor_ankle": c[key]["a"], "passive_ankle": c[key]["b"],
+                              "passive_minus_motor": c[key]["difference"],
+                              "tolerance_margin": c[key]["tolerance_margin"],
+                              "spread_margin": c[key]["spread_margin"],
+                              "margin": c[key]["margin"],
+                              "outcome": c[key]["outcome"]})  # fmt: skip
+        for key in ANKLE_PLAIN:
+            ankle_csv.append({"reading": reading, "key": key, "index": V.index(key).label,
+                              "unit": V.index(key).unit,
                               "motor_ankle": m["metrics"][key],
                               "passive_ankle": p["metrics"][key]})  # fmt: skip
     _write_csv(out / "ankle_comparison.csv", ankle_csv)
@@ -576,11 +576,14 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
     if m0 and p0 and m0.get("traces") and p0.get("traces"):
         fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
         for ax, col, name in zip(
-            axes, ("L1.tau1", "L1.tau2"), ("tau_11m (hip)", "tau_12m (knee)"), strict=True
+            axes,
+            ("L1.hip.tau_Nm", "L1.knee.tau_Nm"),
+            ("tau_11m (hip)", "tau_12m (knee)"),
+            strict=True,
         ):
             for row, style, lbl in ((m0, "-", "motor ankle"), (p0, "--", "passive ankle")):
                 tr = row["traces"]
-                ax.plot(tr["t"], tr[col], style, lw=0.8, label=lbl)
+                ax.plot(tr["t_s"], tr[col], style, lw=0.8, label=lbl)
             ax.axhline(400, color="k", lw=0.5, ls=":")
             ax.axhline(-400, color="k", lw=0.5, ls=":")
             ax.set_ylabel(f"{name} [Nm]")
@@ -827,19 +830,19 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
         hc = cmp[DEFAULT_READING]
         hip_txt = (
             "The hip's x error is mostly a steady drift: in the default reading the robot "
-            f"runs {1e3 * hc['hip x drift per cycle']['a']:.1f} mm per cycle ahead of its "
-            f"plan (passive ankle {1e3 * hc['hip x drift per cycle']['b']:.1f} mm; not the plan "
+            f"runs {1e3 * hc['hip_drift_x_m_per_cycle']['a']:.1f} mm per cycle ahead of its "
+            f"plan (passive ankle {1e3 * hc['hip_drift_x_m_per_cycle']['b']:.1f} mm; not the plan "
             "nor slip in the soil: the stance leg over-strokes, which points to the cascade's "
             "force loop, [docs/model.md](../model.md)), so the paper's plain RMS "
-            f"({1e3 * hc['hip error RMS x']['a']:.1f} mm at 4 s) grows with the walk's length "
+            f"({1e3 * hc['hip_error_rms_x_m']['a']:.1f} mm at 4 s) grows with the walk's length "
             "while the RMS about the drift "
-            f"({1e3 * hc['hip x error RMS about its drift']['a']:.1f} mm) does not; both are "
+            f"({1e3 * hc['hip_error_detrended_rms_x_m']['a']:.1f} mm) does not; both are "
             "reported beside it. "
         )
     inst_tol = tolerances("instant, all points")
     instant_err = ", ".join(
-        f"{lbl} {100 * t:.3g} %" for lbl, t in inst_tol.items()
-        if t > next(x for n, _, x in INDICES if n == lbl)
+        f"{V.index(k).label} {100 * t:.3g} %" for k, t in inst_tol.items()
+        if t > next(x for n, _, x in INDICES if n == k)
     ) or "no index beyond its tolerance"  # fmt: skip
     depending = (
         "; ".join(f"*{f['finding'].removeprefix('... ')}* ({depends(f)})" for f in split) or "none"
@@ -936,32 +939,36 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
         "whole cycles after the first ([ankle_comparison.csv](ankle_comparison.csv), one row "
         "per reading and index). Each cell: motor vs passive (passive - motor ± margin). "
         "The margin is the larger of the convergence tolerance of the index "
-        "(" + ", ".join(f"{lbl} {100 * tol:g} %" for lbl, _, tol in INDICES) + "; from "
-        "[bench.md](../bench.md); the hip drift indices take hip x err's) and the sum of the "
+        "("
+        + ", ".join(f"{V.index(k).label} {100 * tol:g} %" for k, _, tol in INDICES)
+        + "; from [bench.md](../bench.md); the hip drift indices take the hip error RMS x's) "
+        "and the sum of the "
         "two cases' perturbation spreads (" + ", ".join(PERTURBATIONS) + "). With the "
         "instantaneous sensor the default numerics are not converged: there the tolerance "
         f"is replaced by the measured error of bench's '{INSTANT_BENCH_CASE}' case where "
         "that is larger ("
         + ", ".join(
-            f"{lbl} {100 * t:.3g} %" for lbl, t in tolerances("instant, all points").items()
+            f"{V.index(k).label} {100 * t:.3g} %"
+            for k, t in tolerances("instant, all points").items()
         )
         + "), for both ankles and every Delta_max.",
         "",
         "| index | " + " | ".join(short[r] for r in cmp) + " |",
         "|---|" + "---|" * len(cmp),
     ]
-    for lbl, _unit, _key, _t, scale, unit in ANKLE_INDICES:
+    for key in ANKLE_INDICES:
         cs = []
         for r in cmp:
-            c = cmp[r][lbl]
+            c = cmp[r][key]
             mark = {"lower": "motor lower", "higher": "motor higher", "tie": "tie"}[c["outcome"]]
-            cs.append(f"{_fmt_cmp(c, scale, unit)}: {mark}")
-        md.append(f"| {lbl} | " + " | ".join(cs) + " |")
-    for lbl, unit, key in ANKLE_PLAIN:
-        cs = [f"{rows[run_label('motor ankle', r)]['metrics'][key]:.4g} vs "
-              f"{rows[run_label('passive ankle', r)]['metrics'][key]:.4g} {unit}"
+            cs.append(f"{_fmt_cmp(c, key)}: {mark}")
+        md.append(f"| {V.index(key).heading} | " + " | ".join(cs) + " |")
+    for key in ANKLE_PLAIN:
+        ix = V.index(key)
+        cs = [f"{ix.text(rows[run_label('motor ankle', r)]['metrics'][key])} vs "
+              f"{ix.text(rows[run_label('passive ankle', r)]['metrics'][key])} {ix.shown_unit}"
               for r in cmp]  # fmt: skip
-        md.append(f"| {lbl} (no margin) | " + " | ".join(cs) + " |")
+        md.append(f"| {ix.label} (no margin) | " + " | ".join(cs) + " |")
     md += [
         "",
         "![Fig. 6](fig6_torques.png)",
@@ -1096,7 +1103,7 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
         "touchdown is not converged ([bench.md](../bench.md)), and touchdown is what the "
         "descriptions are about.",
         "- Margins: the convergence tolerances and perturbations of `hexapod bench` "
-        "(`hexapod.bench.INDICES`, `PERTURBATIONS`), applied to each case in each reading "
+        "(`hexapod.studies.bench.INDICES`, `PERTURBATIONS`), applied to each case in each reading "
         "(the self-consistent reading iterates again for each perturbed run).",
     ]
     (out / "README.md").write_text("\n".join(md) + "\n")

@@ -2,7 +2,7 @@
 
 An optimisation YAML names a base scenario, decision variables by dotted path, an objective
 and constraints on the indices of ``metrics.json`` (flattened as in sweep tables:
-``torque_rms_Nm.hip``, ``duty_factor_measured.3``), and the algorithm::
+``torque_rms_Nm.hip``, ``duty_factor_measured.L3``), and the algorithm::
 
     name: min_energy_gait
     base: ../scenarios/paper_motor_ankle.yaml     # relative to this file; default: the paper
@@ -28,7 +28,7 @@ and constraints on the indices of ``metrics.json`` (flattened as in sweep tables
 The search is scipy's ``differential_evolution`` (Storn & Price; population-based, the
 nearest well-kept relative of the genetic algorithms Silva, Machado et al. tuned this model
 with), its population evaluated one generation at a time on the sweep backends (local
-process pool or Ray, :mod:`hexapod.sweep`). Constraints go to scipy as one
+process pool or Ray, :mod:`hexapod.studies.sweep`). Constraints go to scipy as one
 ``NonlinearConstraint`` and are handled the way it does (Lampinen's feasibility rules: a
 feasible point beats an infeasible one, infeasible points compare by violation), each
 normalised by its limit. A plan out of reach is infeasible without being simulated; a run
@@ -57,6 +57,7 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
+from hexapod import vocabulary as V
 from hexapod.scenario import (
     NAME_MAX,
     NAME_PATTERN,
@@ -69,8 +70,7 @@ from hexapod.scenario import (
     unknown_key_message,
 )
 from hexapod.scenario import _problems as scenario_problems
-from hexapod.sweep import (
-    MACHINE_DEPENDENT,
+from hexapod.studies.sweep import (
     ResultLog,
     SweepError,
     _number,
@@ -236,8 +236,9 @@ def _get_path(tree: dict, path: str) -> Any:
 
 
 def metric_names(legs: int = 6) -> list[str]:
-    """The flattened index names of ``metrics.json`` (per-leg lists as ``name.<leg>``), read
-    from the metrics function itself on an empty accumulator (no simulation)."""
+    """The flattened index names of ``metrics.json`` (:func:`hexapod.vocabulary.flatten`:
+    per-leg lists as ``name.L<leg>``), read from the metrics function itself on an empty
+    accumulator (no simulation)."""
     from hexapod.observers.metrics import compute_metrics
     from hexapod.plant import kernel
     from hexapod.runner import flatten
@@ -246,7 +247,7 @@ def metric_names(legs: int = 6) -> list[str]:
     acc = np.zeros((legs, kernel.NACC))
     m = compute_metrics(scn, acc, steps=1, fine_steps=0, ticks=1, wall_s=1.0, window=(0, 1),
                         window_ticks=1, body_x=(0.0, 1.0))  # fmt: skip
-    return [k for k in flatten(m) if k not in MACHINE_DEPENDENT]
+    return [k for k in flatten(m) if k not in V.MACHINE_DEPENDENT]
 
 
 # -- reading an optimisation file ---------------------------------------------------------
@@ -718,7 +719,7 @@ def _row(opt: Optimization, ev: Evaluator, logged: dict[str, Any]) -> dict[str, 
     for p in opt.parameters:
         row[p] = logged["params"][p]
     for k, v in logged.get("metrics", {}).items():
-        if k not in MACHINE_DEPENDENT:
+        if k not in V.MACHINE_DEPENDENT:
             row[k] = v
     row["params"] = logged["params"]
     return row

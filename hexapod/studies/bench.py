@@ -36,9 +36,10 @@ import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
+
+from hexapod import vocabulary as V
 
 REFERENCE_DT = 5e-7
 CASES = {"motor ankle": [], "passive ankle": ["ankle.mode=passive"]}
@@ -66,16 +67,15 @@ REFERENCE = (f"fixed {REFERENCE_DT:g} (reference)", [f"simulation.dt_s={REFERENC
 #: The tiny perturbations of the repeatability check (relative to the case's own values):
 #: hip Kp x (1 + 1e-6), x (1 - 1e-6), body height + 1 um.
 PERTURBATIONS = ("hip Kp x(1+1e-6)", "hip Kp x(1-1e-6)", "body height +1 um")
-INDICES = (  # (label, getter, tolerance)
-    ("E_av", lambda m: m["energy_per_distance_J_m"], 0.01),
-    ("power", lambda m: m["mean_abs_power_W"], 0.01),
-    ("hip z err", lambda m: m["hip_error_rms_z_m"], 0.01),
-    ("hip torque RMS", lambda m: m["torque_rms_Nm"]["hip"], 0.01),
-    ("knee torque RMS", lambda m: m["torque_rms_Nm"]["knee"], 0.01),
-    ("ankle torque RMS", lambda m: m["torque_rms_Nm"]["ankle"], 0.01),
-    ("max penetration", lambda m: m["max_penetration_m"], 0.03),
-    ("hip x err", lambda m: m["hip_error_rms_x_m"], 0.03),
-)
+
+
+def _getter(key: str):
+    return lambda m: V.flatten(m)[key]
+
+
+#: (metrics key, getter, relative tolerance) of the indices held to a convergence
+#: tolerance (:data:`hexapod.vocabulary.CONVERGED`; tolerances from the vocabulary).
+INDICES = tuple((k, _getter(k), V.index(k).tolerance) for k in V.CONVERGED)
 LEGS = (4, 6, 8, 12)
 
 
@@ -239,7 +239,7 @@ def memory_section(durations: tuple[float, ...]) -> dict[str, Any]:
 
 def perturbed(overrides: list[str], which: str, scenario=None) -> list[str]:
     """``overrides`` with one of the PERTURBATIONS applied to the scenario they make (or to
-    ``scenario``, the one they make from a file: :mod:`hexapod.study`)."""
+    ``scenario``, the one they make from a file: :mod:`hexapod.studies.paper`)."""
     scn = scenario if scenario is not None else _scenario(overrides)
     if which == "body height +1 um":
         return [*overrides, f"locomotion.body_height_m={scn.locomotion.body_height_m + 1e-6!r}"]
@@ -248,14 +248,15 @@ def perturbed(overrides: list[str], which: str, scenario=None) -> list[str]:
     return [*overrides, f"control.kp=[{', '.join(repr(k) for k in kp)}]"]
 
 
-def _convergence_job(job):
-    case, label, perturbation, overrides = job
+def _convergence_job(job: dict[str, Any]) -> dict[str, Any]:
+    """One convergence run (a job of :mod:`hexapod.studies.backend`): metrics and CPU time."""
     from hexapod.sim import Simulation
 
-    sim = Simulation(_scenario(overrides))
+    sim = Simulation(_scenario(job["overrides"]))
     c0 = time.process_time()
     m = sim.run().metrics
-    return case, label, perturbation, m, time.process_time() - c0
+    return {"index": job["index"], "key": job["key"], "status": "ok", "metrics": m,
+            "cpu_s": time.process_time() - c0}  # fmt: skip
 
 
 def convergence_section(workers: int, cases=CONVERGENCE_CASES, schemes=SCHEMES,
@@ -278,12 +279,19 @@ def convergence_section(workers: int, cases=CONVERGENCE_CASES, schemes=SCHEMES,
                 jobs.append((case, label, which, perturbed([*base, *settings], which)))
     jobs.sort(key=lambda j: j[1] != ref_label)  # the long runs first
     results: dict[str, dict[tuple[str, str | None], tuple[dict, float]]] = {c: {} for c in cases}
-    with ProcessPoolExecutor(workers) as pool:
-        for case, label, which, m, cpu in pool.map(_convergence_job, jobs):
-            results[case][label, which] = (m, cpu)
-            print(f"  {case}, {label}{f', {which}' if which else ''}: E_av "
-                  f"{m['energy_per_distance_J_m']:.3f} J/m, {cpu:.1f} s CPU",
-                  file=sys.stderr, flush=True)  # fmt: skip
+    from hexapod.studies.backend import LocalBackend
+
+    tasks = [{"index": i, "key": f"{c} | {lbl} | {w}", "overrides": o}
+             for i, (c, lbl, w, o) in enumerate(jobs)]  # fmt: skip
+    for row in LocalBackend(workers, _convergence_job).run(tasks):
+        case, label, which, _ = jobs[row["index"]]
+        if row["status"] != "ok":
+            raise RuntimeError(f"bench convergence run {row['key']} failed: {row['error']}")
+        m, cpu = row["metrics"], row["cpu_s"]
+        results[case][label, which] = (m, cpu)
+        print(f"  {case}, {label}{f', {which}' if which else ''}: E_av "
+              f"{m['energy_per_distance_J_m']:.3f} J/m, {cpu:.1f} s CPU",
+              file=sys.stderr, flush=True)  # fmt: skip
     out = {}
     for case, (extra, _duration) in cases.items():
         got = results[case]
@@ -429,7 +437,7 @@ def markdown(report: dict[str, Any]) -> str:
         lines.append(f"| {r['duration_s']:g} | {r['steps']} | {r['samples']} | "
                      f"{r['peak_rss_bytes'] / 1e6:.1f} | {r['samples_bytes'] / 1e6:.1f} | "
                      f"{r['rss_less_samples_bytes'] / 1e6:.1f} |")  # fmt: skip
-    tols = ", ".join(f"{lbl} {100 * tol:g} %" for lbl, _, tol in INDICES)
+    tols = ", ".join(f"{V.index(k).label} {100 * tol:g} %" for k, _, tol in INDICES)
     lines += ["", "## Convergence: accuracy against speed", "",
               f"Each index's relative error against a fixed {REFERENCE_DT:g} s step; **bold** "
               f"exceeds its tolerance ({tols}). *Spread*: the largest minus the smallest value "
@@ -439,8 +447,8 @@ def markdown(report: dict[str, Any]) -> str:
               "RTF: simulated seconds per CPU second, this run (the runs share 2 cores). "
               "![accuracy against speed](accuracy_speed.png)", ""]  # fmt: skip
     for case, sec in report["convergence"].items():
-        head = ["scheme", "CPU [s]", "RTF", "steps (fine)", *[lbl for lbl, _, _ in INDICES],
-                "within"]  # fmt: skip
+        labels = [V.index(k).label for k, _, _ in INDICES]
+        head = ["scheme", "CPU [s]", "RTF", "steps (fine)", *labels, "within"]
         extra = " ".join(f"`--set {o}`" for o in sec["overrides"]) or "the paper's defaults"
         lines += [f"### {case} ({sec['duration_s']:g} s walk; {extra})", "",
                   "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]  # fmt: skip
@@ -466,7 +474,8 @@ def markdown(report: dict[str, Any]) -> str:
                          + " | ".join(cells) + f" | {'yes' if ok else 'no'} |")  # fmt: skip
         default = next(r for r in sec["rows"] if r["scheme"] == "default")
         verdict = default["within_tolerance"] and sec["spread_within_tolerance"]
-        ref = ", ".join(f"{k} = {v:.6g}" for k, v in sec["reference"].items())
+        ref = ", ".join(f"{k} = {v:.6g} {V.index(k).unit}"
+                        for k, v in sec["reference"].items())  # fmt: skip
         lines += ["", f"Default numerics converged: **{'yes' if verdict else 'no'}**. "
                   f"Reference values (SI): {ref}", ""]  # fmt: skip
     return "\n".join(lines) + "\n"

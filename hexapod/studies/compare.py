@@ -12,35 +12,15 @@ from __future__ import annotations
 
 import csv
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from hexapod import vocabulary as V
 from hexapod.runner import RunOutcome, claim_folder, run_to_dir
 from hexapod.scenario import Scenario, load_scenario, scenario_from_dict
-
-#: (label, metric key or (key, joint), unit, scale) of the comparison table.
-INDICES = (
-    ("energy per distance E_av", "energy_per_distance_J_m", "J/m", 1.0),
-    ("mean absolute power", "mean_abs_power_W", "W", 1.0),
-    ("hip error RMS x", "hip_error_rms_x_m", "mm", 1e3),
-    ("hip error RMS z", "hip_error_rms_z_m", "mm", 1e3),
-    ("foot error RMS x", "foot_error_rms_x_m", "mm", 1e3),
-    ("foot error RMS z", "foot_error_rms_z_m", "mm", 1e3),
-    ("hip torque peak", ("torque_peak_Nm", "hip"), "Nm", 1.0),
-    ("knee torque peak", ("torque_peak_Nm", "knee"), "Nm", 1.0),
-    ("ankle torque peak", ("torque_peak_Nm", "ankle"), "Nm", 1.0),
-    ("hip torque RMS", ("torque_rms_Nm", "hip"), "Nm", 1.0),
-    ("knee torque RMS", ("torque_rms_Nm", "knee"), "Nm", 1.0),
-    ("ankle torque RMS", ("torque_rms_Nm", "ankle"), "Nm", 1.0),
-    ("hip saturated", ("saturated_fraction", "hip"), "%", 100.0),
-    ("knee saturated", ("saturated_fraction", "knee"), "%", 100.0),
-    ("max penetration", "max_penetration_m", "um", 1e6),
-    ("mean forward speed", "mean_forward_speed_m_s", "m/s", 1.0),
-)
 
 
 @dataclass
@@ -62,7 +42,8 @@ class Comparison:
         head += "".join(f"  {'ratio ' + str(i + 2):>9}" for i in range(len(self.names) - 1))
         lines = [head, "  " + "-" * (len(head) - 2)]
         for r in self.table:
-            vals = "".join(f"  {_fmt(v):>{w}}" for v in r["values"])
+            ix = V.index(r["key"])
+            vals = "".join(f"  {ix.text(v):>{w}}" for v in r["values"])
             ratios = "".join(f"  {_fmt(x, ratio=True):>9}" for x in r["ratios"][1:])
             lines.append(f"  {r['index']:<{w0}}  {r['unit']:<4}{vals}{ratios}")
         return "\n".join(lines)
@@ -74,17 +55,18 @@ def _fmt(x, ratio=False) -> str:
     return f"{x:.3f}" if ratio else f"{x:.4g}"
 
 
-def _metric(metrics: dict, key) -> float | None:
+def _metric(metrics: dict, key: str) -> float | None:
     if metrics.get("status") != "ok":
         return None
-    if isinstance(key, tuple):
-        return metrics[key[0]][key[1]]
-    return metrics[key]
+    return V.flatten(metrics).get(key)
 
 
-def _run_one(job) -> RunOutcome:
-    data, out = job
-    return run_to_dir(scenario_from_dict(data), Path(out))
+def _run_one(job: dict[str, Any]) -> dict[str, Any]:
+    """One scenario of a comparison, run into its folder (a job of
+    :mod:`hexapod.studies.backend`)."""
+    o = run_to_dir(scenario_from_dict(job["scenario"]), Path(job["out"]))
+    return {"index": job["index"], "key": job["key"], "status": o.status,
+            "metrics": o.metrics, "error": o.error}  # fmt: skip
 
 
 def compare(
@@ -94,8 +76,11 @@ def compare(
     overrides: list[str] = (),
     progress=None,
     claim: str = "exclusive",
+    backend: str = "local",
+    address: str | None = None,
 ) -> Comparison:
-    """Run ``scenarios`` (in parallel processes) and write the comparison into ``out``.
+    """Run ``scenarios`` (in parallel, on the ``backend`` of :mod:`hexapod.studies.backend`:
+    "local" worker processes or "ray" at ``address``) and write the comparison into ``out``.
 
     ``overrides`` (``section.key=value``) apply to every scenario. ``progress(name,
     outcome)`` is called as each run finishes. The first scenario is the reference of the
@@ -122,29 +107,35 @@ def compare(
     out, marker = claim_folder(Path(out), claim, marker="comparison.md")
     with marker:
         marker.write("# Scenario comparison\n\n(running)\n")
-    jobs = [(s.to_dict(), str(out / n)) for s, n in zip(scns, names, strict=True)]
+    jobs = [{"index": i, "key": n, "scenario": s.to_dict(), "out": str(out / n)}
+            for i, (s, n) in enumerate(zip(scns, names, strict=True))]  # fmt: skip
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     outcomes: list[RunOutcome | None] = [None] * len(jobs)
-    if workers == 1:
-        for i, job in enumerate(jobs):
-            outcomes[i] = _run_one(job)
-            if progress:
-                progress(names[i], outcomes[i])
-    else:
-        with ProcessPoolExecutor(workers) as pool:
-            futures = {pool.submit(_run_one, job): i for i, job in enumerate(jobs)}
-            for fut in futures:
-                i = futures[fut]
-                outcomes[i] = fut.result()
-                if progress:
-                    progress(names[i], outcomes[i])
+    from hexapod.studies.backend import make_backend
+
+    runner = make_backend(backend, workers, address, execute_fn=_run_one)
+    for row in runner.run(jobs):  # a worker that dies costs its run only (status "died")
+        i = row["index"]
+        outcomes[i] = RunOutcome(out / names[i], row["status"], row.get("metrics") or {},
+                                 row.get("error") or None)  # fmt: skip
+        if progress:
+            progress(names[i], outcomes[i])
     cmp = Comparison(out, names, outcomes)
-    for label, key, unit, scale in INDICES:
+    for key in V.COMPARED:  # values in SI units (the vocabulary's display units in reports)
+        ix = V.index(key)
         vals = [_metric(o.metrics, key) for o in outcomes]
-        vals = [None if v is None else v * scale for v in vals]
         first = vals[0]
         ratios = [None if (v is None or not first) else v / first for v in vals]
-        cmp.table.append({"index": label, "unit": unit, "values": vals, "ratios": ratios})
+        cmp.table.append(
+            {
+                "index": ix.label,
+                "key": key,
+                "unit": ix.shown_unit,
+                "si_unit": ix.unit,
+                "values": vals,
+                "ratios": ratios,
+            }
+        )
     _write_csv(cmp, scns)
     cmp.figures = _figures(cmp, scns)
     _write_markdown(cmp, scns)
@@ -154,11 +145,13 @@ def compare(
 def _write_csv(cmp: Comparison, scns) -> None:
     with (cmp.out / "comparison.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["index", "unit", *cmp.names, *[f"ratio_{n}" for n in cmp.names[1:]]])
+        # one row per index: its metrics.json key, label and SI unit, the values in SI
+        w.writerow(["key", "index", "unit", *cmp.names,
+                    *[f"ratio_{n}" for n in cmp.names[1:]]])  # fmt: skip
         for r in cmp.table:
             vals = ["" if v is None else f"{v:.10g}" for v in r["values"]]
             ratios = ["" if v is None else f"{v:.10g}" for v in r["ratios"][1:]]
-            w.writerow([r["index"], r["unit"], *vals, *ratios])
+            w.writerow([r["key"], r["index"], r["si_unit"], *vals, *ratios])
 
 
 def _figures(cmp: Comparison, scns) -> list[Path]:
@@ -178,10 +171,10 @@ def _figures(cmp: Comparison, scns) -> list[Path]:
     paths = []
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, dpi=90)
-    panels = (("L1.tau1", r"$\tau_{11m}$ hip"), ("L1.tau2", r"$\tau_{12m}$ knee"))
+    panels = (("L1.hip.tau_Nm", r"$\tau_{11m}$ hip"), ("L1.knee.tau_Nm", r"$\tau_{12m}$ knee"))
     for ax, (col, label) in zip(axes, panels, strict=True):
         for name, d in series:
-            ax.plot(d["t"], d[col], lw=0.8, label=name)
+            ax.plot(d["t_s"], d[col], lw=0.8, label=name)
         for sign in (1, -1):
             ax.axhline(sign * tmax, color="k", ls="--", lw=0.8)
         ax.set_ylabel(f"{label} [Nm]")
@@ -194,7 +187,7 @@ def _figures(cmp: Comparison, scns) -> list[Path]:
     fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True, dpi=90)
     for ax, axis in zip(axes, ("x", "z"), strict=True):
         for name, d in series:
-            ax.plot(d["t"], 1e3 * (d[f"L1.hip_{axis}"] - d[f"L1.hip_{axis}_des"]), lw=0.8,
+            ax.plot(d["t_s"], 1e3 * (d[f"L1.hip.{axis}_m"] - d[f"L1.hip.{axis}_des_m"]), lw=0.8,
                     label=name)  # fmt: skip
         ax.set_ylabel(f"hip {axis} error [mm]")
         ax.grid(alpha=0.3)
@@ -205,7 +198,7 @@ def _figures(cmp: Comparison, scns) -> list[Path]:
 
     fig, ax = plt.subplots(figsize=(8, 3.2), dpi=90)
     for name, d in series:
-        ax.plot(d["t"], d["power_W"], lw=0.8, label=name)
+        ax.plot(d["t_s"], d["power_W"], lw=0.8, label=name)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(r"$\sum |\tau \dot\theta|$ [W]")
     ax.set_title("Total absolute joint power")
@@ -239,7 +232,7 @@ def _write_markdown(cmp: Comparison, scns) -> None:
               + " | ".join(f"ratio {n} / {names[0]}" for n in names[1:]) + " |",
               "|---|---|" + "---|" * (2 * len(names) - 1)]  # fmt: skip
     for r in cmp.table:
-        vals = " | ".join(_fmt(v) for v in r["values"])
+        vals = " | ".join(V.index(r["key"]).text(v) for v in r["values"])
         ratios = " | ".join(_fmt(x, ratio=True) for x in r["ratios"][1:])
         lines.append(f"| {r['index']} | {r['unit']} | {vals} | {ratios} |")
     lines.append("")

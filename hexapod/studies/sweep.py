@@ -39,17 +39,14 @@ import json
 import math
 import os
 import re
-import signal
-import threading
-import time
-import traceback
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from hexapod import vocabulary as V
+from hexapod.observers.figures import pyplot, save_figure
 from hexapod.safeyaml import YamlLimitError, read_yaml_file
 from hexapod.scenario import (
     NAME_MAX,
@@ -58,6 +55,7 @@ from hexapod.scenario import (
     SCENARIO_SUFFIXES,
     Scenario,
     ScenarioError,
+    field_info,
     format_problems,
     read_scenario_tree,
     scenario_from_dict,
@@ -68,19 +66,13 @@ from hexapod.scenario import set_path as _set_path
 
 #: Row fields before the varied values and the metrics.
 RUN_FIELDS = ("index", "key", "status", "error", "attempts", "wall_s")
-#: Metrics plotted against each varied parameter.
-PLOTTED = (
-    ("energy_per_distance_J_m", "E_av [J/m]"),
-    ("mean_abs_power_W", "mean power [W]"),
-    ("hip_error_rms_x_m", "hip error RMS x [m]"),
-    ("hip_error_rms_z_m", "hip error RMS z [m]"),
-    ("torque_rms_Nm.hip", "hip torque RMS [Nm]"),
-    ("torque_rms_Nm.knee", "knee torque RMS [Nm]"),
-    ("torque_peak_Nm.hip", "hip torque peak [Nm]"),
-    ("max_penetration_m", "max penetration [m]"),
-)
-#: Metrics that depend on the machine: not part of the comparison between backends.
-MACHINE_DEPENDENT = {"wall_s", "real_time_factor", "us_per_step"}
+RUN_FIELD_UNITS = {
+    "index": ("", "the run's index in the sweep"),
+    "key": ("", "the hash of the run's resolved scenario"),
+    "status": ("", "ok, diverged, failed, ..."),
+    "attempts": ("", "attempts made (a lost worker is retried)"),
+    "wall_s": ("s", "wall time of the run"),
+}
 _SECTIONS = {"name", "base", "set", "grid", "zip", "random", "description"}
 #: At most this many runs in one sweep (checked before any run is expanded).
 MAX_RUNS = 100_000
@@ -388,337 +380,6 @@ def _no_field(path: str, tree: dict) -> str:
     return msg + (f"; did you mean {near[0]!r}?" if near else "")
 
 
-# -- executing one run (in a worker process) ---------------------------------------------
-
-
-def execute(job: dict[str, Any]) -> dict[str, Any]:
-    """Run one job ({key, index, scenario, keep}) -> row dict; never raises."""
-    from hexapod.runner import flatten
-
-    t0 = time.perf_counter()
-    row: dict[str, Any] = {"index": job["index"], "key": job["key"], "error": ""}
-    try:
-        scn = Scenario.model_validate(job["scenario"])
-        if job.get("keep"):
-            import shutil
-
-            from hexapod.runner import run_to_dir
-
-            keep = Path(job["keep"])
-            if keep.exists():  # this sweep's own folder of an earlier, failed attempt
-                shutil.rmtree(keep)
-            outcome = run_to_dir(scn, keep, record=True)
-            status, metrics, error = outcome.status, outcome.metrics, outcome.error or ""
-        else:
-            from hexapod.sim import SimulationDiverged, simulate
-
-            try:
-                metrics, status, error = simulate(scn).metrics, "ok", ""
-            except SimulationDiverged as err:
-                metrics, status, error = {}, "diverged", str(err)
-        row.update(status=status, error=error, metrics=flatten(metrics))
-    except Exception as err:
-        row.update(status="error", error=f"{type(err).__name__}: {err}",
-                   traceback=traceback.format_exc(limit=5), metrics={})  # fmt: skip
-    row["wall_s"] = time.perf_counter() - t0
-    return row
-
-
-# -- backends -----------------------------------------------------------------------------
-
-
-def _worker_main(conn, execute_fn):
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
-    while True:
-        try:
-            job = conn.recv()
-        except EOFError:
-            return
-        if job is None:
-            return
-        conn.send(execute_fn(job))
-
-
-class LocalBackend:
-    """A pool of worker processes (spawned, long-lived). A worker that dies costs only the
-    job it was running: that job is retried once on a new worker, then recorded as failed.
-
-    Each :meth:`run` starts its own workers and stops them at its end; inside ``with
-    backend:`` the workers live on between runs (an optimisation hands over one generation
-    at a time)."""
-
-    name = "local"
-
-    def __init__(self, workers: int | None = None, execute_fn=execute, retries: int = 1):
-        self.workers = workers or os.cpu_count() or 1
-        self.execute_fn = execute_fn
-        self.retries = retries
-        self._slots: list[dict[str, Any]] = []
-        self._persistent = False
-
-    def __enter__(self):
-        self._persistent = True
-        return self
-
-    def __exit__(self, *exc):
-        self._persistent = False
-        self._stop(self._slots)
-        self._slots = []
-
-    def _start(self) -> dict[str, Any]:
-        import multiprocessing as mp
-
-        ctx = mp.get_context("spawn")
-        parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_worker_main, args=(child, self.execute_fn), daemon=True)
-        proc.start()
-        child.close()
-        return {"proc": proc, "conn": parent, "job": None}
-
-    @staticmethod
-    def _stop(slots) -> None:
-        for s in slots:
-            try:
-                s["conn"].send(None)
-            except (OSError, BrokenPipeError):
-                pass
-        for s in slots:
-            s["proc"].join(2)
-            if s["proc"].is_alive():
-                s["proc"].kill()
-                s["proc"].join()
-
-    def run(self, jobs):
-        from multiprocessing.connection import wait
-
-        queue = deque((job, 1) for job in jobs)
-        slots = self._slots if self._persistent else []
-        try:
-            while len(slots) < min(self.workers, len(queue)):
-                slots.append(self._start())
-            while queue or any(s["job"] for s in slots):
-                for s in slots:
-                    if s["job"] is None and queue:
-                        s["job"] = queue.popleft()
-                        s["conn"].send(s["job"][0])
-                busy = [s for s in slots if s["job"]]
-                ready = wait([s["conn"] for s in busy] + [s["proc"].sentinel for s in busy])
-                for i, s in enumerate(slots):
-                    if not s["job"] or (s["conn"] not in ready and s["proc"].sentinel not in ready):
-                        continue
-                    job, attempt = s["job"]
-                    try:
-                        row = s["conn"].recv()
-                    except (EOFError, OSError):
-                        row = None
-                    if row is not None:
-                        row["attempts"] = attempt
-                        s["job"] = None
-                        yield row
-                        continue
-                    s["proc"].join(1)
-                    code = s["proc"].exitcode
-                    s["conn"].close()
-                    slots[i] = self._start()
-                    if attempt <= self.retries:
-                        queue.appendleft((job, attempt + 1))
-                    else:
-                        yield {"index": job["index"], "key": job["key"], "status": "died",
-                               "error": f"worker process died (exit code {code}) on each of "
-                               f"{attempt} attempts", "attempts": attempt, "metrics": {},
-                               "wall_s": math.nan}  # fmt: skip
-        finally:
-            if self._persistent:  # workers stopped mid-job (an interruption) are not reused
-                busy = [s for s in slots if s["job"]]
-                for s in busy:
-                    s["proc"].kill()
-                    s["proc"].join()
-                slots[:] = [s for s in slots if not s["job"]]
-            else:
-                self._stop(slots)
-
-
-def _call(fn, job):
-    """A Ray task: ``fn(job)`` (fn is shipped by value, so tests can pass their own); the row
-    records the Ray node that ran it (``node``, in results.jsonl only)."""
-    import ray
-
-    row = fn(job)
-    row["node"] = ray.get_runtime_context().get_node_id()
-    return row
-
-
-class BackendError(RuntimeError):
-    """A backend cannot start: Ray missing, a cluster that does not answer."""
-
-
-#: Seconds to wait for a Ray cluster given by --address to answer (``--connect-timeout``).
-RAY_CONNECT_TIMEOUT_S = 10.0
-
-
-def _probe(address: str, timeout: float) -> None:
-    """Fail fast (BackendError) when nothing answers at a Ray address ``[ray://]host:port``."""
-    import socket
-
-    m = re.match(r"^(?:ray://)?\[?(?P<host>[^\]/]+?)\]?(?::(?P<port>\d+))?/?$", address)
-    if m is None:
-        raise BackendError(f"--address {address!r}: must be 'auto', host:port or ray://host:port")
-    default = 10001 if address.startswith("ray://") else 6379
-    port = int(m["port"] or default)
-    try:
-        with socket.create_connection((m["host"], port), timeout=timeout):
-            pass
-    except OSError as err:
-        reason = "no answer" if isinstance(err, TimeoutError) else (err.strerror or str(err))
-        raise BackendError(
-            f"cannot reach a Ray cluster at {address} ({reason} within {timeout:g} s): start "
-            "one with `ray start --head` there, or check the address and --connect-timeout"
-        ) from None
-
-
-class _DropMessage:
-    """A logging filter dropping the records whose message starts with ``prefix``."""
-
-    def __init__(self, prefix: str):
-        self.prefix = prefix
-
-    def filter(self, record) -> bool:
-        return not str(record.getMessage()).startswith(self.prefix)
-
-
-class RayBackend:
-    """The same jobs as Ray tasks: on an existing cluster (``address``: "auto" or a URL) or on
-    a local Ray started here with ``workers`` CPUs and no dashboard. A task whose worker
-    dies is retried once by Ray, then recorded as failed. A cluster that does not answer
-    within ``connect_timeout`` seconds is a :class:`BackendError`."""
-
-    name = "ray"
-
-    def __init__(self, workers: int | None = None, address: str | None = None,
-                 execute_fn=execute, retries: int = 1,
-                 connect_timeout: float = RAY_CONNECT_TIMEOUT_S):  # fmt: skip
-        try:
-            import ray
-        except ImportError:
-            raise BackendError(
-                "the ray backend needs Ray: pip install 'hexapod[ray]' (or pip install ray)"
-            ) from None
-        self.ray = ray
-        self.workers = workers
-        self.address = address
-        self.execute_fn = execute_fn
-        self.retries = retries
-        self.connect_timeout = connect_timeout
-        self._started = False
-
-    def connect(self) -> None:
-        """Join the cluster (or start a local Ray); BackendError with a reason if it fails."""
-        ray = self.ray
-        if ray.is_initialized():
-            return
-        kwargs: dict[str, Any] = {"log_to_driver": False, "configure_logging": False}
-        if self.address:
-            if self.address != "auto":
-                _probe(self.address, self.connect_timeout)
-            kwargs["address"] = self.address
-        else:
-            kwargs.update(num_cpus=self.workers or os.cpu_count() or 1,
-                          include_dashboard=False)  # fmt: skip
-        where = f"the Ray cluster at {self.address}" if self.address else "a local Ray"
-        on_term = signal.getsignal(signal.SIGTERM)
-        try:
-            if self.address:
-                self._init_within(kwargs, self.connect_timeout)
-            else:
-                ray.init(**kwargs)
-        except (KeyboardInterrupt, BackendError):
-            raise
-        except Exception as err:
-            first = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
-            raise BackendError(f"cannot start {where}: {first}") from None
-        finally:  # ray.init replaces the SIGTERM handler (exit 15): ours ends runs cleanly
-            if threading.current_thread() is threading.main_thread() and on_term is not None:
-                signal.signal(signal.SIGTERM, on_term)
-        self._started = True
-
-    def _init_within(self, kwargs: dict[str, Any], timeout: float) -> None:
-        """``ray.init`` on a cluster, given up after ``timeout`` s (a port that answers but
-        is no Ray, a cluster that hangs): Ray's own retries last about 20 s and cannot be
-        interrupted, so it runs in a helper thread while this one waits (and sees signals)."""
-        import logging
-
-        box: dict[str, BaseException] = {}
-        quiet = _DropMessage("SIGTERM handler is not set")  # ours stays in place
-
-        def init():
-            worker_log = logging.getLogger("ray._private.worker")
-            worker_log.addFilter(quiet)
-            try:
-                self.ray.init(**kwargs)
-            except BaseException as err:
-                box["error"] = err
-            finally:
-                worker_log.removeFilter(quiet)
-
-        thread = threading.Thread(target=init, name="ray-connect", daemon=True)
-        thread.start()
-        thread.join(timeout)
-        if thread.is_alive():
-            raise BackendError(
-                f"the Ray cluster at {self.address} did not answer within {timeout:g} s: is it "
-                "a Ray head (`ray start --head`) and its GCS port? (--connect-timeout)"
-            )
-        if "error" in box:
-            raise box["error"]
-
-    def close(self) -> None:
-        if self._started:
-            self.ray.shutdown()
-            self._started = False
-
-    def __enter__(self):
-        self._held = self._init()
-        return self
-
-    def __exit__(self, *exc):
-        if getattr(self, "_held", False):
-            self.close()
-        self._held = False
-
-    def _init(self) -> bool:
-        """Start or join Ray unless it is up already (:meth:`connect`); True if started
-        here."""
-        if self.ray.is_initialized():
-            return False
-        self.connect()
-        return True
-
-    def run(self, jobs):
-        ray = self.ray
-        started = self._init()
-        try:
-            task = ray.remote(num_cpus=1, max_retries=self.retries)(_call)
-            pending = {task.remote(self.execute_fn, job): job for job in jobs}
-            while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
-                ref = done[0]
-                job = pending.pop(ref)
-                try:
-                    row = ray.get(ref)
-                    row["attempts"] = row.get("attempts", 1)
-                except (ray.exceptions.WorkerCrashedError, ray.exceptions.RayTaskError,
-                        ray.exceptions.RaySystemError) as err:  # fmt: skip
-                    row = {"index": job["index"], "key": job["key"], "status": "died",
-                           "error": f"Ray task failed ({self.retries + 1} attempts): "
-                           f"{type(err).__name__}: {str(err).strip().splitlines()[0][:300]}",
-                           "attempts": self.retries + 1,
-                           "metrics": {}, "wall_s": math.nan}  # fmt: skip
-                yield row
-        finally:
-            if started:
-                self.close()
-
-
 # -- the sweep ----------------------------------------------------------------------------
 
 
@@ -884,7 +545,7 @@ def _table_row(run: Run, logged: dict[str, Any], sweep: Sweep) -> dict[str, Any]
         v = run.params[p]
         row[p] = json.dumps(v) if isinstance(v, list | dict) else v
     for k, v in (logged.get("metrics") or {}).items():
-        if k not in MACHINE_DEPENDENT and (_is_number(v) or v is None):
+        if k not in V.MACHINE_DEPENDENT and (_is_number(v) or v is None):
             row[k] = v
     return row
 
@@ -902,7 +563,31 @@ def arrow_table(rows: list[dict[str, Any]], first: list[str]):
     for r in rows:
         columns += [k for k in r if k not in columns]
     data = {c: [r.get(c) for r in rows] for c in columns}
-    return pa.table({c: pa.array(v, from_pandas=True) for c, v in data.items()})
+    fields, arrays = [], []
+    for c, v in data.items():
+        arr = pa.array(v, from_pandas=True)
+        fields.append(pa.field(c, arr.type, metadata=column_metadata(c)))
+        arrays.append(arr)
+    units = {f.name: f.metadata[b"unit"].decode() for f in fields if f.metadata}
+    # pandas restores "PANDAS_ATTRS" as DataFrame.attrs: df.attrs["units"][column]
+    meta = {b"hexapod.units": json.dumps(units).encode(),
+            b"PANDAS_ATTRS": json.dumps({"units": units}).encode()}  # fmt: skip
+    return pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta))
+
+
+def column_metadata(column: str) -> dict[bytes, bytes] | None:
+    """A results column's unit and description (parquet field metadata): an index of the
+    vocabulary, a scenario field (its dotted path) or a run field."""
+    if V.known(column):
+        ix = V.index(column)
+        return {b"unit": ix.unit.encode(), b"description": f"{ix.label}: {ix.description}".encode()}
+    if column in RUN_FIELD_UNITS:
+        unit, desc = RUN_FIELD_UNITS[column]
+        return {b"unit": unit.encode(), b"description": desc.encode()}
+    desc, unit = field_info(column)
+    if desc or unit:
+        return {b"unit": unit.encode(), b"description": f"scenario field: {desc}".encode()}
+    return None
 
 
 def write_tables(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> None:
@@ -921,34 +606,32 @@ def write_tables(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> None:
 def plot_results(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> list[Path]:
     """One PNG per varied parameter (each plotted metric against it, one line per value of a
     second grid axis), and a heatmap figure for a two-axis grid."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     written = []
-    metrics = [(k, label) for k, label in PLOTTED if any(k in r for r in rows)]
+    metrics = [(k, V.index(k)) for k in V.PLOTTED if any(k in r for r in rows)]
     numeric = [p for p in sweep.parameters
                if all(isinstance(r[p], int | float) for r in rows)]  # fmt: skip
     cols = 4
     nrows = math.ceil(len(metrics) / cols)
     for p in numeric:
-        fig, axes = plt.subplots(nrows, cols, figsize=(3.2 * cols, 2.6 * nrows), squeeze=False)
+        fig, axes = plt.subplots(
+            nrows, cols, figsize=(3.2 * cols, 2.6 * nrows), squeeze=False, layout="constrained"
+        )
         others = [q for q in sweep.grid if q != p and q in numeric]
         group = others[0] if len(sweep.grid) == 2 and p in sweep.grid and others else None
         values = sorted({r[group] for r in rows}) if group else [None]
         positive = all(r[p] > 0 for r in rows)
         spread = max(r[p] for r in rows) / min(r[p] for r in rows) if positive else 0
-        for ax, (k, label) in zip(axes.flat, metrics, strict=False):
+        for ax, (k, ix) in zip(axes.flat, metrics, strict=False):
             for g in values:
                 sel = sorted((r for r in rows if group is None or r[group] == g),
                              key=lambda r: r[p])  # fmt: skip
                 xs = [r[p] for r in sel]
-                ys = [r.get(k, math.nan) for r in sel]
+                ys = [ix.shown(r.get(k, math.nan)) for r in sel]
                 kind = "-o" if p in sweep.grid or p in sweep.zipped else "o"
                 ax.plot(xs, ys, kind, ms=3, label=f"{group} = {g:g}" if group else None)
-            ax.set_xlabel(p)
-            ax.set_ylabel(label)
+            ax.set_xlabel(V.field_label(p), fontsize=7)
+            ax.set_ylabel(ix.heading, fontsize=8)
             if spread > 100:
                 ax.set_xscale("log")
             ax.grid(alpha=0.3)
@@ -957,51 +640,34 @@ def plot_results(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> list[Pa
         for ax in list(axes.flat)[len(metrics) :]:
             ax.axis("off")
         fig.suptitle(f"{sweep.name}: indices against {p}")
-        fig.tight_layout()
-        path = out / f"plot_{_safe(p)}.png"
-        fig.savefig(path, dpi=70)
-        plt.close(fig)
-        written.append(path)
+        written.append(save_figure(fig, out / f"plot_{_safe(p)}.png"))
     if len(sweep.grid) == 2 and not sweep.zipped and not sweep.random:
         px, py = list(sweep.grid)
         xs, ys = sweep.grid[px], sweep.grid[py]
-        fig, axes = plt.subplots(nrows, cols, figsize=(3.4 * cols, 2.8 * nrows), squeeze=False)
+        fig, axes = plt.subplots(
+            nrows, cols, figsize=(3.4 * cols, 2.8 * nrows), squeeze=False, layout="constrained"
+        )
         lookup = {(json.dumps(r[px]), json.dumps(r[py])): r for r in rows}
-        for ax, (k, label) in zip(axes.flat, metrics, strict=False):
+        for ax, (k, ix) in zip(axes.flat, metrics, strict=False):
             z = np.full((len(ys), len(xs)), np.nan)
             for i, yv in enumerate(ys):
                 for j, xv in enumerate(xs):
                     r = lookup.get((json.dumps(xv), json.dumps(yv)))
                     if r is not None:
-                        z[i, j] = r.get(k, np.nan)
+                        z[i, j] = ix.shown(r.get(k, np.nan))
             im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
             ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], fontsize=6, rotation=45)
             ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys], fontsize=6)
-            ax.set_xlabel(px, fontsize=7)
-            ax.set_ylabel(py, fontsize=7)
-            ax.set_title(label, fontsize=8)
+            ax.set_xlabel(V.field_label(px), fontsize=7)
+            ax.set_ylabel(V.field_label(py), fontsize=7)
+            ax.set_title(ix.heading, fontsize=8)
             fig.colorbar(im, ax=ax)
         for ax in list(axes.flat)[len(metrics) :]:
             ax.axis("off")
         fig.suptitle(f"{sweep.name}: heatmaps (failed runs blank)")
-        fig.tight_layout()
-        path = out / "heatmap.png"
-        fig.savefig(path, dpi=70)
-        plt.close(fig)
-        written.append(path)
+        written.append(save_figure(fig, out / "heatmap.png"))
     return written
 
 
 def _safe(path: str) -> str:
     return re.sub(r"[^\w.-]+", "_", path)
-
-
-def make_backend(name: str, workers: int | None, address: str | None, execute_fn=execute,
-                 connect_timeout: float = RAY_CONNECT_TIMEOUT_S):  # fmt: skip
-    if name == "local":
-        if address:
-            raise ValueError("--address is for the ray backend")
-        return LocalBackend(workers, execute_fn)
-    if name == "ray":
-        return RayBackend(workers, address, execute_fn, connect_timeout=connect_timeout)
-    raise ValueError(f"unknown backend {name!r}; allowed: local, ray")
