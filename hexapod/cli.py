@@ -103,6 +103,7 @@ def _parser() -> argparse.ArgumentParser:
     overrides(cmp, "override a value in every scenario (repeatable)")
     cmp.add_argument("--out", type=Path, help="output folder (default runs/compare-<time>/)")
     cmp.add_argument("--workers", type=int, help="parallel runs (default: one per core)")
+    cmp.add_argument("--quiet", action="store_true", help="no progress bar")
 
     val = sub.add_parser("validate", help="check scenario files without running them")
     val.add_argument("files", nargs="+", type=Path, help="scenario YAML files")
@@ -153,6 +154,7 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--out", type=Path, default=Path("docs") / "study", help="report folder")
     st.add_argument("--workers", type=int, default=2, help="parallel runs (2)")
     st.add_argument("--quick", action="store_true", help="short runs, few K_3 (a check only)")
+    st.add_argument("--quiet", action="store_true", help="no progress bar")
     st.add_argument(
         "--render",
         action="store_true",
@@ -166,6 +168,7 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="tiny sizes (CI: checks it runs)")
     bench.add_argument("--workers", type=int, default=2, help="parallel accuracy runs (2)")
     bench.add_argument("--repeats", type=int, default=3, help="repeats of the per-step timing")
+    bench.add_argument("--quiet", action="store_true", help="no progress bar")
     bench.add_argument(
         "--only", default="", help="comma-separated sections to rerun (per_step, realtime, legs, "
         "memory, convergence), keeping the others of OUT/bench.json",
@@ -234,31 +237,6 @@ def _load(args):
     return load_scenario(args.scenario, args.overrides, check_plan=True)
 
 
-class _Progress:
-    def __init__(self, duration: float, enabled: bool):
-        self.duration = duration
-        self.enabled = enabled
-        self.tty = sys.stderr.isatty()
-        self.last = -1
-        self.t0 = time.perf_counter()
-
-    def __call__(self, fraction: float, t: float) -> None:
-        if not self.enabled:
-            return
-        pct = int(fraction * 100)
-        step = 1 if self.tty else 10
-        if pct // step == self.last:
-            return
-        self.last = pct // step
-        wall = time.perf_counter() - self.t0
-        eta = wall * (1 - fraction) / fraction if fraction > 0 else float("nan")
-        line = f"  simulating {t:6.3f} / {self.duration:g} s  {pct:3d}%  eta {eta:5.1f} s"
-        print(("\r" + line) if self.tty else line, end="" if self.tty else "\n",
-              file=sys.stderr, flush=True)  # fmt: skip
-        if self.tty and fraction >= 1.0:
-            print(file=sys.stderr)
-
-
 def format_summary(metrics: dict) -> str:
     """The run's indices (:data:`hexapod.vocabulary.SUMMARY`), each with its label, symbol,
     value in its display unit and format, and its metrics.json key."""
@@ -321,9 +299,12 @@ def cmd_run(args) -> int:
         + f" -> {out}/",
         file=sys.stderr,
     )
-    outcome = run_to_dir(scn, out, _Progress(sim_s.duration_s, not args.quiet),
-                         record=not args.no_record,
-                         claim="exclusive" if args.out else "fresh")  # fmt: skip
+    from hexapod.progress import Bar
+
+    with Bar(sim_s.duration_s, "s", scn.name, not args.quiet, simulated=True) as bar:
+        outcome = run_to_dir(scn, out, lambda fraction, t: bar.to(t),
+                             record=not args.no_record,
+                             claim="exclusive" if args.out else "fresh")  # fmt: skip
     out = outcome.out
     if outcome.status == "io_error":
         _error(f"{outcome.error}; timeseries.csv holds whole rows only")
@@ -376,13 +357,20 @@ def cmd_compare(args) -> int:
     out = args.out or Path("runs") / f"compare-{time.strftime('%Y%m%d-%H%M%S')}"
     print(f"hexapod compare: {len(items)} scenarios -> {out}/", file=sys.stderr)
 
-    def progress(name, outcome):
-        wall = outcome.metrics.get("wall_s")
-        took = f" in {wall:.1f} s" if wall else ""
-        print(f"  {name}: {outcome.status}{took}", file=sys.stderr, flush=True)
+    from hexapod.progress import Bar
 
-    result = compare(items, out, args.workers, args.overrides, progress,
-                     claim="exclusive" if args.out else "fresh")  # fmt: skip
+    failed = 0
+
+    def progress(name, outcome):
+        nonlocal failed
+        failed += outcome.status != "ok"
+        if outcome.status != "ok":
+            bar.write(f"  {name}: {outcome.status}: {outcome.error}")
+        bar.update(failed=failed)
+
+    with Bar(len(items), "run", "compare", not args.quiet) as bar:
+        result = compare(items, out, args.workers, args.overrides, progress,
+                         claim="exclusive" if args.out else "fresh")  # fmt: skip
     out = result.out
     print(result.format_table())
     figures = ", ".join(p.name for p in result.figures)
@@ -599,7 +587,8 @@ def cmd_study(args) -> int:
             return EXIT_USAGE
         report = study.render_study(args.out)
     else:
-        report = study.run_study(args.out, workers=args.workers, quick=args.quick)
+        report = study.run_study(args.out, workers=args.workers, quick=args.quick,
+                                 progress=not args.quiet)  # fmt: skip
     for f in report["findings"]:
         print(f"{f['verdict']:>16s}  {f['finding']}: {f['numbers']}")
     print(f"wrote {args.out / 'README.md'} and its figures and tables")
@@ -619,7 +608,8 @@ def cmd_bench(args) -> int:
     only = tuple(x.strip() for x in args.only.split(",") if x.strip())
     report = bench.run(args.out, quick=args.quick, workers=args.workers, repeats=args.repeats,
                        command="hexapod bench" + (" --quick" if args.quick else "")
-                       + (f" --only {','.join(only)}" if only else ""), only=only)  # fmt: skip
+                       + (f" --only {','.join(only)}" if only else ""), only=only,
+                       progress=not args.quiet)  # fmt: skip
     ps = report["per_step"]
     print(
         f"per step at dt {ps['dt_s']:g} s: floor {ps['floor_us_per_step']:.2f} us, full "

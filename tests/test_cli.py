@@ -55,6 +55,9 @@ def test_timeseries_columns_hold_what_their_names_say(tmp_path):
     out = tmp_path / "run"
     assert main(["run", *SHORT, "--quiet", "--no-record", "--out", str(out)]) == 0
     columns, data = read_timeseries(out / "timeseries.csv")
+    pd = pytest.importorskip("pandas")  # as a pandas user reads it: the same names
+    df = pd.read_csv(out / "timeseries.csv")
+    assert tuple(df.columns) == columns and np.array_equal(df.to_numpy(), data, equal_nan=True)
     col = lambda name: data[:, columns.index(name)]  # noqa: E731
     for leg in (1, 4):
         p = f"L{leg}."

@@ -27,3 +27,17 @@ def test_ruff_check():
 def test_ruff_format():
     out = _ruff("format", "--check", ".")
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_every_subpackage_is_packaged():
+    """A wheel holds only the packages pyproject.toml lists: each folder of hexapod/ with
+    an __init__.py must be one of them."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    listed = set(
+        tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    )
+    inits = [p for p in (root / "hexapod").rglob("__init__.py") if "__pycache__" not in p.parts]
+    found = {".".join(p.parent.relative_to(root).parts) for p in inits}
+    assert found <= listed, found - listed

@@ -106,6 +106,14 @@ def test_local_sweep_resumes_and_records_a_failing_run(tmp_path):
     assert table[0]["energy_per_distance_J_m"] > 0 and table[1]["energy_per_distance_J_m"] is None
     assert (out / "results.csv").read_text().count("\n") == 4
     assert (out / "plot_robot.body_stiffness_x_N_m.png").exists()
+    # a pandas user finds the vocabulary's names and units in the parquet file
+    pd = pytest.importorskip("pandas")
+    df = pd.read_parquet(out / "results.parquet")
+    units = df.attrs["units"]
+    assert units["robot.body_stiffness_x_N_m"] == "N/m" and units["wall_s"] == "s"
+    assert units["energy_per_distance_J_m"] == "J/m" and units["saturated_fraction.hip"] == ""
+    assert str(pq.read_schema(out / "results.parquet").field("touchdowns.L1").type) == "int64"
+    assert "window_s.start" in df.columns and "window_s.1" not in df.columns
     # the same sweep again: nothing is computed twice
     again = sw.run_sweep(spec, out, bk.LocalBackend(2), progress=False)
     assert (again.computed, again.skipped) == (0, 3)

@@ -260,7 +260,7 @@ def _convergence_job(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def convergence_section(workers: int, cases=CONVERGENCE_CASES, schemes=SCHEMES,
-                        durations=None) -> dict[str, Any]:  # fmt: skip
+                        durations=None, progress: bool = True) -> dict[str, Any]:  # fmt: skip
     """Every index of each case at each scheme against the fixed ``REFERENCE_DT`` step, and
     the spread that the tiny PERTURBATIONS cause at the default scheme and the reference.
 
@@ -283,15 +283,15 @@ def convergence_section(workers: int, cases=CONVERGENCE_CASES, schemes=SCHEMES,
 
     tasks = [{"index": i, "key": f"{c} | {lbl} | {w}", "overrides": o}
              for i, (c, lbl, w, o) in enumerate(jobs)]  # fmt: skip
-    for row in LocalBackend(workers, _convergence_job).run(tasks):
-        case, label, which, _ = jobs[row["index"]]
-        if row["status"] != "ok":
-            raise RuntimeError(f"bench convergence run {row['key']} failed: {row['error']}")
-        m, cpu = row["metrics"], row["cpu_s"]
-        results[case][label, which] = (m, cpu)
-        print(f"  {case}, {label}{f', {which}' if which else ''}: E_av "
-              f"{m['energy_per_distance_J_m']:.3f} J/m, {cpu:.1f} s CPU",
-              file=sys.stderr, flush=True)  # fmt: skip
+    from hexapod.progress import Bar
+
+    with Bar(len(tasks), "run", "bench convergence", progress) as bar:
+        for row in LocalBackend(workers, _convergence_job).run(tasks):
+            case, label, which, _ = jobs[row["index"]]
+            if row["status"] != "ok":
+                raise RuntimeError(f"bench convergence run {row['key']} failed: {row['error']}")
+            results[case][label, which] = (row["metrics"], row["cpu_s"])
+            bar.update()
     out = {}
     for case, (extra, _duration) in cases.items():
         got = results[case]
@@ -485,7 +485,8 @@ SECTIONS = ("per_step", "realtime", "legs", "memory", "convergence")
 
 
 def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
-        command: str = "hexapod bench", only: tuple[str, ...] = ()) -> dict[str, Any]:  # fmt: skip
+        command: str = "hexapod bench", only: tuple[str, ...] = (),
+        progress: bool = True) -> dict[str, Any]:  # fmt: skip
     """Run every section (or ``only`` those, keeping the others of ``out``/bench.json) and
     write bench.json, bench.md, accuracy_speed.png into ``out``."""
     unknown = [x for x in only if x not in SECTIONS]
@@ -523,7 +524,8 @@ def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
         "legs": ("legs ...", lambda: legs_section(sizes["legs"])),
         "memory": ("memory ...", lambda: memory_section(sizes["memory"])),
         "convergence": ("convergence: accuracy against speed ...",
-                        lambda: convergence_section(workers, cases, schemes, durations)),
+                        lambda: convergence_section(workers, cases, schemes, durations,
+                                                    progress)),
     }  # fmt: skip
     for name in SECTIONS:
         if name in todo:

@@ -48,7 +48,6 @@ import difflib
 import json
 import math
 import re
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -581,9 +580,7 @@ class Evaluator:
             self.best = min(self.best, s["objective"])
         self.infeasible += not s["feasible"]
         if self.bar is not None:
-            self.bar.set_postfix(best=f"{self.best:.5g}", infeasible=self.infeasible,
-                                 refresh=False)  # fmt: skip
-            self.bar.update()
+            self.bar.update(best=f"{self.best:.5g}", infeasible=self.infeasible)
 
     def columns(self, X: np.ndarray) -> list[dict[str, Any]]:
         """Rows of the search points ``X`` (N, S) (scipy's vectorized layout) or (N,)."""
@@ -626,14 +623,10 @@ def run_optimization(
     t0 = time.perf_counter()
     st = opt.settings
     n = len(opt.variables)
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    from hexapod.progress import Bar
 
-        budget = max(5, st["popsize"] * n) * (st["maxiter"] + 1)  # scipy: >= 5 members
-        tty = sys.stderr.isatty()  # a log file gets a line every 10 s, not every update
-        bar = tqdm(total=budget, unit="eval", desc=f"{opt.name} ({backend.name})",
-                   dynamic_ncols=True, mininterval=0.1 if tty else 10.0)  # fmt: skip
+    budget = max(5, st["popsize"] * n) * (st["maxiter"] + 1)  # scipy: >= 5 members
+    bar = Bar(budget, "eval", f"{opt.name} ({backend.name})", progress)
     log = ResultLog(out / "evaluations.jsonl")
     ev = Evaluator(opt, backend, log, bar)
     probed = []

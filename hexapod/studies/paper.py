@@ -25,7 +25,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -391,16 +390,18 @@ def run_study(out: Path, workers: int = 2, quick: bool = False, progress=True) -
 
     out.mkdir(parents=True, exist_ok=True)
     jobs = _jobs(quick)
+    from hexapod.progress import Bar
+
     rows: dict[str, dict[str, Any]] = {}
-    for i, row in enumerate(LocalBackend(workers, execute).run(jobs)):
-        row.setdefault("label", row["key"])
-        rows[row["label"]] = row
-        if progress:
-            print(
-                f"  [{i + 1}/{len(jobs)}] {row['label']}: {row['status']}",
-                file=sys.stderr,
-                flush=True,
-            )
+    failed = 0
+    with Bar(len(jobs), "run", "study paper", progress) as bar:
+        for row in LocalBackend(workers, execute).run(jobs):
+            row.setdefault("label", row["key"])
+            rows[row["label"]] = row
+            failed += row["status"] != "ok"
+            if row["status"] != "ok":
+                bar.write(f"  {row['label']}: {row['status']}: {row.get('error', '')}")
+            bar.update(failed=failed)
     (out / "runs.json").write_text(json.dumps({"quick": quick, "rows": rows}, default=float))
     return render_study(out)
 

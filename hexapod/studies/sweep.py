@@ -507,12 +507,9 @@ def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> 
              "keep": str(out / "runs" / f"{r.index:04d}-{r.key}") if keep_runs else None}
             for r in todo]  # fmt: skip
     by_key = {r.key: r for r in sweep.runs}
-    bar = None
-    if progress and jobs:
-        from tqdm import tqdm
+    from hexapod.progress import Bar
 
-        bar = tqdm(total=len(jobs), unit="run", desc=f"{sweep.name} ({backend.name})",
-                   dynamic_ncols=True)  # fmt: skip
+    bar = Bar(len(jobs), "run", f"{sweep.name} ({backend.name})", progress)
     computed, failed, interrupted = 0, 0, False
     try:
         with result_log:
@@ -521,14 +518,11 @@ def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> 
                 result_log.append(row)
                 computed += 1
                 failed += row["status"] != "ok"
-                if bar is not None:
-                    bar.set_postfix(failed=failed)
-                    bar.update()
+                bar.update(failed=failed)
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     logged = read_log(log_path)
     rows = [_table_row(r, logged[r.key], sweep) for r in sweep.runs if r.key in logged]
     write_tables(rows, out, sweep)
