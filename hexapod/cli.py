@@ -29,6 +29,7 @@ COMMANDS = (
     "view",
     "recover",
     "schema",
+    "names",
     "sweep",
     "optimize",
     "study",
@@ -117,6 +118,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     rec.add_argument("run", type=Path, help="run folder")
 
+    sub.add_parser("names", help="print every output's names, units and descriptions")
     sch = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sch.add_argument("--out", type=Path, help="write it to this file instead")
 
@@ -438,6 +440,13 @@ def cmd_recover(args) -> int:
     return EXIT_OK
 
 
+def cmd_names(args) -> int:
+    from hexapod import vocabulary
+
+    print(vocabulary.markdown(), end="")
+    return EXIT_OK
+
+
 def cmd_schema(args) -> int:
     import json
 
@@ -688,6 +697,7 @@ def _main(argv: list[str] | None) -> int:
         "compare": cmd_compare,
         "validate": cmd_validate,
         "schema": cmd_schema,
+        "names": cmd_names,
         "view": cmd_view,
         "recover": cmd_recover,
         "model": cmd_model,

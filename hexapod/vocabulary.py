@@ -97,7 +97,7 @@ def _joint_channels(stem: str, symbol: str, what: str, sampling: str = "sample")
 
 def _point_channels(stems_whats, sampling: str = "sample", points=POINTS, symbol=""):
     return tuple(
-        Channel(f"{p}.{stem}", symbol.format(p=p, stem=stem.split("_")[0]), f"{p} {what}", sampling)
+        Channel(f"{p}.{stem}", symbol.format(p=p, axis=stem[1]), f"{p} {what}", sampling)
         for p in points
         for stem, what in stems_whats
     )
@@ -122,7 +122,7 @@ LEG_CHANNELS: tuple[Channel, ...] = (
     *_joint_channels("q_des_rad", "theta_i{j}d", "joint angle planned (inverse kinematics)"),
     *_joint_channels("tau_Nm", "tau_i{j}m", "torque applied by the actuator (saturated, eq. 7)"),
     *_joint_channels("tau_cmd_Nm", "tau_i{j}C", "torque commanded by the controller (eq. 7)"),
-    *_point_channels(_F, symbol="F_{stem}"),
+    *_point_channels(_F, symbol="F_{p},{axis}"),
     *_point_channels((("contact", "pushing on the ground (1) or not (0)"),)),
     Channel("toe.x_m", "x_iF", "toe position, forward"),
     Channel("toe.z_m", "y_iF", "toe height"),
@@ -131,20 +131,20 @@ LEG_CHANNELS: tuple[Channel, ...] = (
     Channel("heel.x_m", "x_iA", "heel (ankle) position, forward"),
     Channel("heel.z_m", "y_iA", "heel (ankle) height"),
     *_point_channels((("depth_m", "depth below the ground surface (negative: above it)"),)),
-    *_point_channels(_SENSED_F, symbol="F_{stem}s"),
-    *_point_channels(_MEAN_F, "interval mean", symbol="F_{stem}"),
+    *_point_channels(_SENSED_F, symbol="F_{p},{axis},sensed"),
+    *_point_channels(_MEAN_F, "interval mean", symbol="F_{p},{axis}"),
     *_joint_channels("tau_mean_Nm", "tau_i{j}m", "torque applied", "interval mean"),
     *_joint_channels("tau_rms_Nm", "tau_i{j}m", "torque applied", "interval rms"),
     Channel("motors.power_mean_W", "P_i", "mechanical power of the motor-driven joints, "
-            "sum of |tau_m theta-dot| (as mean_abs_power_W)", "interval mean"),
-    *_joint_channels("tau_peak_Nm", "tau_i{j}m", "largest |torque applied|", "interval max"),
+            "sum of abs(tau_m theta-dot) (as mean_abs_power_W)", "interval mean"),
+    *_joint_channels("tau_peak_Nm", "tau_i{j}m", "largest abs(torque applied)", "interval max"),
 )
 # fmt: on
 #: The per-leg column names (the kernel's log layout).
 LEG_COLUMNS = tuple(c.name for c in LEG_CHANNELS)
 TIME = Channel("t_s", "t", "simulated time")
 POWER = Channel(
-    "power_W", "P", "mechanical power of all joints at the sample, sum of |tau_m theta-dot|"
+    "power_W", "P", "mechanical power of all joints at the sample, sum of abs(tau_m theta-dot)"
 )
 GLOBAL_CHANNELS = (POWER,)
 #: Computed by the recordings from the columns above (not in timeseries.csv).
@@ -261,7 +261,7 @@ _INDEX_LIST = [
     Index("distance_m", "distance", "d", "body travel over the analysis window"),
     Index("mean_forward_speed_m_s", "mean forward speed", "V", "distance / window"),
     Index("energy_per_distance_J_m", "energy per distance", "E_av",
-          "sum over legs and motor-driven joints of int |tau_m theta-dot| dt, per metre "
+          "sum over legs and motor-driven joints of int abs(tau_m theta-dot) dt, per metre "
           "(no regeneration)", fmt=".4g", tolerance=0.01),
     Index("mean_abs_power_W", "mean absolute power", "P_av",
           "the same integral per second of the window", tolerance=0.01),
@@ -295,7 +295,7 @@ _INDEX_LIST = [
 for _j in JOINTS:
     _INDEX_LIST += [
         Index(f"torque_peak_Nm.{_j}", f"{_j} torque peak", "",
-              f"largest |tau_m| of the {_j} joints"),
+              f"largest abs(tau_m) of the {_j} joints"),
         Index(f"torque_rms_Nm.{_j}", f"{_j} torque RMS", "",
               f"RMS over legs and time of the {_j} torque", tolerance=0.01),
         Index(f"saturated_fraction.{_j}", f"{_j} saturated", "",
@@ -406,3 +406,41 @@ def field_label(path: str) -> str:
     desc, unit = field_info(path)
     label = path + (f" ({desc})" if desc else "")
     return f"{label} [{unit}]" if unit else label
+
+
+def markdown() -> str:
+    """Every channel and index as markdown tables (``hexapod names``, ``docs/names.md``)."""
+    lines = [
+        "# Names and units",
+        "",
+        "Generated from `hexapod/vocabulary.py` by `hexapod names` (a test keeps this "
+        "file equal to it). Naming scheme: see the module docstring or the README.",
+        "",
+        "## Timeseries channels (`timeseries.csv`, MCAP fields, Rerun series)",
+        "",
+        "Per leg `L<i>.` + the name; `sampling`: the value at the sample, or over the "
+        "sample interval [t, t + 1/rate_hz).",
+        "",
+        "| name | unit | symbol | sampling | description |",
+        "|---|---|---|---|---|",
+    ]
+    for c in (TIME, *LEG_CHANNELS, *GLOBAL_CHANNELS):
+        name = c.name if c in (TIME, *GLOBAL_CHANNELS) else f"L<i>.{c.name}"
+        lines.append(f"| `{name}` | {c.unit} | {c.symbol} | {c.sampling} | {c.description} |")
+    lines += [
+        "",
+        "Derived by the recordings (MCAP and Rerun only):",
+        "",
+        "| name | unit | description |",
+        "|---|---|---|",
+    ]
+    lines += [f"| `{c.name}` | {c.unit} | {c.description} |" for c in DERIVED_CHANNELS]
+    lines += ["", "## Indices (`metrics.json`, tables, reports)", "",
+              "| key | label | symbol | unit | shown in | convergence tolerance | description |",
+              "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for ix in (*INDICES.values(), *PER_LEG.values()):
+        key = f"{ix.key}.L<i>" if ix.key in PER_LEG else ix.key
+        tol = f"{100 * ix.tolerance:g} %" if ix.tolerance is not None else ""
+        lines.append(f"| `{key}` | {ix.label} | {ix.symbol} | {ix.unit} | {ix.shown_unit} | "
+                     f"{tol} | {ix.description} |")  # fmt: skip
+    return "\n".join(lines) + "\n"

@@ -112,3 +112,13 @@ def test_index_labels_are_typed_once():
     found = {lbl: [p.name for p, t in text.items() if re.search(rf"[\"']{re.escape(lbl)}\b", t)]
              for lbl in labels if " " in lbl}  # fmt: skip
     assert {k: v for k, v in found.items() if v} == {}
+
+
+def test_docs_names_md_is_the_vocabulary(capsys):
+    """docs/names.md is what `hexapod names` prints (regenerate: hexapod names > docs/names.md)."""
+    from hexapod.cli import main
+
+    assert main(["names"]) == 0
+    printed = capsys.readouterr().out
+    assert printed == (ROOT / "docs" / "names.md").read_text()
+    assert "| `L<i>.hip.q_rad` | rad |" in printed and "| `energy_per_distance_J_m` |" in printed
