@@ -628,7 +628,7 @@ def cmd_bench(args) -> int:
     for case, r in report["realtime"].items():
         print(f"{case}: {r['real_time_factor_cpu']:.2f}x real time (CPU), "
               f"{r['steps']} steps ({r['fine_steps']} fine)")  # fmt: skip
-    print(f"wrote {args.out / 'bench.md'}, bench.json, accuracy_speed.png")
+    print(f"wrote {args.out / 'bench.md'}, bench.json, accuracy_speed.png and .svg")
     return EXIT_OK
 
 

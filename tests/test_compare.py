@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import subprocess
 import sys
@@ -44,6 +45,65 @@ def test_comparison_writes_table_csv_figures_and_runs(paper_comparison):
     assert e_row[1:3] == ["energy per distance", "J/m"]
     hip_row = next(r for r in rows if r[0] == "hip_error_rms_x_m")
     assert hip_row[2] == "m"  # SI in the CSV (mm only in the reports)
+
+
+def test_figures_are_150_dpi_png_and_svg_with_limits_and_window_in_the_key(paper_comparison):
+    from PIL import Image
+
+    out = paper_comparison.out
+    for name in ("torques", "hip_errors", "power"):
+        with Image.open(out / f"{name}.png") as im:  # the pHYs chunk
+            assert im.info["dpi"] == pytest.approx((150, 150), abs=0.1)
+        svg = (out / f"{name}.svg").read_text()
+        assert svg.startswith("<?xml") and "metrics window" in svg
+        assert all(n in svg for n in paper_comparison.names)
+    svg = (out / "torques.svg").read_text()
+    assert r"$\pm\tau_{max}$ = 400 N m" in svg and "(interval mean) [N m]" in svg
+    md = (out / "comparison.md").read_text()
+    assert "[torques.svg](torques.svg)" in md and "interval means" in md
+
+
+def test_figure_artists_show_the_window_limits_and_interval_means(paper_comparison, monkeypatch):
+    """The shading spans each run's metrics.json window, the limit lines sit at +-tau_max in
+    the limit colour, the torque lines are the interval-mean columns, and no legend
+    overlaps an axes."""
+    from hexapod.observers import figures
+    from hexapod.observers.outputs import read_timeseries
+    from hexapod.studies import compare as cmp_mod
+
+    figs = {}
+
+    def keep(fig, path):
+        figs[path.stem] = fig
+        return path
+
+    monkeypatch.setattr(figures, "save_figure", keep)
+    # the 0.4 s runs' window is the whole run: give both another one, as metrics.json says
+    window = [0.1, 0.3]
+    outcomes = [dataclasses.replace(o, metrics={**o.metrics, "window_s": window})
+                for o in paper_comparison.outcomes]  # fmt: skip
+    cmp = dataclasses.replace(paper_comparison, outcomes=outcomes)
+    cmp_mod._figures(cmp, paper_scenarios())
+    cols, data = read_timeseries(cmp.outcomes[0].out / "timeseries.csv")
+    fig = figs["torques"]
+    for k, ax in enumerate(fig.axes):
+        (span,) = ax.patches  # the one window shared by both runs
+        assert (span.get_x(), span.get_x() + span.get_width()) == pytest.approx(window)
+        limits = [ln for ln in ax.lines if ln.get_color() == figures.LIMIT_COLOR]
+        assert sorted(ln.get_ydata()[0] for ln in limits) == [-400.0, 400.0]
+        runs = [ln for ln in ax.lines if ln.get_color() != figures.LIMIT_COLOR]
+        col = cmp_mod.TORQUE_COLUMNS[k]
+        assert col.endswith("tau_mean_Nm")
+        assert runs[0].get_ydata() == pytest.approx(data[:, cols.index(col)])
+    for name, f in figs.items():
+        f.canvas.draw()
+        r = f.canvas.get_renderer()
+        for leg in f.legends:
+            box = leg.get_window_extent(r)
+            for ax in f.axes:
+                assert not box.overlaps(ax.get_window_extent(r)), name
+    labels = [t.get_text() for t in figs["torques"].legends[0].get_texts()]
+    assert labels[:2] == cmp.names and "metrics window" in labels
 
 
 def test_table_values_and_ratios_are_the_runs_metrics(paper_comparison):

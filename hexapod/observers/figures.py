@@ -8,12 +8,16 @@ they would cover data (:func:`legend_outside`).
 
 from __future__ import annotations
 
+import re
+import textwrap
 from pathlib import Path
 
 DPI = 150
 #: One colour per joint and foot point (Okabe-Ito, colour-blind safe), as in the recordings.
 JOINT_COLORS = {"hip": "#0072B2", "knee": "#E69F00", "ankle": "#009E73"}
 LIMIT_COLOR = "#D55E00"  # +-tau_max
+#: One colour per run or case of a figure (Okabe-Ito without the limit's vermilion).
+RUN_COLORS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#000000", "#F0E442")
 WINDOW_COLOR = "0.85"  # the metrics window's shading
 
 
@@ -34,11 +38,19 @@ def pyplot():
 
 
 def save_figure(fig, path: Path) -> Path:
-    """Write ``path`` (.png, 150 dpi) and the same figure as .svg beside it; close it."""
+    """Write ``path`` (.png, 150 dpi, 256-colour palette) and the same figure as .svg beside
+    it; close it."""
+    import io
+
     import matplotlib.pyplot as plt
+    from PIL import Image
 
     path = Path(path)
-    fig.savefig(path, dpi=DPI)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI)
+    # a 256-colour palette: line plots look the same at a third of the bytes
+    with Image.open(buf) as im:
+        im.convert("RGB").quantize(256).save(path, optimize=True, dpi=(DPI, DPI))
     fig.savefig(path.with_suffix(".svg"))
     plt.close(fig)
     return path
@@ -57,3 +69,81 @@ def legend_outside(ax_or_fig, **kw):
         return ax_or_fig.legend(loc="outside lower center", ncols=kw.pop("ncols", 4), **kw)
     return ax_or_fig.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0,
                             **kw)  # fmt: skip
+
+
+def channel_heading(column: str, like: str | None = None, width: int = 34) -> tuple[str, float]:
+    """Axis label and scale of a timeseries column, from the vocabulary.
+
+    ``L1.hip.tau_mean_Nm`` -> ``("L1 hip torque applied\n(interval mean) [N m]", 1.0)``
+    (the sampling of an interval channel is named: its values are means over each sample
+    interval, not samples).
+    ``like``: an index that summarises the channel (``hip_error_rms_x_m``); the channel is
+    then shown in that index's display unit and scale (mm for the hip error), as the reports
+    show the index. Plot ``value * scale``."""
+    from hexapod import vocabulary as V
+
+    ch = V.channel(column)
+    leg = re.match(r"L\d+\.", column)
+    text = re.split(r" \(|, sum of|, interval", ch.description)[0]
+    if leg:
+        text = f"{leg.group(0)[:-1]} {text}"
+    sampling = ch.sampling if ch.sampling.startswith("interval") else ""
+    if "interval mean" in ch.description:  # a derived sum of interval means
+        sampling = "interval mean"
+    unit, scale = ch.unit, 1.0
+    if like is not None:
+        ix = V.index(like)
+        if ix.unit != unit:
+            raise ValueError(f"{like} is in {ix.unit!r}, {column} in {unit!r}")
+        unit, scale = ix.shown_unit, ix.scale
+    tail = " ".join(
+        x for x in (f"({sampling})" if sampling else "", f"[{unit}]" if unit else "") if x
+    )
+    lines = textwrap.wrap(text, width, break_on_hyphens=False)
+    if tail and len(lines[-1]) + len(tail) < width:
+        lines[-1] += " " + tail
+    elif tail:
+        lines.append(tail)
+    return "\n".join(lines), scale
+
+
+def time_label() -> str:
+    """The time axis' label (the ``t_s`` channel)."""
+    from hexapod import vocabulary as V
+
+    return f"{V.TIME.description} {V.TIME.symbol} [{V.TIME.unit}]"
+
+
+def torque_limits(ax, tau_max, label: bool = True) -> None:
+    """+-tau_max [N m] (eq. 7) as two dashed lines in :data:`LIMIT_COLOR`, in the legend
+    once (``label``). ``tau_max``: one value or several (one line style each)."""
+    from hexapod import vocabulary as V
+
+    values = sorted({float(v) for v in (tau_max if hasattr(tau_max, "__iter__") else [tau_max])})
+    unit = V.unit_of("torque_max_Nm")
+    for k, v in enumerate(values):
+        ls = ("--", ":", "-.")[k % 3]
+        for sign in (1, -1):
+            ax.axhline(sign * v, color=LIMIT_COLOR, ls=ls, lw=1.4, zorder=1,
+                       label=rf"$\pm\tau_{{max}}$ = {v:g} {unit}" if label and sign > 0
+                       else None)  # fmt: skip
+
+
+def windows_by_run(names, metrics) -> list[tuple[tuple[float, float], list[str]]]:
+    """The distinct analysis windows of runs (metrics.json ``window_s``) and who has each."""
+    out: dict[tuple[float, float], list[str]] = {}
+    for name, m in zip(names, metrics, strict=True):
+        w = m.get("window_s") if m else None
+        if w:
+            out.setdefault((float(w[0]), float(w[1])), []).append(name)
+    return list(out.items())
+
+
+def shade_windows(ax, windows, label: bool = True) -> None:
+    """Shade each distinct window of :func:`windows_by_run` (named by its runs when the runs
+    differ), in the legend once (``label``)."""
+    for k, (w, names) in enumerate(windows):
+        text = "metrics window" + (f" ({', '.join(names)})" if len(windows) > 1 else "")
+        ax.axvspan(w[0], w[1], color=WINDOW_COLOR, alpha=0.5 if k == 0 else 0.3, lw=0,
+                   zorder=0, hatch=None if k == 0 else "//",
+                   label=text if label else None)  # fmt: skip

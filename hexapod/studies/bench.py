@@ -21,7 +21,7 @@ Measured in one process, side by side, on the default scenario (sections of the 
    the reference. Tolerances: E_av, power, hip z error and torque RMS 1 %; maximum
    penetration and hip x error 3 %.
 
-Writes ``bench.json``, ``bench.md`` and ``accuracy_speed.png`` to the output folder. The
+Writes ``bench.json``, ``bench.md`` and ``accuracy_speed.png`` (+ .svg) to the output folder. The
 quick mode (CI) runs every section on tiny sizes so the code cannot rot; its numbers mean
 nothing and nothing is asserted on timings.
 """
@@ -31,6 +31,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import re
 import statistics
 import subprocess
 import sys
@@ -327,39 +328,72 @@ def convergence_section(workers: int, cases=CONVERGENCE_CASES, schemes=SCHEMES,
     return out
 
 
+#: The marker of each numerical scheme in accuracy_speed.png (others: the spare ones).
+SCHEME_MARKERS = {"default": "*", "fixed 2e-5": "s", "fixed 1e-5": "^", "fixed 1e-6": "o"}
+
+
+def _scheme_order(scheme: str) -> tuple[int, float]:
+    """default first, then the fixed steps from the coarsest."""
+    m = re.search(r"\d[\d.e+-]*", scheme)
+    return (0, 0.0) if scheme == "default" else (1, -float(m.group(0)) if m else 0.0)
+
+
 def plot_accuracy(acc: dict[str, Any], path: Path) -> None:
-    import matplotlib
+    """accuracy_speed.png (+ .svg): each case's worst |relative error| / tolerance over the
+    converged indices against its real-time factor, one colour per case, one marker per
+    scheme, the tolerance line; both keys beside the axes."""
+    from matplotlib.lines import Line2D
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from hexapod.observers.figures import LIMIT_COLOR, RUN_COLORS, pyplot, save_figure
 
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    fig, ax = plt.subplots(figsize=(10, 5))
+    plt = pyplot()
+    floor = 1e-3
+    fig, ax = plt.subplots(figsize=(9, 4.8), layout="constrained")
+    spare = iter("vDPXph")
+    markers: dict[str, str] = {}
+    refs, floored = set(), False
+    case_handles = []
     for k, (case, sec) in enumerate(acc.items()):
-        rows = [r for r in sec["rows"] if not r["reference"]]
+        refs |= {r["scheme"] for r in sec["rows"] if r["reference"]}
+        rows = sorted((r for r in sec["rows"] if not r["reference"]),
+                      key=lambda r: r["real_time_factor_cpu"])  # fmt: skip
         worst = [max(abs(r["relative_error"][lbl]) / tol for lbl, _, tol in INDICES) for r in rows]
+        floored |= any(y < floor for y in worst)
         rtf = [r["real_time_factor_cpu"] for r in rows]
-        color = colors[k % len(colors)]
-        for r, x, y in zip(rows, rtf, worst, strict=True):
-            marker = "*" if r["scheme"] == "default" else "o"
-            ax.scatter(x, max(y, 1e-3), marker=marker, s=120 if marker == "*" else 40,
-                       color=color, edgecolor="k", linewidth=0.5, zorder=3)  # fmt: skip
-        ax.plot(rtf, [max(y, 1e-3) for y in worst], color=color, lw=0.8, alpha=0.5,
-                label=case)  # fmt: skip
+        ys = [max(y, floor) for y in worst]
+        color = RUN_COLORS[k % len(RUN_COLORS)]
+        ax.plot(rtf, ys, color=color, lw=1, alpha=0.6, zorder=2)
+        for r, x, y in zip(rows, rtf, ys, strict=True):
+            m = markers.setdefault(r["scheme"], SCHEME_MARKERS.get(r["scheme"]) or next(spare))
+            ax.scatter(x, y, marker=m, s=150 if m == "*" else 45, color=color, edgecolor="k",
+                       linewidth=0.5, zorder=3)  # fmt: skip
+        case_handles.append(Line2D([], [], color=color, lw=2, label=case))
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.axhline(1.0, color="k", lw=1, ls="--")
-    ax.annotate("tolerance", (0.0, 1.0), xycoords=("axes fraction", "data"), xytext=(4, 3),
-                textcoords="offset points", fontsize=9)  # fmt: skip
-    ax.set_xlabel("real-time factor (simulated s per CPU s)")
-    ax.set_ylabel("worst |error| / tolerance against a 5e-7 s step")
-    ax.set_title("Accuracy against speed (star: default numerics; dots: fixed 2e-5, 1e-5, "
-                 "1e-6 s)", fontsize=10)  # fmt: skip
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    ax.axhline(1.0, color=LIMIT_COLOR, lw=1.4, ls="--", zorder=1)
+    ax.set_xlabel(f"{V.index('real_time_factor').label} (simulated s per CPU s)")
+    ref_dt = {m.group(0) for r in refs if (m := re.search(r"\d[\d.e+-]*", r))}
+    ref = " / ".join(sorted(ref_dt)) or f"{REFERENCE_DT:g}"
+    ax.set_ylabel(f"worst |relative error| / tolerance over the\nconverged indices, against "
+                  f"a fixed {ref} s step")  # fmt: skip
+    ax.set_title("Accuracy against speed")
     ax.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
+    scheme_handles = [
+        Line2D([], [], ls="none", marker=m, ms=11 if m == "*" else 6.5, mfc="0.6", mec="k",
+               mew=0.5, label="default numerics" if s == "default" else f"{s} s step")
+        for s, m in sorted(markers.items(), key=lambda sm: _scheme_order(sm[0]))
+    ]  # fmt: skip
+    scheme_handles.append(Line2D([], [], color=LIMIT_COLOR, lw=1.4, ls="--",
+                                 label="tolerance (ratio 1)"))  # fmt: skip
+    if floored:
+        scheme_handles.append(
+            Line2D([], [], ls="none", label=f"ratios < {floor:g} drawn at {floor:g}")
+        )
+    fig.legend(handles=case_handles, title="case (colour)", loc="outside right upper",
+               alignment="left")  # fmt: skip
+    fig.legend(handles=scheme_handles, title="numerics (marker)", loc="outside right lower",
+               alignment="left")  # fmt: skip
+    save_figure(fig, path)
 
 
 def machine() -> dict[str, Any]:
@@ -445,7 +479,8 @@ def markdown(report: dict[str, Any]) -> str:
               f"({', '.join(PERTURBATIONS)}), relative to the reference; a result whose spread "
               "exceeds its tolerance is not converged, whatever its distance to the reference. "
               "RTF: simulated seconds per CPU second, this run (the runs share 2 cores). "
-              "![accuracy against speed](accuracy_speed.png)", ""]  # fmt: skip
+              "![accuracy against speed](accuracy_speed.png)", "",
+              "Vector: [accuracy_speed.svg](accuracy_speed.svg).", ""]  # fmt: skip
     for case, sec in report["convergence"].items():
         labels = [V.index(k).label for k, _, _ in INDICES]
         head = ["scheme", "CPU [s]", "RTF", "steps (fine)", *labels, "within"]

@@ -3,9 +3,10 @@
 Input: scenarios (files or objects), an output folder, a worker count.
 Output: each run's own folder (``<out>/<name>/``), ``comparison.csv`` (one row per index,
 one column per scenario, plus the ratio to the first), ``comparison.md`` (the table and the
-figures) and PNG figures in the manner of the paper's Fig. 6: ``torques.png`` (tau_11m and
-tau_12m against time, tau_max marked), ``hip_errors.png`` (leg 1 hip tracking error, x and
-z) and ``power.png`` (total absolute joint power).
+figures) and figures in the manner of the paper's Fig. 6, each as a 150 dpi PNG and an SVG:
+``torques`` (tau_11m and tau_12m against time, interval means, +-tau_max marked),
+``hip_errors`` (leg 1 hip tracking error, x and z) and ``power`` (mechanical power of the
+motor-driven joints), the metrics window of each run shaded.
 """
 
 from __future__ import annotations
@@ -154,67 +155,65 @@ def _write_csv(cmp: Comparison, scns) -> None:
             w.writerow([r["key"], r["index"], r["si_unit"], *vals, *ratios])
 
 
+#: The torque columns of torques.png: the interval means (they hold the touchdown
+#: impulses, which the torque sampled at 1/rate_hz misses).
+TORQUE_COLUMNS = ("L1.hip.tau_mean_Nm", "L1.knee.tau_mean_Nm")
+FIGURE_CAPTIONS = {
+    "torques": "Leg 1 hip and knee torques, interval means over each sample interval (they "
+    "hold the touchdown impulses the sampled torque misses), +-tau_max dashed, the metrics "
+    "window shaded.",
+    "hip_errors": "Leg 1 hip tracking error (actual - planned, eq. 1), the metrics window shaded.",
+    "power": "Mechanical power of the motor-driven joints of all legs, interval means (the "
+    "integrand of the mean absolute power and E_av), the metrics window shaded.",
+}
+
+
 def _figures(cmp: Comparison, scns) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """torques.png, hip_errors.png, power.png (each with its SVG): one colour per run, the
+    limits and the metrics window of each run (metrics.json ``window_s``), the legend
+    below the axes."""
+    from hexapod.observers import figures as fg
     from hexapod.observers.outputs import read_timeseries
 
+    plt = fg.pyplot()
     series = []
-    for name, o in zip(cmp.names, cmp.outcomes, strict=True):
+    for k, (name, o) in enumerate(zip(cmp.names, cmp.outcomes, strict=True)):
         if (o.out / "timeseries.csv").is_file():
             cols, data = read_timeseries(o.out / "timeseries.csv")
-            series.append((name, {c: data[:, k] for k, c in enumerate(cols)}))
-    tmax = max(s.control.torque_max_Nm for s in scns)
+            d = {c: data[:, j] for j, c in enumerate(cols)}
+            legs = sorted({c.split(".")[0] for c in cols if c.startswith("L")})
+            d["power_mean_W"] = sum(d[f"{leg}.motors.power_mean_W"] for leg in legs)
+            for axis in ("x", "z"):
+                d[f"L1.hip.{axis}_err_m"] = d[f"L1.hip.{axis}_m"] - d[f"L1.hip.{axis}_des_m"]
+            series.append((name, fg.RUN_COLORS[k % len(fg.RUN_COLORS)], d))
+    windows = fg.windows_by_run(cmp.names, [o.metrics if o.status == "ok" else None
+                                         for o in cmp.outcomes])  # fmt: skip
+    tmax = [s.control.torque_max_Nm for s in scns]
     paths = []
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, dpi=90)
-    panels = (("L1.hip.tau_Nm", r"$\tau_{11m}$ hip"), ("L1.knee.tau_Nm", r"$\tau_{12m}$ knee"))
-    for ax, (col, label) in zip(axes, panels, strict=True):
-        for name, d in series:
-            ax.plot(d["t_s"], d[col], lw=0.8, label=name)
-        for sign in (1, -1):
-            ax.axhline(sign * tmax, color="k", ls="--", lw=0.8)
-        ax.set_ylabel(f"{label} [Nm]")
-        ax.grid(alpha=0.3)
-    axes[0].set_title(rf"Leg 1 joint torques ($\tau_{{max}}$ = {tmax:g} Nm dashed)")
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[1].set_xlabel("t [s]")
-    paths.append(_save(fig, cmp.out / "torques.png"))
+    def panels(columns, title, name, limits=False, like=None, height=5.2):
+        fig, axes = plt.subplots(len(columns), 1, figsize=(8, height), sharex=True,
+                                 squeeze=False, layout="constrained")  # fmt: skip
+        for k, (ax, col) in enumerate(zip(axes[:, 0], columns, strict=True)):
+            label, scale = fg.channel_heading(col, like[k] if like else None)
+            for run, color, d in series:
+                ax.plot(d["t_s"], scale * d[col], lw=0.8, color=color,
+                        label=run if k == 0 else None)  # fmt: skip
+            if limits:
+                fg.torque_limits(ax, tmax, label=k == 0)
+            fg.shade_windows(ax, windows, label=k == 0)
+            ax.margins(y=0.08)
+            ax.set_ylabel(label)
+        axes[-1, 0].set_xlabel(fg.time_label())
+        fig.suptitle(title)
+        fg.legend_outside(fig, ncols=min(4, len(series) + 2))
+        paths.append(fg.save_figure(fig, cmp.out / f"{name}.png"))
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True, dpi=90)
-    for ax, axis in zip(axes, ("x", "z"), strict=True):
-        for name, d in series:
-            ax.plot(d["t_s"], 1e3 * (d[f"L1.hip.{axis}_m"] - d[f"L1.hip.{axis}_des_m"]), lw=0.8,
-                    label=name)  # fmt: skip
-        ax.set_ylabel(f"hip {axis} error [mm]")
-        ax.grid(alpha=0.3)
-    axes[0].set_title("Leg 1 hip tracking error (actual - planned)")
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[1].set_xlabel("t [s]")
-    paths.append(_save(fig, cmp.out / "hip_errors.png"))
-
-    fig, ax = plt.subplots(figsize=(8, 3.2), dpi=90)
-    for name, d in series:
-        ax.plot(d["t_s"], d["power_W"], lw=0.8, label=name)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(r"$\sum |\tau \dot\theta|$ [W]")
-    ax.set_title("Total absolute joint power")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    paths.append(_save(fig, cmp.out / "power.png"))
+    panels(TORQUE_COLUMNS, "Leg 1 joint torques, interval means", "torques", limits=True)
+    panels(("L1.hip.x_err_m", "L1.hip.z_err_m"), "Leg 1 hip tracking error (actual - planned)",
+           "hip_errors", like=("hip_error_rms_x_m", "hip_error_rms_z_m"))  # fmt: skip
+    panels(("power_mean_W",), "Mechanical power of the motor-driven joints", "power", height=3.4)
     return paths
-
-
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return path
 
 
 def _write_markdown(cmp: Comparison, scns) -> None:
@@ -237,5 +236,11 @@ def _write_markdown(cmp: Comparison, scns) -> None:
         lines.append(f"| {r['index']} | {r['unit']} | {vals} | {ratios} |")
     lines.append("")
     for p in cmp.figures:
-        lines += [f"![{p.stem}]({p.name})", ""]
+        lines += [
+            f"![{p.stem}]({p.name})",
+            "",
+            f"*{FIGURE_CAPTIONS[p.stem]}* (vector: "
+            f"[{p.with_suffix('.svg').name}]({p.with_suffix('.svg').name}))",
+            "",
+        ]
     (cmp.out / "comparison.md").write_text("\n".join(lines))

@@ -798,94 +798,103 @@ def binding(opt: Optimization, metrics: dict[str, float], rtol: float = 0.02) ->
             if abs(c.violation(metrics.get(c.index, math.nan))) <= rtol]  # fmt: skip
 
 
+def _objective_axis(opt: Optimization) -> tuple[str, float]:
+    """The objective's axis label and display scale: an index of the vocabulary alone is
+    labelled and scaled as the reports show it, a weighted sum by its formula (SI)."""
+    if len(opt.objective) == 1 and next(iter(opt.objective.values())) == 1.0:
+        key = next(iter(opt.objective))
+        if V.known(key):
+            return V.index(key).heading, V.index(key).scale
+    return f"{opt.objective_text} (SI units)", 1.0
+
+
 def plot_optimization(opt: Optimization, res: OptimizationResult) -> list[str]:
-    import matplotlib
+    """convergence.png and variables.png (+ .svg): the objective against the evaluation
+    and against each variable (axes labelled with the field's name and unit)."""
+    from hexapod.observers.figures import LIMIT_COLOR, pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     rows = res.evaluations
     feas = [r for r in rows if r["feasible"]]
     ran = [r for r in rows if not r["feasible"] and math.isfinite(r["objective"])]
     failed = [r for r in rows if not math.isfinite(r["objective"])]
-    label = opt.objective_text
+    label, scale = _objective_axis(opt)
+
+    def obj(rs):
+        return [scale * r["objective"] for r in rs]
+
+    def limits(ax):
+        if feas:
+            lo = scale * min(r["objective"] for r in feas)
+            hi = scale * np.percentile([r["objective"] for r in feas + ran], 90)
+            if hi > lo:
+                ax.set_ylim(lo - 0.05 * (hi - lo), hi + 0.1 * (hi - lo))
+
     # convergence: best feasible objective against evaluations
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot([r["index"] for r in feas], [r["objective"] for r in feas], ".", color="0.6",
-            ms=4, label="feasible evaluation")  # fmt: skip
+    fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
+    ax.plot([r["index"] for r in feas], obj(feas), ".", color="0.55", ms=4,
+            label="feasible evaluation")  # fmt: skip
     if ran:
-        ax.plot([r["index"] for r in ran], [r["objective"] for r in ran], "x", color="tab:red",
-                ms=4, label="violates a constraint")  # fmt: skip
+        ax.plot([r["index"] for r in ran], obj(ran), "x", color=LIMIT_COLOR, ms=4,
+                label="violates a constraint")  # fmt: skip
     best, xs, ys = math.inf, [], []
     for r in rows:
         if r["feasible"] and r["objective"] < best:
             best = r["objective"]
         if math.isfinite(best):
             xs.append(r["index"])
-            ys.append(best)
-    ax.step(xs, ys, where="post", color="tab:blue", lw=2, label="best feasible so far")
+            ys.append(scale * best)
+    ax.step(xs, ys, where="post", color="#0072B2", lw=2, label="best feasible so far")
     if res.base is not None and res.base["feasible"]:
-        ax.axhline(res.base["objective"], color="k", ls="--", lw=1, label="base scenario")
-    if feas:
-        lo = min(r["objective"] for r in feas)
-        hi = np.percentile([r["objective"] for r in feas + ran], 90)
-        if hi > lo:
-            ax.set_ylim(lo - 0.05 * (hi - lo), hi + 0.1 * (hi - lo))
-    ax.set_xlabel("evaluation")
+        ax.axhline(scale * res.base["objective"], color="k", ls="--", lw=1,
+                   label="base scenario")  # fmt: skip
+    limits(ax)
+    ax.set_xlabel("evaluation (in the order run)")
     ax.set_ylabel(label)
-    ax.set_title(f"{opt.name}: {len(rows)} evaluations, {len(failed)} not run or failed")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(res.out / "convergence.png", dpi=80)
-    plt.close(fig)
+    ax.set_title(f"{opt.name}: {len(rows)} evaluations, {len(failed)} not run or failed "
+                 "(off the axes)")  # fmt: skip
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    save_figure(fig, res.out / "convergence.png")
     # one panel per variable: the objective against it
     n = len(opt.variables)
     cols = 2 if n == 4 else min(n, 3)
     nrows = math.ceil(n / cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols + 1, 3.2 * nrows + 0.6),
-                             squeeze=False, sharey=True)  # fmt: skip
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.4 * cols + 1.2, 3.2 * nrows + 0.9),
+                             squeeze=False, sharey=True, layout="constrained")  # fmt: skip
+    sc = None
     for ax, var in zip(axes.flat, opt.variables, strict=False):
 
         def coord(r, var=var):
             v = r["params"][var.path]
             return var.choices.index(v) if var.kind == "choice" else v
 
-        sc = ax.scatter([coord(r) for r in feas], [r["objective"] for r in feas],
-                        c=[r["index"] for r in feas], cmap="viridis", s=10,
-                        label="feasible")  # fmt: skip
+        if feas:
+            sc = ax.scatter([coord(r) for r in feas], obj(feas), c=[r["index"] for r in feas],
+                            cmap="viridis", s=10,
+                            label="feasible (colour: evaluation)")  # fmt: skip
         if ran:
-            ax.scatter([coord(r) for r in ran], [r["objective"] for r in ran], marker="x",
-                       color="tab:red", s=12, label="violates a constraint")  # fmt: skip
+            ax.scatter([coord(r) for r in ran], obj(ran), marker="x", color=LIMIT_COLOR, s=12,
+                       label="violates a constraint")  # fmt: skip
         if res.best is not None:
-            ax.plot([coord(res.best)], [res.best["objective"]], "*", color="tab:orange",
+            ax.plot([coord(res.best)], [scale * res.best["objective"]], "*", color="#E69F00",
                     ms=14, mec="k", label="best")  # fmt: skip
         if res.base is not None and res.base["feasible"]:
-            ax.plot([coord(res.base)], [res.base["objective"]], "s", color="none", mec="k",
-                    ms=8, label="base")  # fmt: skip
+            ax.plot([coord(res.base)], [scale * res.base["objective"]], "s", color="none",
+                    mec="k", ms=8, label="base scenario")  # fmt: skip
         if var.kind == "choice":
             ax.set_xticks(range(len(var.choices)), [str(c) for c in var.choices], fontsize=7)
-        ax.set_xlabel(var.path)
-        ax.grid(alpha=0.3)
+        ax.set_xlabel(V.field_label(var.path))
     for ax in axes[:, 0]:
         ax.set_ylabel(label)
-    if feas:
-        lo = min(r["objective"] for r in feas)
-        hi = np.percentile([r["objective"] for r in feas + ran], 90)
-        if hi > lo:
-            axes.flat[0].set_ylim(lo - 0.05 * (hi - lo), hi + 0.1 * (hi - lo))
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
-    fig.subplots_adjust(bottom=0.1 + 0.15 / nrows, top=0.9, wspace=0.08, hspace=0.35,
-                        left=0.08, right=0.86)  # fmt: skip
-    if feas:
-        fig.colorbar(sc, ax=axes.ravel().tolist(), label="evaluation", shrink=0.8,
-                     pad=0.02)  # fmt: skip
+    limits(axes.flat[0])
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
+    if sc is not None:
+        fig.colorbar(sc, ax=axes.ravel().tolist(), label="evaluation", shrink=0.8)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels))
     fig.suptitle(f"{opt.name}: {label} against each variable")
-    fig.savefig(res.out / "variables.png", dpi=70)
-    plt.close(fig)
+    save_figure(fig, res.out / "variables.png")
     return ["convergence.png", "variables.png"]
 
 

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from hexapod import params
 from hexapod import vocabulary as V
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -301,9 +302,14 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
     if job.get("behaviour"):
         row["behaviour"] = foot_behaviour(res)
     if job.get("traces"):
-        row["traces"] = {k: res[k].tolist() for k in ("t_s", "L1.hip.tau_Nm", "L1.knee.tau_Nm",
-                                                         "L1.ankle.tau_Nm")}  # fmt: skip
+        row["traces"] = {k: res[k].tolist() for k in TRACES}
+        row["torque_max_Nm"] = scn.control.torque_max_Nm
     return row
+
+
+#: The leg-1 columns kept for the Fig. 6 plot (the interval means hold the touchdown
+#: impulses that the sampled torques miss; the sampled ones are kept as well).
+TRACES = ("t_s", *(f"L1.{j}.tau{s}_Nm" for s in ("", "_mean") for j in ("hip", "knee", "ankle")))
 
 
 def run_label(case: str, reading: str, perturbation: str | None = None) -> str:
@@ -488,12 +494,83 @@ def _fmt_cmp(c: dict[str, Any], key: str) -> str:
             f"± {f(c['margin'])})")  # fmt: skip
 
 
+#: The K_3 sweep's feet and rest angles.
+K3_CONFIGS = (("flat", "planned"), ("flat", "fixed"), ("toe-tip", "planned"), ("toe-tip", "fixed"))
+
+
+def _plot_fig6(plt, m0, p0, out: Path) -> None:
+    """fig6_torques.png (+ .svg): leg 1 hip and knee torques, motor vs passive ankle, the
+    interval means where the runs saved them (the sampled torque misses the touchdown
+    impulses), +-tau_max and the metrics window."""
+    from hexapod.observers import figures as fg
+
+    runs = (
+        ("motor ankle", m0, "-", fg.RUN_COLORS[0]),
+        ("passive ankle", p0, "--", fg.RUN_COLORS[1]),
+    )
+    windows = fg.windows_by_run([r[0] for r in runs], [r[1]["tree"] for r in runs])
+    # the runs' own tau_max (runs saved before it was kept: the paper's, Table 2)
+    tmax = [r[1].get("torque_max_Nm", params.TORQUE_MAX_NM) for r in runs]
+    mean = all("L1.hip.tau_mean_Nm" in r[1]["traces"] for r in runs)
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.4), sharex=True, layout="constrained")
+    for k, (ax, joint) in enumerate(zip(axes, ("hip", "knee"), strict=True)):
+        col = f"L1.{joint}.tau{'_mean' if mean else ''}_Nm"
+        for name, row, style, color in runs:
+            tr = row["traces"]
+            ax.plot(tr["t_s"], tr[col], style, color=color, lw=0.9,
+                    label=name if k == 0 else None)  # fmt: skip
+        fg.torque_limits(ax, tmax, label=k == 0)
+        fg.shade_windows(ax, windows, label=k == 0)
+        ax.margins(y=0.08)
+        ax.set_ylabel(fg.channel_heading(col)[0])
+    axes[1].set_xlabel(fg.time_label())
+    fig.suptitle(f"Fig. 6: leg 1 hip and knee torques, motor vs passive ankle ({DEFAULT_READING}"
+                 f"{'; interval means' if mean else '; sampled'})")  # fmt: skip
+    fg.legend_outside(fig, ncols=4)
+    fg.save_figure(fig, out / "fig6_torques.png")
+
+
+def _plot_k3(plt, k3_rows, out: Path) -> None:
+    """k3_behaviour.png (+ .svg): the foot behaviour against K_3, one line per foot and rest
+    angle (the legend below the panels, for all four)."""
+    from hexapod.observers.figures import RUN_COLORS, legend_outside, save_figure
+
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.4), layout="constrained")
+    plots = (
+        ("bounces_per_touchdown", "bounces per touchdown", 1.0),
+        ("heel_touch_fraction", "fraction of stances with heel contact", 1.0),
+        ("second_point_delay_s", "second point lands after [ms]", 1e3),
+        ("toe_oscillation_m", "toe height peak-to-peak in stance [mm]", 1e3),
+    )
+    styles = ("-o", "--s", "-^", ":D")
+    for k, (ax, (key, label, scale)) in enumerate(zip(axes.flat, plots, strict=True)):
+        for c, (foot, rest_kind) in enumerate(K3_CONFIGS):
+            sel = sorted(
+                (r for r in k3_rows
+                 if (r["reading"], r["foot"], r["rest_angle"], r["B3_Nms_rad"], r["status"])
+                 == (DEFAULT_READING, foot, rest_kind, 2.5, "ok")),
+                key=lambda r: r["K3_Nm_rad"],
+            )  # fmt: skip
+            xs = [max(r["K3_Nm_rad"], 0.01) for r in sel]
+            ax.plot(xs, [scale * r[key] for r in sel], styles[c], ms=3.5, lw=1.2,
+                    color=RUN_COLORS[c], label=f"{foot} foot, {rest_kind} rest angle"
+                    if k == 0 else None)  # fmt: skip
+        ax.set_xscale("log")
+        if key == "heel_touch_fraction":
+            ax.set_ylim(-0.05, 1.05)
+        ax.set_xlabel(V.field_label("ankle.stiffness_Nm_rad") + "; 0 drawn at 0.01")
+        ax.set_ylabel(label)
+    b3_unit = V.unit_of("damping_Nms_rad")
+    fig.suptitle(f"Passive ankle: foot behaviour against K_3 (B_3 = 2.5 {b3_unit}, "
+                 f"{DEFAULT_READING})")  # fmt: skip
+    legend_outside(fig, ncols=4)
+    save_figure(fig, out / "k3_behaviour.png")
+
+
 def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
-    import matplotlib
+    from hexapod.observers.figures import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     from hexapod.studies.bench import INDICES, PERTURBATIONS, REFERENCE_DT
 
     readings = [r for r in READINGS if any(v.get("info", {}).get("reading") == r
@@ -575,27 +652,7 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
         rows.get(run_label("passive ankle", DEFAULT_READING)),
     )
     if m0 and p0 and m0.get("traces") and p0.get("traces"):
-        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-        for ax, col, name in zip(
-            axes,
-            ("L1.hip.tau_Nm", "L1.knee.tau_Nm"),
-            ("tau_11m (hip)", "tau_12m (knee)"),
-            strict=True,
-        ):
-            for row, style, lbl in ((m0, "-", "motor ankle"), (p0, "--", "passive ankle")):
-                tr = row["traces"]
-                ax.plot(tr["t_s"], tr[col], style, lw=0.8, label=lbl)
-            ax.axhline(400, color="k", lw=0.5, ls=":")
-            ax.axhline(-400, color="k", lw=0.5, ls=":")
-            ax.set_ylabel(f"{name} [Nm]")
-            ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=8)
-        axes[1].set_xlabel("t [s]")
-        fig.suptitle("Fig. 6: leg 1 hip and knee torques, motor vs passive ankle "
-                     f"({DEFAULT_READING}; +-tau_max dotted)")  # fmt: skip
-        fig.tight_layout()
-        fig.savefig(out / "fig6_torques.png", dpi=70)
-        plt.close(fig)
+        _plot_fig6(plt, m0, p0, out)
     # Delta_max per reading
     delta_rows = []
     for reading in readings:
@@ -628,35 +685,8 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
     k3_rows.sort(key=lambda r: (r["reading"], r["foot"], r["rest_angle"], r["K3_Nm_rad"],
                                 r["B3_Nms_rad"]))  # fmt: skip
     _write_csv(out / "k3_sweep.csv", k3_rows)
-    configs = [("flat", "planned"), ("flat", "fixed"), ("toe-tip", "planned"), ("toe-tip", "fixed")]
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6))
-    plots = (
-        ("bounces_per_touchdown", "bounces per touchdown", 1.0),
-        ("heel_touch_fraction", "stances with heel contact", 1.0),
-        ("second_point_delay_s", "second point lands after [ms]", 1e3),
-        ("toe_oscillation_m", "toe height p-p in stance [mm]", 1e3),
-    )
-    for ax, (key, label, scale) in zip(axes.flat, plots, strict=True):
-        for foot, rest_kind in configs:
-            sel = sorted(
-                (r for r in k3_rows
-                 if (r["reading"], r["foot"], r["rest_angle"], r["B3_Nms_rad"], r["status"])
-                 == (DEFAULT_READING, foot, rest_kind, 2.5, "ok")),
-                key=lambda r: r["K3_Nm_rad"],
-            )  # fmt: skip
-            xs = [max(r["K3_Nm_rad"], 0.01) for r in sel]
-            ax.plot(xs, [scale * r[key] for r in sel], "-o", ms=3,
-                    label=f"{foot}, {rest_kind} rest")  # fmt: skip
-        ax.set_xscale("log")
-        ax.set_xlabel("K_3 [Nm/rad] (0 drawn at 0.01)")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle(f"Passive ankle: foot behaviour against K_3 (B_3 = 2.5 Nms/rad, "
-                 f"{DEFAULT_READING})")  # fmt: skip
-    fig.tight_layout()
-    fig.savefig(out / "k3_behaviour.png", dpi=70)
-    plt.close(fig)
+    _plot_k3(plt, k3_rows, out)
+    configs = K3_CONFIGS
 
     def at(reading, foot, rest_kind, k3, b3=2.5):
         for r in k3_rows:

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from hexapod import vocabulary as V
-from hexapod.observers.figures import pyplot, save_figure
+from hexapod.observers.figures import legend_outside, pyplot, save_figure
 from hexapod.safeyaml import YamlLimitError, read_yaml_file
 from hexapod.scenario import (
     NAME_MAX,
@@ -623,14 +623,15 @@ def plot_results(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> list[Pa
                 xs = [r[p] for r in sel]
                 ys = [ix.shown(r.get(k, math.nan)) for r in sel]
                 kind = "-o" if p in sweep.grid or p in sweep.zipped else "o"
-                ax.plot(xs, ys, kind, ms=3, label=f"{group} = {g:g}" if group else None)
+                ax.plot(xs, ys, kind, ms=3, label=f"{group} = {g:g} {field_info(group)[1]}"
+                        if group and ax is axes.flat[0] else None)  # fmt: skip
             ax.set_xlabel(V.field_label(p), fontsize=7)
             ax.set_ylabel(ix.heading, fontsize=8)
             if spread > 100:
                 ax.set_xscale("log")
             ax.grid(alpha=0.3)
-        if group:
-            axes.flat[0].legend(fontsize=7)
+        if group:  # one key for every panel, below them
+            legend_outside(fig, ncols=min(4, len(values)))
         for ax in list(axes.flat)[len(metrics) :]:
             ax.axis("off")
         fig.suptitle(f"{sweep.name}: indices against {p}")
