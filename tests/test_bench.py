@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
+
 from hexapod.sim import timeseries_columns
 from hexapod.studies import bench
 
@@ -56,3 +58,35 @@ def test_quick_benchmark_writes_every_section(tmp_path):
     assert again["per_step"] == on_disk["per_step"] and "then again" in again["command"]
     assert [r["legs"] for r in again["legs"].values()] == list(bench.LEGS)
     assert ps["user_laws_us_per_step"] > 0  # row (4): the built-in laws as user laws
+
+
+def test_accuracy_figure_keys_every_colour_and_marker_outside_the_axes(tmp_path, monkeypatch):
+    """From the shipped docs/bench.json: one key entry per case (colour) and per scheme
+    (marker) plus the tolerance line, no key over the axes, 150 dpi PNG and an SVG."""
+    from pathlib import Path
+
+    from PIL import Image
+
+    from hexapod.observers import figures
+
+    acc = json.loads((Path(__file__).parents[1] / "docs" / "bench.json").read_text())
+    acc = acc["convergence"]
+    figs = []
+    save = figures.save_figure
+    monkeypatch.setattr(figures, "save_figure", lambda fig, p: figs.append(fig) or save(fig, p))
+    bench.plot_accuracy(acc, tmp_path / "accuracy_speed.png")
+    (fig,) = figs
+    keys = [[t.get_text() for t in leg.get_texts()] for leg in fig.legends]
+    assert keys[0] == list(acc)
+    schemes = {r["scheme"] for sec in acc.values() for r in sec["rows"] if not r["reference"]}
+    assert len(keys[1]) == len(schemes) + 1 and "tolerance (ratio 1)" in keys[1]
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)  # the saved figure is closed: draw it again
+    canvas.draw()
+    r = canvas.get_renderer()
+    for leg in fig.legends:
+        assert not leg.get_window_extent(r).overlaps(fig.axes[0].get_window_extent(r))
+    with Image.open(tmp_path / "accuracy_speed.png") as im:
+        assert im.info["dpi"] == pytest.approx((150, 150), abs=0.1)
+    assert "tolerance (ratio 1)" in (tmp_path / "accuracy_speed.svg").read_text()
