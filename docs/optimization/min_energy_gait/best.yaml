@@ -28,15 +28,18 @@ locomotion:
   foot_angle_rad: 0.0
 ground:
   preset: compact_clay
-  stiffness_x_N_m: null
-  stiffness_z_N_m: null
-  damping_x_Ns_m: null
-  damping_z_Ns_m: null
-  exponent_x: null
-  exponent_z: null
-  max_penetration_m: null
+  stiffness_x_N_m: 1302152.0
+  stiffness_z_N_m: 1705199.0
+  damping_x_Ns_m: 2364932.0
+  damping_z_Ns_m: 2706233.0
+  exponent_x: 1.0
+  exponent_z: 0.9
+  max_penetration_m: 4.822926825549393e-05
+  law: paper
+  law_params: {}
 control:
-  mode: cascade
+  law: cascade
+  law_params: {}
   kp:
   - 8000.0
   - 500.0
@@ -65,6 +68,7 @@ simulation:
   contact_settle_s: 0.0
   skip_cycles: 1
   seed: 0
+  loop: compiled
 output:
   rate_hz: 1000.0
   scene_rate_hz: 100.0
