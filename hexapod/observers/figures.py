@@ -15,7 +15,7 @@ from pathlib import Path
 DPI = 150
 #: One colour per joint and foot point (Okabe-Ito, colour-blind safe), as in the recordings.
 JOINT_COLORS = {"hip": "#0072B2", "knee": "#E69F00", "ankle": "#009E73"}
-LIMIT_COLOR = "#D55E00"  # +-tau_max
+LIMIT_COLOR = "#1a1a1a"  # +-tau_max: near-black dash-dot, unlike every run colour
 #: One colour per run or case of a figure (Okabe-Ito without the limit's vermilion).
 RUN_COLORS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#000000", "#F0E442")
 WINDOW_COLOR = "0.85"  # the metrics window's shading
@@ -32,7 +32,7 @@ def pyplot():
     plt.rcParams.update({
         "axes.grid": True, "grid.alpha": 0.3,
         "font.size": 9, "axes.titlesize": 10, "legend.fontsize": 8,
-        "svg.fonttype": "none", "savefig.dpi": DPI,
+        "svg.fonttype": "none", "savefig.dpi": DPI, "svg.hashsalt": "hexapod",
     })  # fmt: skip
     return plt
 
@@ -51,7 +51,7 @@ def save_figure(fig, path: Path) -> Path:
     # a 256-colour palette: line plots look the same at a third of the bytes
     with Image.open(buf) as im:
         im.convert("RGB").quantize(256).save(path, optimize=True, dpi=(DPI, DPI))
-    fig.savefig(path.with_suffix(".svg"))
+    fig.savefig(path.with_suffix(".svg"), metadata={"Date": None})  # reproducible bytes
     plt.close(fig)
     return path
 
@@ -115,14 +115,14 @@ def time_label() -> str:
 
 
 def torque_limits(ax, tau_max, label: bool = True) -> None:
-    """+-tau_max [N m] (eq. 7) as two dashed lines in :data:`LIMIT_COLOR`, in the legend
+    """+-tau_max [N m] (eq. 7) as two dash-dot lines in :data:`LIMIT_COLOR`, in the legend
     once (``label``). ``tau_max``: one value or several (one line style each)."""
     from hexapod import vocabulary as V
 
     values = sorted({float(v) for v in (tau_max if hasattr(tau_max, "__iter__") else [tau_max])})
     unit = V.unit_of("torque_max_Nm")
     for k, v in enumerate(values):
-        ls = ("--", ":", "-.")[k % 3]
+        ls = ("-.", ":", "--")[k % 3]
         for sign in (1, -1):
             ax.axhline(sign * v, color=LIMIT_COLOR, ls=ls, lw=1.4, zorder=1,
                        label=rf"$\pm\tau_{{max}}$ = {v:g} {unit}" if label and sign > 0

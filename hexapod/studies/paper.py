@@ -1116,7 +1116,8 @@ def _report(rows, out: Path, quick: bool) -> dict[str, Any]:
                     f"- Convergence ({case}, default numerics against a fixed "
                     f"{REFERENCE_DT:g} s step, [bench.md](../bench.md)): within every "
                     f"tolerance: {r['within_tolerance']}, perturbation spreads within "
-                    f"tolerance: {spread_ok}; largest error {worst[0]} {100 * worst[1]:+.2f} %."
+                    f"tolerance: {spread_ok}; largest error {V.index(worst[0]).label} "
+                    f"{100 * worst[1]:+.2f} %."
                 )
     md += [
         "",
