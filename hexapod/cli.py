@@ -98,12 +98,21 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--rtol", type=float, default=0.01, help="rtol of --expect (0.01)")
     run.add_argument("--no-record", action="store_true", help="write no run.rrd / run.mcap")
 
+    def backend_args(q, what):
+        q.add_argument("--backend", choices=("local", "ray"), default="local",
+                       help="local process pool (default) or Ray")  # fmt: skip
+        q.add_argument("--workers", type=int, help=f"parallel {what} (default: all cores)")
+        q.add_argument("--address", help="Ray cluster to join ('auto', host:port of the head "
+                       "or ray://host:port); default: start a local Ray")  # fmt: skip
+        q.add_argument("--connect-timeout", type=float, default=10.0, metavar="SECONDS",
+                       help="seconds to wait for the --address cluster to answer (10)")  # fmt: skip
+
     cmp = sub.add_parser("compare", help="run scenarios side by side and compare their indices")
     cmp.add_argument("scenarios", nargs="*", type=Path, help="scenario YAML files (2 or more)")
     cmp.add_argument("--paper", action="store_true", help="the paper's motor vs passive ankle")
     overrides(cmp, "override a value in every scenario (repeatable)")
     cmp.add_argument("--out", type=Path, help="output folder (default runs/compare-<time>/)")
-    cmp.add_argument("--workers", type=int, help="parallel runs (default: one per core)")
+    backend_args(cmp, "runs")
     cmp.add_argument("--quiet", action="store_true", help="no progress bar")
 
     val = sub.add_parser("validate", help="check scenario files without running them")
@@ -121,15 +130,6 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("names", help="print every output's names, units and descriptions")
     sch = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sch.add_argument("--out", type=Path, help="write it to this file instead")
-
-    def backend_args(q, what):
-        q.add_argument("--backend", choices=("local", "ray"), default="local",
-                       help="local process pool (default) or Ray")  # fmt: skip
-        q.add_argument("--workers", type=int, help=f"parallel {what} (default: all cores)")
-        q.add_argument("--address", help="Ray cluster to join ('auto', host:port of the head "
-                       "or ray://host:port); default: start a local Ray")  # fmt: skip
-        q.add_argument("--connect-timeout", type=float, default=10.0, metavar="SECONDS",
-                       help="seconds to wait for the --address cluster to answer (10)")  # fmt: skip
 
     sw = sub.add_parser("sweep", help="run a parameter sweep (resumable) and tabulate it")
     sw.add_argument("sweep", type=Path, help="sweep YAML (see sweeps/)")
@@ -342,6 +342,8 @@ def cmd_run(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    import math
+
     from hexapod.scenario import load_scenario, paper_scenarios
     from hexapod.studies.compare import compare
 
@@ -370,9 +372,13 @@ def cmd_compare(args) -> int:
             bar.write(f"  {name}: {outcome.status}: {outcome.error}")
         bar.update(failed=failed)
 
-    with Bar(len(items), "run", "compare", not args.quiet) as bar:
+    if not (math.isfinite(args.connect_timeout) and 0 < args.connect_timeout <= 3600):
+        _error(f"--connect-timeout must be in (0, 3600] s, got {args.connect_timeout}")
+        return EXIT_USAGE
+    with Bar(len(items), "run", f"compare ({args.backend})", not args.quiet) as bar:
         result = compare(items, out, args.workers, args.overrides, progress,
-                         claim="exclusive" if args.out else "fresh")  # fmt: skip
+                         claim="exclusive" if args.out else "fresh", backend=args.backend,
+                         address=args.address, connect_timeout=args.connect_timeout)  # fmt: skip
     out = result.out
     print(result.format_table())
     figures = ", ".join(p.name for p in result.figures)

@@ -183,3 +183,13 @@ def test_expect_with_a_bad_baseline_is_a_usage_error(tmp_path):
     f = tmp_path / "bad.json"
     f.write_text("[1, 2]")
     assert main(["run", "--expect", str(f), "--set", "simulation.duration_s=0.01"]) == 2
+
+
+def test_ray_backend_gives_the_local_table(paper_comparison, ray_local, tmp_path):
+    """compare runs on the studies' shared backend: on Ray the same runs give the same
+    table, value for value."""
+    ray_cmp = compare(paper_scenarios(), tmp_path / "ray", workers=2, overrides=SHORT,
+                      backend="ray")  # fmt: skip
+    assert ray_cmp.ok
+    want = {r["key"]: r["values"] for r in paper_comparison.table}
+    assert {r["key"]: r["values"] for r in ray_cmp.table} == want

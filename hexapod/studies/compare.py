@@ -79,6 +79,7 @@ def compare(
     claim: str = "exclusive",
     backend: str = "local",
     address: str | None = None,
+    connect_timeout: float | None = None,
 ) -> Comparison:
     """Run ``scenarios`` (in parallel, on the ``backend`` of :mod:`hexapod.studies.backend`:
     "local" worker processes or "ray" at ``address``) and write the comparison into ``out``.
@@ -105,22 +106,29 @@ def compare(
             k += 1
             name = f"{s.name}-{k}"
         names.append(name)
+    from hexapod.studies.backend import RAY_CONNECT_TIMEOUT_S, make_backend
+
+    workers = max(1, min(workers or os.cpu_count() or 1, len(scns)))
+    runner = make_backend(backend, workers, address, execute_fn=_run_one,
+                          connect_timeout=connect_timeout or RAY_CONNECT_TIMEOUT_S)  # fmt: skip
+    if hasattr(runner, "connect"):  # a cluster that does not answer: before any folder
+        runner.connect()
     out, marker = claim_folder(Path(out), claim, marker="comparison.md")
     with marker:
         marker.write("# Scenario comparison\n\n(running)\n")
     jobs = [{"index": i, "key": n, "scenario": s.to_dict(), "out": str(out / n)}
             for i, (s, n) in enumerate(zip(scns, names, strict=True))]  # fmt: skip
-    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     outcomes: list[RunOutcome | None] = [None] * len(jobs)
-    from hexapod.studies.backend import make_backend
-
-    runner = make_backend(backend, workers, address, execute_fn=_run_one)
-    for row in runner.run(jobs):  # a worker that dies costs its run only (status "died")
-        i = row["index"]
-        outcomes[i] = RunOutcome(out / names[i], row["status"], row.get("metrics") or {},
-                                 row.get("error") or None)  # fmt: skip
-        if progress:
-            progress(names[i], outcomes[i])
+    try:
+        for row in runner.run(jobs):  # a worker that dies costs its run only ("died")
+            i = row["index"]
+            outcomes[i] = RunOutcome(out / names[i], row["status"], row.get("metrics") or {},
+                                     row.get("error") or None)  # fmt: skip
+            if progress:
+                progress(names[i], outcomes[i])
+    finally:
+        if hasattr(runner, "close"):
+            runner.close()
     cmp = Comparison(out, names, outcomes)
     for key in V.COMPARED:  # values in SI units (the vocabulary's display units in reports)
         ix = V.index(key)
