@@ -36,8 +36,12 @@ lateral offset (``robot.lateral_offset_m``, drawing only: the model is planar).
 from __future__ import annotations
 
 import json
+import sys
+import threading
 import time
 import uuid
+from collections import deque
+from itertools import repeat
 from pathlib import Path
 
 import numpy as np
@@ -49,8 +53,12 @@ from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout
 JOINTS = ("hip", "knee", "ankle")
 ARROW_M_PER_N = 2e-3  # ground-reaction arrow length per newton [m/N]
 VIEW_SPAN_M = 6.0  # the 3D views' default framing: at most this much of the walk [m]
-FLUSH_EVERY_S = 2.0  # rows are handed to the writers at most this often [s of wall time]
-FLUSH_ROWS = 20_000  # ... or when this many rows are waiting (bounds the memory held)
+FLUSH_EVERY_S = 2.0  # rows wait at most this long for their writer [s of wall time]
+FLUSH_ROWS = 1000  # ... or are sent as soon as this many wait (fewer, larger blocks cost less)
+#: While a writer thread works, the interpreter's thread switch interval [s]: the step loop
+#: (which runs without the GIL) gets the GIL back this soon after each of its calls; at
+#: Python's default (5 ms) it would wait up to that long every time behind a writer.
+SWITCH_INTERVAL_S = 2e-4
 PUSH_RGBA = (40, 200, 80, 255)
 FREE_RGBA = (150, 150, 150, 255)
 # One colour per joint and per foot point (Okabe-Ito, readable on the viewer's dark
@@ -126,29 +134,122 @@ class _Geometry:
         return pts, forces, push.reshape(rows.shape[0], 2 * self.n) > 0.5
 
 
-class _Buffered:
-    """Collects the rows and hands them to :meth:`_send` in large blocks: every
-    ``FLUSH_EVERY_S`` of wall time or ``FLUSH_ROWS`` rows, and at the end (one call per
-    entity per block is what costs, not the number of rows)."""
+_writers_lock = threading.Lock()
+_writers = [0, 0.005]  # writer threads at work, the switch interval before the first [s]
 
-    def _buffer_start(self):
+
+def _writers_started() -> None:
+    with _writers_lock:
+        if _writers[0] == 0:
+            _writers[1] = sys.getswitchinterval()
+            sys.setswitchinterval(min(SWITCH_INTERVAL_S, _writers[1]))
+        _writers[0] += 1
+
+
+def _writers_ended() -> None:
+    with _writers_lock:
+        _writers[0] -= 1
+        if _writers[0] == 0:
+            sys.setswitchinterval(_writers[1])
+
+
+class _Buffered:
+    """A sink whose encoding and writing run in a writer thread of its own.
+
+    :meth:`start` only starts the thread: it imports the writer's library and logs the
+    static data (:meth:`_open`) while the simulation runs. :meth:`write` queues the rows
+    (the caller's blocks are not copied: they are not changed after); the thread hands
+    them to :meth:`_send` in large blocks, whenever ``FLUSH_ROWS`` rows wait or
+    ``FLUSH_EVERY_S`` of wall time has passed (one call per entity per block is what costs,
+    not the number of rows), and the rest at :meth:`close`, which waits for the thread and
+    ends the file (:meth:`_finish`). The compiled step loop runs without the GIL, so the
+    thread works on the other core while the next rows are simulated. An error of the
+    thread (an I/O error) is raised in the caller at its next :meth:`write` or at
+    :meth:`close`.
+    """
+
+    _thread: threading.Thread | None = None
+    #: a block is sent as soon as this many rows wait (or FLUSH_ROWS, if fewer)
+    block_rows = FLUSH_ROWS
+
+    def start(self, columns, scenario) -> None:
+        self._cv = threading.Condition()
         self._blocks: list[np.ndarray] = []
         self._waiting = 0
-        self._last_flush = time.perf_counter()
+        self._closing = False
+        self._aborted = False
+        self._metrics = None
+        self._error: BaseException | None = None
+        name = f"hexapod-{type(self).__name__}"
+        self._thread = threading.Thread(
+            target=self._work, args=(columns, scenario), name=name, daemon=True
+        )
+        _writers_started()
+        self._thread.start()
 
     def write(self, rows: np.ndarray) -> None:
-        self._blocks.append(rows)
-        self._waiting += rows.shape[0]
-        if (self._waiting >= FLUSH_ROWS
-                or time.perf_counter() - self._last_flush >= FLUSH_EVERY_S):  # fmt: skip
-            self._flush_blocks()
+        if self._error is not None:
+            raise self._error
+        with self._cv:
+            self._blocks.append(rows)
+            self._waiting += rows.shape[0]
+            if self._waiting >= self._block():
+                self._cv.notify()
 
-    def _flush_blocks(self) -> None:
-        if self._blocks:
-            rows = np.concatenate(self._blocks) if len(self._blocks) > 1 else self._blocks[0]
+    def close(self, metrics) -> None:
+        """Send what waits, end the file (``metrics``: the run's, None if unfinished) and
+        wait for the writer thread. Closing twice is harmless."""
+        if self._thread is None:
+            return
+        with self._cv:
+            self._closing, self._metrics = True, metrics
+            self._cv.notify()
+        self._thread.join()  # (a Ctrl-C here leaves the thread for a second close)
+        self._thread = None
+        _writers_ended()
+        if self._error is not None:
+            raise self._error
+
+    def _stop(self) -> None:
+        """Drop what waits and stop the writer thread, waiting for it at most 2 s."""
+        if self._thread is None:
+            return
+        with self._cv:
+            self._closing = self._aborted = True
             self._blocks, self._waiting = [], 0
-            self._send(rows)
-        self._last_flush = time.perf_counter()
+            self._cv.notify()
+        self._thread.join(timeout=2.0)
+        self._thread = None
+        _writers_ended()
+
+    def _work(self, columns, scenario) -> None:
+        try:
+            self._open(columns, scenario)
+            closing = False
+            while not closing:
+                with self._cv:
+                    self._cv.wait_for(lambda: self._closing or self._waiting >= self._block(),
+                                      timeout=FLUSH_EVERY_S)  # fmt: skip
+                    blocks, self._blocks, self._waiting = self._blocks, [], 0
+                    closing = self._closing
+                if blocks:
+                    self._send(np.concatenate(blocks) if len(blocks) > 1 else blocks[0])
+            if not self._aborted:
+                self._finish(self._metrics)
+        except BaseException as err:  # handed to the caller (write, close)
+            self._error = err
+
+    def _block(self) -> int:
+        return min(self.block_rows, FLUSH_ROWS)
+
+    def _open(self, columns, scenario) -> None:
+        raise NotImplementedError
+
+    def _send(self, rows: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _finish(self, metrics) -> None:
+        raise NotImplementedError
 
 
 def _planned_toe_paths(scenario, rate_hz: float) -> np.ndarray:
@@ -340,7 +441,7 @@ class RerunSink(_Buffered):
         self.path = Path(path)
         self.rec = None
 
-    def start(self, columns, scenario) -> None:
+    def _open(self, columns, scenario) -> None:
         import rerun as rr
 
         self.rr = rr
@@ -411,7 +512,6 @@ class RerunSink(_Buffered):
         )
         static("/info/metrics",
                rr.TextDocument(metrics_markdown(None), media_type="text/markdown"))  # fmt: skip
-        self._buffer_start()
 
     def _columns(self, rows: np.ndarray) -> dict[str, np.ndarray]:
         pos = self.g.pos
@@ -470,10 +570,7 @@ class RerunSink(_Buffered):
             points = rr.Points3D.columns(positions=p.reshape(-1, 3))
             send(f"/world/traces/{part}", idx, points.partition([n] * r))
 
-    def close(self, metrics) -> None:
-        if self.rec is None:
-            return
-        self._flush_blocks()
+    def _finish(self, metrics) -> None:
         self.rec.log(
             "/info/metrics",
             self.rr.TextDocument(metrics_markdown(metrics), media_type="text/markdown"),
@@ -486,9 +583,10 @@ class RerunSink(_Buffered):
     def abort(self) -> None:
         """After an I/O failure: flush what can be flushed, never wait long (a file writer
         that died on a full disk would make a plain flush wait forever)."""
-        if self.rec is None:
-            return
+        self._stop()
         rec, self.rec = self.rec, None
+        if rec is None:
+            return
         try:
             rec.flush(timeout_sec=2.0)
         except Exception:
@@ -531,6 +629,8 @@ def _mcap_channels() -> dict:
 
 MCAP_CHANNELS = _mcap_channels()
 POWER_FIELDS = ("t_s", "power_W", "power_mean_W")
+#: the derived columns of MCAP_CHANNELS: (column, minus column) of the same leg
+_DERIVED = {f"@hip.{a}_err_m": (f"hip.{a}_m", f"hip.{a}_des_m") for a in ("x", "z")}
 
 
 def _varint(n: int) -> bytes:
@@ -649,28 +749,29 @@ class _ProtoChannel:
         self.channel = foxglove.Channel(
             topic, schema=schema, message_encoding="protobuf", context=ctx
         ).base
-        self.consts, self.doubles, self.varints, self.size = _wire_layout(wire)
+        consts, doubles, varints, self.size = _wire_layout(wire)
+        self.template = np.zeros(self.size, dtype=np.uint8)  # the constant pieces
+        for offset, piece in consts:
+            self.template[offset : offset + len(piece)] = np.frombuffer(piece, dtype=np.uint8)
+        # the bytes of the doubles and of the varints, in field order
+        self.double_bytes = (doubles[:, None] + np.arange(8)).ravel()
+        self.varint_bytes = (varints[:, None] + np.arange(VARINT_WIDTH)).ravel()
 
     def log(self, values: np.ndarray, log_ns: list[int], ints: np.ndarray | None = None):
         """One message per row of ``values`` (rows, doubles in field order) and ``ints``
         (rows, varints in field order; >= 0)."""
         r = values.shape[0]
         buf = np.empty((r, self.size), dtype=np.uint8)
-        for offset, piece in self.consts:
-            buf[:, offset : offset + len(piece)] = np.frombuffer(piece, dtype=np.uint8)
-        le = np.ascontiguousarray(values, dtype="<f8").view(np.uint8).reshape(r, -1, 8)
-        for k, offset in enumerate(self.doubles):
-            buf[:, offset : offset + 8] = le[:, k]
-        if len(self.varints):
+        buf[:] = self.template
+        buf[:, self.double_bytes] = np.ascontiguousarray(values, dtype="<f8").view(np.uint8)
+        if len(self.varint_bytes):
             v = np.asarray(ints, dtype=np.int64)
             shifts = 7 * np.arange(VARINT_WIDTH)
             groups = ((v[:, :, None] >> shifts) & 0x7F).astype(np.uint8)
             groups[:, :, :-1] |= 0x80
-            for k, offset in enumerate(self.varints):
-                buf[:, offset : offset + VARINT_WIDTH] = groups[:, k]
-        data, size, log = buf.tobytes(), self.size, self.channel.log
-        for k in range(r):
-            log(data[k * size : (k + 1) * size], log_ns[k], None)
+            buf[:, self.varint_bytes] = groups.reshape(r, -1)
+        messages = buf.view(f"V{self.size}").ravel().tolist()  # bytes, one per row
+        deque(map(self.channel.log, messages, log_ns, repeat(None)), maxlen=0)
 
 
 def _channel_tree(fields: dict, legs: int) -> list:
@@ -764,12 +865,13 @@ class McapSink(_Buffered):
     layout ``foxglove_layout.json`` beside it."""
 
     LAYOUT = "foxglove_layout.json"
+    block_rows = 250  # a block costs little here (a few numpy operations per channel)
 
     def __init__(self, path: Path):
         self.path = Path(path)
         self.writer = None
 
-    def start(self, columns, scenario) -> None:
+    def _open(self, columns, scenario) -> None:
         import foxglove
         from foxglove import channels as ch
         from foxglove import messages as fm
@@ -823,7 +925,14 @@ class McapSink(_Buffered):
                         derived = col.startswith("@")
                         index.append((col, i) if derived else (pos[f"L{i + 1}.{col}"], None))
             self.sample_channels.append((channel, first, len(index)))
-        self.index = index
+        # the messages' values in one block: values[:, k] = rows[:, src[k]], and for the
+        # derived columns rows[:, a] - rows[:, b] (a hip minus its planned position)
+        plain = np.array([(k, col) for k, (col, leg) in enumerate(index) if leg is None])
+        self.plain_k, self.plain_src = plain[:, 0], plain[:, 1]
+        derived = np.array([(k, *(pos[f"L{leg + 1}.{c}"] for c in _DERIVED[col]))
+                            for k, (col, leg) in enumerate(index) if leg is not None])  # fmt: skip
+        self.derived_k, self.derived_a, self.derived_b = derived.T
+        self.width = len(index)
         self.power = _ProtoChannel(
             foxglove, ctx, "/power", "hexapod.Power", [(f, None) for f in POWER_FIELDS]
         )
@@ -833,7 +942,6 @@ class McapSink(_Buffered):
         self._log_robot(scenario, n)
         (self.path.parent / self.LAYOUT).write_text(json.dumps(foxglove_layout(n), indent=1))
         self._last_ns = 0
-        self._buffer_start()
 
     @staticmethod
     def _tf_wire(n: int) -> list:
@@ -950,12 +1058,9 @@ class McapSink(_Buffered):
             sns = np.round(srows[:, 0] * 1e9).astype(np.int64).tolist()
             self._log_tf(srows, sns)
             self._log_contacts(srows, sns)
-        err = {}
-        for a in ("x", "z"):
-            err[f"@hip.{a}_err_m"] = rows[:, g.col(f"hip.{a}_m")] - rows[:, g.col(f"hip.{a}_des_m")]
-        values = np.empty((rows.shape[0], len(self.index) + 3))
-        for k, (col, leg) in enumerate(self.index):
-            values[:, k] = rows[:, col] if leg is None else err[col][:, leg]
+        values = np.empty((rows.shape[0], self.width + 3))
+        values[:, self.plain_k] = rows[:, self.plain_src]
+        values[:, self.derived_k] = rows[:, self.derived_a] - rows[:, self.derived_b]
         values[:, -3] = rows[:, 0]
         values[:, -2] = rows[:, g.power]
         values[:, -1] = rows[:, g.col("motors.power_mean_W")].sum(axis=1)
@@ -1005,10 +1110,7 @@ class McapSink(_Buffered):
         stamp = np.stack([nsa // 1_000_000_000, nsa % 1_000_000_000], axis=1)
         self.contact_scene.log(values, ns, stamp)
 
-    def close(self, metrics) -> None:
-        if self.writer is None:
-            return
-        self._flush_blocks()
+    def _finish(self, metrics) -> None:
         body = _strict_json(metrics or {"status": "unfinished"})
         self.metrics.log(body, log_time=self._last_ns)
         self.writer.close()

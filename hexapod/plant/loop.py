@@ -129,7 +129,7 @@ def _mean_hip_x(qpos, body_dofs, hip_x0):
     return s / body_dofs.shape[0]
 
 
-@nb.njit(cache=True, _nrt=False)
+@nb.njit(cache=True, _nrt=False, nogil=True)
 def run_steps(
     m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched, rule, marks, max_row
 ):
@@ -138,7 +138,12 @@ def run_steps(
 
     ``mj``, ``legs``, ``par``, ``st``: the kernel's named blocks (:mod:`hexapod.plant.kernel`);
     ``log`` the timeseries rows; ``clock``, ``sched``, ``rule``: CK_*, SC_*, RU_* above;
-    ``marks`` (2): the mean hip x [m] at the analysis window's ends."""
+    ``marks`` (2): the mean hip x [m] at the analysis window's ends.
+
+    Compiled with ``nogil=True``: it allocates nothing (``_nrt=False``) and touches no
+    Python object once its arguments are unboxed, so it runs without the GIL and the
+    recordings' writer threads (:mod:`hexapod.observers.recording`) encode the previous
+    rows on the other core meanwhile."""
     tps, end, w0, w1 = sched[SC_TPS], sched[SC_END], sched[SC_W0], sched[SC_W1]
     coarse = sched[SC_COARSE]
     dt, lead, settle, max_depth = rule[RU_DT], rule[RU_LEAD], rule[RU_SETTLE], rule[RU_MAXDEPTH]
