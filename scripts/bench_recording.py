@@ -10,12 +10,19 @@ medians and their ratio (recorded / not recorded):
 - the whole command ``hexapod run`` in a fresh process (start-up and imports included:
   what a user waits for), wall time and CPU time of the child.
 
+The machine may be shared: what other processes used during the measurements (all CPU time
+of the machine from /proc/stat, minus this process's and its children's) is printed with
+the tables, in cores. The recordings are written in threads of their own that run while
+the step loop simulates (without the GIL), on a second core if one is free: with the
+other cores busy, the wall ratio tends to the CPU ratio.
+
 Usage: ``python scripts/bench_recording.py [--repeats 5] [--duration 4] [--out FILE.md]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import shutil
 import statistics
@@ -24,6 +31,16 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+
+def machine_busy_s() -> float:
+    """CPU time [s] the whole machine has spent busy so far (Linux /proc/stat; 0 elsewhere)."""
+    try:
+        with open("/proc/stat") as fh:
+            ticks = [int(x) for x in fh.readline().split()[1:]]
+    except OSError:
+        return 0.0
+    return (sum(ticks) - ticks[3] - ticks[4]) / os.sysconf("SC_CLK_TCK")  # less idle, iowait
 
 
 def in_process(duration: float, repeats: int, work: Path) -> dict[str, list[float]]:
@@ -35,15 +52,18 @@ def in_process(duration: float, repeats: int, work: Path) -> dict[str, list[floa
 
     scn = load_scenario(None, [f"simulation.duration_s={duration}"])
     run_to_dir(scn, work / "warm", record=True)  # compile, load, first writes
-    out: dict[str, list[float]] = {"cpu_off": [], "cpu_on": [], "wall_off": [], "wall_on": []}
+    out: dict[str, list[float]] = {"cpu_off": [], "cpu_on": [], "wall_off": [], "wall_on": [],
+                                   "others_off": [], "others_on": []}  # fmt: skip
     for rep in range(repeats):
         for record in (False, True):
             key = "on" if record else "off"
             folder = work / f"{key}-{rep}"
-            c0, w0 = time.process_time(), time.perf_counter()
+            b0, c0, w0 = machine_busy_s(), time.process_time(), time.perf_counter()
             run_to_dir(scn, folder, record=record)
-            out[f"cpu_{key}"].append(time.process_time() - c0)
-            out[f"wall_{key}"].append(time.perf_counter() - w0)
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+            out[f"cpu_{key}"].append(cpu)
+            out[f"wall_{key}"].append(wall)
+            out[f"others_{key}"].append(max(0.0, machine_busy_s() - b0 - cpu) / wall)
             shutil.rmtree(folder)
     return out
 
@@ -51,13 +71,14 @@ def in_process(duration: float, repeats: int, work: Path) -> dict[str, list[floa
 def whole_command(duration: float, repeats: int, work: Path) -> dict[str, list[float]]:
     exe = [sys.executable, "-m", "hexapod.cli", "run", "--quiet",
            "--set", f"simulation.duration_s={duration}"]  # fmt: skip
-    out: dict[str, list[float]] = {"cpu_off": [], "cpu_on": [], "wall_off": [], "wall_on": []}
+    out: dict[str, list[float]] = {"cpu_off": [], "cpu_on": [], "wall_off": [], "wall_on": [],
+                                   "others_off": [], "others_on": []}  # fmt: skip
     for rep in range(repeats):
         for record in (False, True):
             key = "on" if record else "off"
             folder = work / f"cmd-{key}-{rep}"
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
-            w0 = time.perf_counter()
+            b0, c0, w0 = machine_busy_s(), time.process_time(), time.perf_counter()
             subprocess.run([*exe, "--out", str(folder), *([] if record else ["--no-record"])],
                            check=True, capture_output=True)  # fmt: skip
             wall = time.perf_counter() - w0
@@ -65,6 +86,8 @@ def whole_command(duration: float, repeats: int, work: Path) -> dict[str, list[f
             cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
             out[f"cpu_{key}"].append(cpu)
             out[f"wall_{key}"].append(wall)
+            own = cpu + time.process_time() - c0
+            out[f"others_{key}"].append(max(0.0, machine_busy_s() - b0 - own) / wall)
             shutil.rmtree(folder)
     return out
 
@@ -80,6 +103,9 @@ def table(title: str, r: dict[str, list[float]]) -> list[str]:
         f"{med['cpu_on'] / med['cpu_off']:.2f} x |",
         f"| wall | {med['wall_off']:.3f} | {med['wall_on']:.3f} | "
         f"{med['wall_on'] / med['wall_off']:.2f} x |",
+        "",
+        f"Other processes meanwhile: {med['others_off']:.2f} / {med['others_on']:.2f} cores "
+        f"(median; this machine has {os.cpu_count()}).",
         "",
     ]
 
