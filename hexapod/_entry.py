@@ -21,7 +21,9 @@ def main() -> int:
         print("hexapod: error: interrupted", file=sys.stderr)
         return 130
     cli._IGNORE_AT_EXIT = True  # after the work (or an interrupt), signals are ignored
-    return cli.main()
+    code = cli.main()
+    cli.exit_quickly()
+    return code
 
 
 if __name__ == "__main__":

@@ -726,6 +726,19 @@ def _main(argv: list[str] | None) -> int:
         return EXIT_IO
 
 
+def exit_quickly() -> None:
+    """At the end of the command (its outputs written and closed): the objects alive now are
+    left for the OS to reclaim (``gc.freeze``), so that the interpreter's last garbage
+    collection does not walk the modules of numba, SciPy and Rerun one by one (0.3 s of a
+    `hexapod run` without recordings, 0.4 to 0.8 s with them, measured). Exit handlers
+    still run; objects freed by reference counting are freed as before."""
+    import gc
+
+    gc.freeze()
+
+
 if __name__ == "__main__":
     _IGNORE_AT_EXIT = True
-    sys.exit(main())
+    code = main()
+    exit_quickly()
+    sys.exit(code)
