@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -513,3 +514,23 @@ def test_recordings_written_in_many_blocks_hold_every_sample(tmp_path, monkeypat
     np.testing.assert_allclose(_times(ent["/world/robot/legs"]["chunks"]), np.arange(SCENE) / 100)
     _, counts, _, _ = _mcap(tmp_path / "run.mcap")
     assert counts["/joints"] == SAMPLES and counts["/tf"] == counts["/contacts"] == SCENE
+    # the writer threads are gone once the run has closed its recordings
+    assert not [t for t in threading.enumerate() if t.name.startswith("hexapod-")]
+
+
+def test_a_writer_threads_error_reaches_the_caller(tmp_path):
+    """The MCAP is opened in the sink's writer thread: a folder that does not exist fails
+    there, and the error is raised in the run (at a write or at close), not lost."""
+    from hexapod.sim import timeseries_columns
+
+    scn = Scenario.model_validate({"simulation": {"duration_s": 0.01}})
+    columns = timeseries_columns(6)
+    sink = McapSink(tmp_path / "missing" / "run.mcap")
+    sink.start(columns, scn)
+    rows = np.zeros((3, len(columns)))
+    with pytest.raises(OSError):
+        for _ in range(100):  # the thread fails while opening; a later write raises it
+            sink.write(rows)
+            time.sleep(0.01)
+        sink.close(None)
+    assert not (tmp_path / "missing").exists()

@@ -2,11 +2,13 @@
 
 Both are observers of the timeseries (:class:`hexapod.sim.Sink`): they receive the same
 rows as ``timeseries.csv`` (same samples, same SI units; time is simulated time) chunk by
-chunk while the run goes and hand them to their writers in large blocks (at most every
-``FLUSH_EVERY_S`` of wall time, and at the end), so an interrupted or diverged run leaves a
-recording that opens and holds everything up to that moment. What costs is the number of
-calls per block, not the rows: Rerun gets one ``send_columns`` per entity and block, the
-MCAP messages of a block are encoded with a few numpy operations (fixed-layout protobuf).
+chunk while the run goes. Each sink encodes and writes in a writer thread of its own
+(:class:`_Buffered`), in blocks of rows (``block_rows``; rows wait at most ``FLUSH_EVERY_S``
+of wall time), while the compiled step loop simulates the next rows without the GIL; so an
+interrupted or diverged run leaves a recording that opens and holds everything up to that
+moment. What costs is the number of calls per block, not the rows: Rerun gets one
+``send_columns`` per entity and block, the MCAP messages of a block are encoded with a few
+numpy operations (fixed-layout protobuf) and handed to the writer one ``log`` call each.
 
 Geometry is rebuilt from the logged columns: hip (hip_x, hip_z), knee from the thigh angle
 q1 and the thigh length, heel and toe from their logged positions; each leg is drawn at its
@@ -36,7 +38,6 @@ lateral offset (``robot.lateral_offset_m``, drawing only: the model is planar).
 from __future__ import annotations
 
 import json
-import sys
 import threading
 import time
 import uuid
@@ -54,11 +55,7 @@ JOINTS = ("hip", "knee", "ankle")
 ARROW_M_PER_N = 2e-3  # ground-reaction arrow length per newton [m/N]
 VIEW_SPAN_M = 6.0  # the 3D views' default framing: at most this much of the walk [m]
 FLUSH_EVERY_S = 2.0  # rows wait at most this long for their writer [s of wall time]
-FLUSH_ROWS = 1000  # ... or are sent as soon as this many wait (fewer, larger blocks cost less)
-#: While a writer thread works, the interpreter's thread switch interval [s]: the step loop
-#: (which runs without the GIL) gets the GIL back this soon after each of its calls; at
-#: Python's default (5 ms) it would wait up to that long every time behind a writer.
-SWITCH_INTERVAL_S = 2e-4
+FLUSH_ROWS = 1000  # ... or are sent once this many wait (Rerun: ~10 ms of CPU per block)
 PUSH_RGBA = (40, 200, 80, 255)
 FREE_RGBA = (150, 150, 150, 255)
 # One colour per joint and per foot point (Okabe-Ito, readable on the viewer's dark
@@ -134,25 +131,6 @@ class _Geometry:
         return pts, forces, push.reshape(rows.shape[0], 2 * self.n) > 0.5
 
 
-_writers_lock = threading.Lock()
-_writers = [0, 0.005]  # writer threads at work, the switch interval before the first [s]
-
-
-def _writers_started() -> None:
-    with _writers_lock:
-        if _writers[0] == 0:
-            _writers[1] = sys.getswitchinterval()
-            sys.setswitchinterval(min(SWITCH_INTERVAL_S, _writers[1]))
-        _writers[0] += 1
-
-
-def _writers_ended() -> None:
-    with _writers_lock:
-        _writers[0] -= 1
-        if _writers[0] == 0:
-            sys.setswitchinterval(_writers[1])
-
-
 class _Buffered:
     """A sink whose encoding and writing run in a writer thread of its own.
 
@@ -169,7 +147,8 @@ class _Buffered:
     """
 
     _thread: threading.Thread | None = None
-    #: a block is sent as soon as this many rows wait (or FLUSH_ROWS, if fewer)
+    #: a block is sent as soon as this many rows wait (or FLUSH_ROWS, if fewer): larger
+    #: blocks cost less, smaller ones leave less to do after the last step
     block_rows = FLUSH_ROWS
 
     def start(self, columns, scenario) -> None:
@@ -184,7 +163,6 @@ class _Buffered:
         self._thread = threading.Thread(
             target=self._work, args=(columns, scenario), name=name, daemon=True
         )
-        _writers_started()
         self._thread.start()
 
     def write(self, rows: np.ndarray) -> None:
@@ -206,7 +184,6 @@ class _Buffered:
             self._cv.notify()
         self._thread.join()  # (a Ctrl-C here leaves the thread for a second close)
         self._thread = None
-        _writers_ended()
         if self._error is not None:
             raise self._error
 
@@ -220,20 +197,31 @@ class _Buffered:
             self._cv.notify()
         self._thread.join(timeout=2.0)
         self._thread = None
-        _writers_ended()
 
     def _work(self, columns, scenario) -> None:
         try:
             self._open(columns, scenario)
             closing = False
             while not closing:
+                block = self._block()
                 with self._cv:
-                    self._cv.wait_for(lambda: self._closing or self._waiting >= self._block(),
-                                      timeout=FLUSH_EVERY_S)  # fmt: skip
+                    due = self._cv.wait_for(lambda: self._closing or self._waiting >= self._block(),
+                                            timeout=FLUSH_EVERY_S)  # fmt: skip
                     blocks, self._blocks, self._waiting = self._blocks, [], 0
                     closing = self._closing
-                if blocks:
-                    self._send(np.concatenate(blocks) if len(blocks) > 1 else blocks[0])
+                if not blocks:
+                    continue
+                rows = np.concatenate(blocks) if len(blocks) > 1 else blocks[0]
+                # whole blocks (cut where the run's rows reach multiples of ``block``, however
+                # they came); the rest waits for more, unless this is the end or it waited
+                # FLUSH_EVERY_S
+                end = rows.shape[0] if closing or not due else rows.shape[0] // block * block
+                for k in range(0, end, block):
+                    self._send(rows[k : min(k + block, end)])
+                if end < rows.shape[0]:
+                    with self._cv:
+                        self._blocks.insert(0, rows[end:])
+                        self._waiting += rows.shape[0] - end
             if not self._aborted:
                 self._finish(self._metrics)
         except BaseException as err:  # handed to the caller (write, close)
