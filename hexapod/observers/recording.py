@@ -137,13 +137,13 @@ class _Buffered:
     :meth:`start` only starts the thread: it imports the writer's library and logs the
     static data (:meth:`_open`) while the simulation runs. :meth:`write` queues the rows
     (the caller's blocks are not copied: they are not changed after); the thread hands
-    them to :meth:`_send` in large blocks, whenever ``FLUSH_ROWS`` rows wait or
-    ``FLUSH_EVERY_S`` of wall time has passed (one call per entity per block is what costs,
-    not the number of rows), and the rest at :meth:`close`, which waits for the thread and
-    ends the file (:meth:`_finish`). The compiled step loop runs without the GIL, so the
-    thread works on the other core while the next rows are simulated. An error of the
-    thread (an I/O error) is raised in the caller at its next :meth:`write` or at
-    :meth:`close`.
+    them to :meth:`_send` in blocks of ``block_rows`` (at most ``FLUSH_ROWS``) rows, or
+    all that waits once it has waited ``FLUSH_EVERY_S`` of wall time (one call per entity
+    per block is what costs, not the number of rows), and the rest at :meth:`close`, which
+    waits for the thread and ends the file (:meth:`_finish`). The compiled step loop runs
+    without the GIL, so the thread works (on another core, if one is free) while the next
+    rows are simulated. An error of the thread (an I/O error) is raised in the caller at
+    its next :meth:`write` or at :meth:`close`.
     """
 
     _thread: threading.Thread | None = None
@@ -217,6 +217,8 @@ class _Buffered:
                 # FLUSH_EVERY_S
                 end = rows.shape[0] if closing or not due else rows.shape[0] // block * block
                 for k in range(0, end, block):
+                    if self._aborted:
+                        break
                     self._send(rows[k : min(k + block, end)])
                 if end < rows.shape[0]:
                     with self._cv:
