@@ -289,6 +289,12 @@ _INDEX_LIST = [
           "time mean of the summed vertical ground forces (equals the weight)"),
     Index("weight_N", "robot weight", "W", "total mass times gravity"),
     Index("duty_factor_planned", "duty factor planned", "beta", "Table 1", fmt=".3f"),
+    Index("max_penetration_iteration.value_m", "self-consistent Delta_max", "Delta_max",
+          "ground.max_penetration_m: self_consistent: the fixed point used", **_UM),
+    Index("max_penetration_iteration.rtol", "self-consistent Delta_max tolerance", "",
+          "relative tolerance of the fixed-point iteration"),
+    Index("max_penetration_iteration.iterations", "self-consistent Delta_max runs", "",
+          "runs of the fixed-point iteration"),
     Index("contact_fallback_steps", "contact fall-back steps", "",
           "steps solved by the explicit contact fall-back"),
 ]
@@ -317,7 +323,9 @@ INDICES: dict[str, Index] = {ix.key: ix for ix in _INDEX_LIST}
 #: Indices that depend on the machine, not the physics (left out of comparisons).
 MACHINE_DEPENDENT = frozenset({"wall_s", "real_time_factor", "us_per_step"})
 #: Indices that count (integers in tables and parquet files).
-COUNTS = frozenset({"steps", "fine_steps", "impact_steps", "contact_fallback_steps", "touchdowns"})
+COUNTS = frozenset(
+    {"steps", "fine_steps", "impact_steps", "contact_fallback_steps", "touchdowns", "iterations"}
+)
 
 #: What the CLI summary of a run shows, in order.
 SUMMARY = (

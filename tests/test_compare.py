@@ -193,3 +193,21 @@ def test_ray_backend_gives_the_local_table(paper_comparison, ray_local, tmp_path
     assert ray_cmp.ok
     want = {r["key"]: r["values"] for r in paper_comparison.table}
     assert {r["key"]: r["values"] for r in ray_cmp.table} == want
+
+
+def test_sigterm_ends_the_runs_in_flight_cleanly(tmp_path, terminate_after):
+    """SIGTERM to `hexapod compare` while both runs go: each run in hand ends as an
+    interrupted run with its metrics.json and whole recordings (the backend passes the
+    signal on and waits), not killed mid-write."""
+    from mcap.reader import make_reader
+
+    out = tmp_path / "c"
+    a, b = ROOT / "scenarios" / "paper_motor_ankle.yaml", ROOT / "scenarios" / "plain_pd.yaml"
+    args = ["compare", str(a), str(b), "--set", "simulation.duration_s=60", "--out", str(out),
+            "--workers", "2", "--quiet"]  # fmt: skip
+    terminate_after(args, out / "paper_motor_ankle" / "timeseries.csv", 600)
+    for name in ("paper_motor_ankle", "plain_pd"):
+        run = out / name
+        assert json.loads((run / "metrics.json").read_text())["status"] == "interrupted"
+        with (run / "run.mcap").open("rb") as fh:
+            assert make_reader(fh).get_summary() is not None  # closed whole (footer, index)

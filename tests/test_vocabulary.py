@@ -25,7 +25,12 @@ def _metrics(legs=6):
 
 def test_every_metric_has_an_index_and_counts_stay_integers():
     m = _metrics()
+    # what hexapod.sim adds under ground.max_penetration_m: self_consistent
+    m["max_penetration_iteration"] = {"value_m": 6.9e-5, "converged": True, "rtol": 0.01,
+                                      "iterations": 5, "iterates": [[4.8e-5, 6.0e-5]]}  # fmt: skip
     flat = V.flatten(m)
+    assert flat["max_penetration_iteration.iterations"] == 5
+    assert isinstance(flat["max_penetration_iteration.iterations"], int)
     unknown = [k for k in flat if not V.known(k)]
     assert unknown == []
     # per-leg lists are named by leg, the window by its ends, counts are ints

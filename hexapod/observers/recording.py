@@ -29,7 +29,8 @@ lateral offset (``robot.lateral_offset_m``, drawing only: the model is planar).
   (ground, planned toe paths, and the links and segments attached to their frames, once),
   ``/contacts`` ``foxglove.SceneUpdate`` (heel/toe markers and force arrows), protobuf
   channels ``/joints``, ``/torques``, ``/contact_forces``, ``/hips``, ``/power`` with one
-  field per leg and joint (e.g. ``/joints.L1.hip.q``; the schema is in the file), JSON
+  field per leg and joint (e.g. ``/joints.L1.hip.q_rad``, the CSV column's name; the
+  schema is in the file), JSON
   ``/scenario`` and ``/metrics`` (null where a value is not finite). Log time = simulated
   time [ns]. Chunked, zstd-compressed. A Foxglove / Lichtblick layout
   (:func:`foxglove_layout`) is written beside it.
@@ -588,7 +589,7 @@ class RerunSink(_Buffered):
 
 #: The sample-rate channels: topic -> (protobuf message name, {group: {field: column}})
 #: per leg; a column is a per-leg timeseries column (``L<i>.`` prefix added) or a derived
-#: one (``@``). Every message: ``t`` [s], then ``L1`` .. ``Ln``, each with its groups.
+#: one (``@``). Every message: ``t_s``, then ``L1`` .. ``Ln``, each with its groups.
 def _mcap_channels() -> dict:
     """topic -> (message name, {part: {field: column}}) from the vocabulary's channels;
     the field is the channel's quantity (``q_rad``), so the Foxglove path of a value is its

@@ -67,16 +67,26 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
 # -- backends -----------------------------------------------------------------------------
 
 
+def _on_term(signum, frame):
+    raise KeyboardInterrupt
+
+
 def _worker_main(conn, execute_fn):
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
-    while True:
-        try:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop ...
+    signal.signal(signal.SIGTERM, _on_term)  # ... with SIGTERM: a run in hand ends cleanly
+    try:
+        while True:
             job = conn.recv()
-        except EOFError:
-            return
-        if job is None:
-            return
-        conn.send(execute_fn(job))
+            if job is None:
+                return
+            conn.send(execute_fn(job))
+    except (KeyboardInterrupt, EOFError, OSError):
+        return
+
+
+#: Seconds an interrupted worker has to end its run cleanly (the run stops at its next
+#: sample slice and closes its files) before it is killed.
+STOP_GRACE_S = 30.0
 
 
 class LocalBackend:
@@ -128,6 +138,21 @@ class LocalBackend:
                 s["proc"].kill()
                 s["proc"].join()
 
+    @staticmethod
+    def _interrupt(busy) -> None:
+        for s in busy:
+            try:
+                os.kill(s["proc"].pid, signal.SIGTERM)
+                s["conn"].send(None)  # read once the interrupted run has returned
+            except (OSError, ProcessLookupError):
+                pass
+        deadline = time.monotonic() + STOP_GRACE_S
+        for s in busy:
+            s["proc"].join(max(0.0, deadline - time.monotonic()))
+            if s["proc"].is_alive():
+                s["proc"].kill()
+                s["proc"].join()
+
     def run(self, jobs):
         from multiprocessing.connection import wait
 
@@ -168,14 +193,15 @@ class LocalBackend:
                                f"{attempt} attempts", "attempts": attempt, "metrics": {},
                                "wall_s": math.nan}  # fmt: skip
         finally:
-            if self._persistent:  # workers stopped mid-job (an interruption) are not reused
-                busy = [s for s in slots if s["job"]]
-                for s in busy:
-                    s["proc"].kill()
-                    s["proc"].join()
+            # workers stopped mid-job (an interruption): SIGTERM ends each run in hand as
+            # an interrupted run with its outputs closed (hexapod.sim), then the worker
+            # exits; one that does not within STOP_GRACE_S is killed. They are not reused.
+            busy = [s for s in slots if s["job"]]
+            self._interrupt(busy)
+            if self._persistent:
                 slots[:] = [s for s in slots if not s["job"]]
             else:
-                self._stop(slots)
+                self._stop([s for s in slots if not s["job"]])
 
 
 def _call(fn, job):

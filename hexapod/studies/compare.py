@@ -111,15 +111,15 @@ def compare(
     workers = max(1, min(workers or os.cpu_count() or 1, len(scns)))
     runner = make_backend(backend, workers, address, execute_fn=_run_one,
                           connect_timeout=connect_timeout or RAY_CONNECT_TIMEOUT_S)  # fmt: skip
-    if hasattr(runner, "connect"):  # a cluster that does not answer: before any folder
-        runner.connect()
-    out, marker = claim_folder(Path(out), claim, marker="comparison.md")
-    with marker:
-        marker.write("# Scenario comparison\n\n(running)\n")
-    jobs = [{"index": i, "key": n, "scenario": s.to_dict(), "out": str(out / n)}
-            for i, (s, n) in enumerate(zip(scns, names, strict=True))]  # fmt: skip
-    outcomes: list[RunOutcome | None] = [None] * len(jobs)
-    try:
+    try:  # Ray, once started, is closed whatever happens (a folder taken, an interruption)
+        if hasattr(runner, "connect"):  # a cluster that does not answer: before any folder
+            runner.connect()
+        out, marker = claim_folder(Path(out), claim, marker="comparison.md")
+        with marker:
+            marker.write("# Scenario comparison\n\n(running)\n")
+        jobs = [{"index": i, "key": n, "scenario": s.to_dict(), "out": str(out / n)}
+                for i, (s, n) in enumerate(zip(scns, names, strict=True))]  # fmt: skip
+        outcomes: list[RunOutcome | None] = [None] * len(jobs)
         for row in runner.run(jobs):  # a worker that dies costs its run only ("died")
             i = row["index"]
             outcomes[i] = RunOutcome(out / names[i], row["status"], row.get("metrics") or {},
