@@ -22,11 +22,15 @@ WINDOW_COLOR = "0.85"  # the metrics window's shading
 
 
 def pyplot():
-    """matplotlib.pyplot on the Agg backend with the project's style (make figures with
-    ``layout="constrained"``)."""
+    """matplotlib.pyplot with the project's style (make figures with
+    ``layout="constrained"``): on the Agg backend unless the caller has imported pyplot
+    already (a notebook keeps its own backend; every figure here is saved and closed)."""
+    import sys
+
     import matplotlib
 
-    matplotlib.use("Agg")
+    if "matplotlib.pyplot" not in sys.modules:
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     plt.rcParams.update({
