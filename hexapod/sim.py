@@ -336,9 +336,8 @@ class Simulation:
         if not (np.isfinite(last_row).all() and np.isfinite(qvel).all()):
             raise SimulationDiverged(t, "non-finite state; try a smaller simulation.dt_s")
         n = self.scenario.robot.legs
-        first = kernel.LEG_COLUMNS.index("heel.depth_m")
         legs = last_row[1 : 1 + n * kernel.NLEGCOL].reshape(n, kernel.NLEGCOL)
-        depths = legs[:, first : first + 2]
+        depths = legs[:, kernel.LC_DEPTH : kernel.LC_DEPTH + 2]  # heel, toe
         if depths.max() > MAX_DEPTH_M:
             raise SimulationDiverged(
                 t, f"a foot is {depths.max():.3f} m deep in the soil (limit {MAX_DEPTH_M} m): "

@@ -276,14 +276,12 @@ def metrics_markdown(metrics) -> str:
             text = " ".join(ix.text(v) for v in value)
             lines.append(f"| {ix.label} | {text} | {ix.shown_unit} | {key}.L1 ... |")
             continue
-        flat = V.flatten({key: value}) if not isinstance(value, str) else {key: value}
+        flat = {key: value} if isinstance(value, str) else V.flatten({key: value})
         for name, v in flat.items():
-            if not V.known(name):
-                continue
-            ix = V.index(name)
-            sym = f" {ix.symbol}" if ix.symbol else ""
-            lines.append(f"| {ix.label}{sym} | {ix.text(v) if name != 'status' else v} | "
-                         f"{ix.shown_unit} | {name} |")  # fmt: skip
+            if V.known(name):
+                ix = V.index(name)
+                sym = f" {ix.symbol}" if ix.symbol else ""
+                lines.append(f"| {ix.label}{sym} | {ix.text(v)} | {ix.shown_unit} | {name} |")
     return "\n".join(lines) + "\n"
 
 

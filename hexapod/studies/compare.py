@@ -56,12 +56,6 @@ def _fmt(x, ratio=False) -> str:
     return f"{x:.3f}" if ratio else f"{x:.4g}"
 
 
-def _metric(metrics: dict, key: str) -> float | None:
-    if metrics.get("status") != "ok":
-        return None
-    return V.flatten(metrics).get(key)
-
-
 def _run_one(job: dict[str, Any]) -> dict[str, Any]:
     """One scenario of a comparison, run into its folder (a job of
     :mod:`hexapod.studies.backend`)."""
@@ -130,9 +124,11 @@ def compare(
         if hasattr(runner, "close"):
             runner.close()
     cmp = Comparison(out, names, outcomes)
+    # a run that did not finish has no values (its metrics.json holds its status only)
+    flats = [V.flatten(o.metrics) if o.status == "ok" else {} for o in outcomes]
     for key in V.COMPARED:  # values in SI units (the vocabulary's display units in reports)
         ix = V.index(key)
-        vals = [_metric(o.metrics, key) for o in outcomes]
+        vals = [f.get(key) for f in flats]
         first = vals[0]
         ratios = [None if (v is None or not first) else v / first for v in vals]
         cmp.table.append(
