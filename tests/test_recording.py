@@ -534,3 +534,19 @@ def test_a_writer_threads_error_reaches_the_caller(tmp_path):
             time.sleep(0.01)
         sink.close(None)
     assert not (tmp_path / "missing").exists()
+
+
+def test_the_recordings_show_the_resolved_scenario():
+    """The Rerun scenario panel and the MCAP /scenario name every number the run used (the
+    soil preset's stiffness, Delta_max), as scenario.yaml does; no nulls."""
+    from hexapod.observers.recording import scenario_markdown
+    from hexapod.scenario import Scenario
+
+    scn = Scenario()
+    text = scenario_markdown(scn)
+    g = scn.resolved().ground
+    assert (
+        f"stiffness_z_N_m: {g.stiffness_z_N_m}" in text
+        and "null" not in text.split("ground:")[1].split("control:")[0]
+    )
+    assert f"max_penetration_m: {g.max_penetration_m}" in text

@@ -257,10 +257,12 @@ def _planned_toe_paths(scenario, rate_hz: float) -> np.ndarray:
 
 
 def scenario_markdown(scenario) -> str:
+    """The scenario as the run's scenario.yaml holds it: fully resolved (the soil preset's
+    values and Delta_max written out)."""
     t = scenario.locomotion.cycle_time_s
     return (
         f"# {scenario.name}\n\nSilva, Machado & Jesus (2006) model; SI units. Cycle "
-        f"T = {t:g} s.\n\n```yaml\n{scenario.to_yaml()}```\n"
+        f"T = {t:g} s.\n\n```yaml\n{scenario.resolved().to_yaml()}```\n"
     )
 
 
@@ -927,7 +929,7 @@ class McapSink(_Buffered):
         )
         self.metrics = named("/metrics", "hexapod.Metrics", {"type": "object"})
         scen = named("/scenario", "hexapod.Scenario", {"type": "object"})
-        scen.log(_strict_json(scenario.to_dict()), log_time=0)
+        scen.log(_strict_json(scenario.resolved().to_dict()), log_time=0)
         self._log_robot(scenario, n)
         (self.path.parent / self.LAYOUT).write_text(json.dumps(foxglove_layout(n), indent=1))
         self._last_ns = 0
