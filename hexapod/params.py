@@ -74,3 +74,14 @@ TORQUE_MAX_NM = 400.0
 
 #: Standard gravity [m/s^2] (the paper does not state its value).
 GRAVITY_M_S2 = 9.81
+
+#: Not the paper's: the default tolerance of the error-controlled step
+#: (``simulation.tolerance``, :func:`hexapod.plant.loop.error_steps`), chosen so that the
+#: bench's indices stay within their stated tolerances of a 5e-7 s fixed step
+#: (docs/bench.md, "Convergence").
+STEP_TOLERANCE = MappingProxyType({"rtol": 1e-3, "atol_m": 1e-6, "atol_m_s": 1e-3, "atol_N": 1.0})
+
+#: The error controller's constants (standard values, e.g. Hairer, Norsett & Wanner, Solving
+#: ODEs I, II.4): the safety factor on the optimal step and the bounds on its change per
+#: step [-].
+STEP_CONTROLLER = MappingProxyType({"safety": 0.9, "grow": 2.0, "shrink": 0.2})

@@ -309,25 +309,67 @@ class Ankle(_Section):
     )
 
 
+class Tolerance(_Section):
+    """The error control's tolerance on each step's local error (``stepping: error``).
+
+    A step is accepted when, for every state component, the difference between the step
+    taken whole and taken as two halves is at most atol + rtol |value|: positions (joint
+    angles and body coordinates) against ``atol_m`` alone (a walk's x grows without bound,
+    so a relative test on it would loosen as it walks), velocities against ``atol_m_s`` and
+    ``rtol``, the force sensor's state against ``atol_N`` and ``rtol``."""
+
+    rtol: float = Field(
+        params.STEP_TOLERANCE["rtol"], gt=0, le=1.0,
+        description="relative tolerance on velocities and sensed forces [-]",
+    )  # fmt: skip
+    atol_m: float = Field(
+        params.STEP_TOLERANCE["atol_m"], gt=0, le=1.0,
+        description="absolute tolerance on positions [m] (angles: the same number in rad)",
+    )  # fmt: skip
+    atol_m_s: float = Field(
+        params.STEP_TOLERANCE["atol_m_s"], gt=0, le=100.0,
+        description="absolute tolerance on velocities [m/s] (rates: the same number in rad/s)",
+    )  # fmt: skip
+    atol_N: float = Field(
+        params.STEP_TOLERANCE["atol_N"], gt=0, le=1e5,
+        description="absolute tolerance on the force sensor's output [N]",
+    )  # fmt: skip
+
+    def scaled(self, factor: float) -> dict[str, float]:
+        """Every tolerance times ``factor`` (``--check-convergence``: 0.1)."""
+        return {k: getattr(self, k) * factor for k in type(self).model_fields}
+
+
 class Simulation(_Section):
     """Time integration and the analysis window."""
 
     duration_s: float = Field(4.0, gt=0, le=3600, description="simulated time [s]")
+    stepping: Literal["error", "rules", "fixed"] = Field(
+        "error",
+        description="the step size: 'error' (error control against simulation.tolerance, "
+        "steps between dt_s and dt_max_s, contact events located within dt_s), 'fixed' (every "
+        "step dt_s) or 'rules' (the earlier hand-set rules: dt_coarse_s, step_growth, "
+        "approach_*, touchdown_lead_s, contact_settle_s)",
+    )
     dt_s: float = Field(
         2.5e-6,
         ge=1e-8,
         le=1e-3,
-        description="physics timestep [s]: the fine step around contact events when "
-        "dt_coarse_s is set, else the fixed step. The default keeps both paper cases within "
-        "the convergence tolerances of a 5e-7 s fixed-step reference (docs/bench.md)",
+        description="base step [s]: every step is a whole number of it. stepping 'error': "
+        "the shortest step and the precision to which contact events are located; 'fixed': "
+        "the step; 'rules': the fine step around contact events",
     )
+    dt_max_s: float = Field(
+        1e-3, gt=0, le=0.01,
+        description="stepping 'error': the longest step [s] (rounded down to whole dt_s)",
+    )  # fmt: skip
+    tolerance: Tolerance = Tolerance()
     dt_coarse_s: float | None = Field(
         5e-4,
         gt=0,
         le=1e-3,
-        description="step [s] away from contact events, rounded down to a whole multiple of "
-        "dt_s; null (or <= dt_s): a fixed step of dt_s. dt_s is then the fine step taken "
-        "around touchdown (hexapod.plant.loop)",
+        description="stepping 'rules': step [s] away from contact events, rounded down to a "
+        "whole multiple of dt_s; null (or <= dt_s): a fixed step of dt_s",
     )
     step_growth: float = Field(
         0.02,
@@ -422,6 +464,14 @@ class Scenario(_Section):
         if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
             msg = f"must divide output.rate_hz = {self.output.rate_hz:g} Hz"
             problems.append(("output.scene_rate_hz", self.output.scene_rate_hz, msg))
+        if sim.stepping != "rules" and sim.dt_coarse_s is None:
+            problems.append(("simulation.dt_coarse_s", None,
+                             "null meant a fixed step of dt_s under the earlier step rules; a "
+                             "fixed step is now simulation.stepping: fixed (dt_coarse_s is read "
+                             "by stepping: rules only)"))  # fmt: skip
+        if sim.stepping == "error" and sim.dt_max_s < sim.dt_s:
+            problems.append(("simulation.dt_max_s", sim.dt_max_s,
+                             f"must be at least simulation.dt_s = {sim.dt_s:g} s"))  # fmt: skip
         if sim.duration_s < sim.dt_s:
             problems.append(("simulation.duration_s", sim.duration_s,
                              f"must be at least one timestep ({sim.dt_s:g} s)"))  # fmt: skip
@@ -457,9 +507,12 @@ class Scenario(_Section):
 
     @property
     def coarse_ticks(self) -> int:
-        """The coarse step in base steps dt_s, rounded down (1: a fixed step of dt_s)."""
+        """The longest step in base steps dt_s, rounded down: dt_max_s (stepping 'error'),
+        dt_coarse_s ('rules'; 1 when null), 1 ('fixed')."""
         sim = self.simulation
-        if sim.dt_coarse_s is None:
+        if sim.stepping == "error":
+            return max(1, math.floor(sim.dt_max_s / sim.dt_s + 1e-9))
+        if sim.stepping == "fixed" or sim.dt_coarse_s is None:
             return 1
         return max(1, math.floor(sim.dt_coarse_s / sim.dt_s + 1e-9))
 

@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 from hexapod_controllers.cascade import control_params
 
+from hexapod import params
 from hexapod.observers.metrics import compute_metrics
 from hexapod.planner import MotionPlan
 from hexapod.plant import kernel, loop, mjc
@@ -228,14 +229,23 @@ class Simulation:
         rule[loop.RU_GROWTH] = sim.step_growth
         rule[loop.RU_APPROACH] = sim.approach_fraction
         rule[loop.RU_ACCEL] = sim.approach_accel_m_s2
+        sched[loop.SC_MODE] = loop.MODE_ERROR if sim.stepping == "error" else loop.MODE_RULES
+        tol = sim.tolerance
+        rule[loop.RU_RTOL], rule[loop.RU_ATOL_Q] = tol.rtol, tol.atol_m
+        rule[loop.RU_ATOL_V], rule[loop.RU_ATOL_F] = tol.atol_m_s, tol.atol_N
+        ctl = params.STEP_CONTROLLER
+        rule[loop.RU_SAFETY], rule[loop.RU_GROW] = ctl["safety"], ctl["grow"]
+        rule[loop.RU_SHRINK] = ctl["shrink"]
         clock = np.zeros(loop.NCK, dtype=np.int64)
         marks = np.full(2, np.nan)
         timestep = mjc.timestep_view(m)
         warning = d.warning.number
         legs = kernel.Legs(self.ix, self.plan.phases, self.hip_x0)
         par, run_steps = self._params_and_loop()
-        args = (m._address, d._address, timestep, warning, kernel.mj_arrays(d), legs, par, st,
-                chunk, clock, sched, rule, marks)  # fmt: skip
+        mj = kernel.mj_arrays(d)
+        stepper = loop.new_stepper(st, mj)
+        args = (m._address, d._address, timestep, warning, mj, legs, par, st, chunk, clock,
+                sched, rule, marks)  # fmt: skip
         # Ctrl-C / SIGTERM stop the run between calls, never inside an observer's write
         stop: list[int] = []
         handlers = {}
@@ -251,12 +261,12 @@ class Simulation:
         try:  # (the finally puts the signal handlers back, whatever is raised)
             # load the compiled loop (a first run after an install compiles it) without a
             # step, so that the wall time below is the simulation's (startup_s: this part)
-            run_steps(*args, int(clock[loop.CK_ROW]))
+            run_steps(*args, int(clock[loop.CK_ROW]), stepper)
             wall0 = time.perf_counter()
             while clock[loop.CK_TICK] < scn.steps:
                 row0 = int(clock[loop.CK_ROW])
                 upto = min(CHUNK_SAMPLES, row0 + SAMPLES_PER_CALL)
-                run_steps(*args, upto)
+                run_steps(*args, upto, stepper)
                 row = int(clock[loop.CK_ROW])
                 done_samples += row - row0
                 if clock[loop.CK_STATUS] != loop.OK:
@@ -290,6 +300,9 @@ class Simulation:
             result.metrics = compute_metrics(
                 scn, st.acc, steps=int(clock[loop.CK_STEPS]),
                 fine_steps=int(clock[loop.CK_FINE]), impact_steps=int(clock[loop.CK_IMPACT]),
+                rejected_steps=int(clock[loop.CK_REJ_ERR]),
+                event_steps=int(clock[loop.CK_REJ_EVENT]),
+                step_evaluations=int(clock[loop.CK_EVALS]) if sim.stepping == "error" else None,
                 ticks=scn.steps, wall_s=wall, startup_s=wall0 - start0,
                 window=(t0_win, t1_win), window_ticks=int(clock[loop.CK_WIN_TICKS]),
                 body_x=(float(marks[0]), float(marks[1])),

@@ -249,10 +249,20 @@ _INDEX_LIST = [
     Index("simulated_s", "simulated time", "t", "simulated time of the run"),
     Index("steps", "physics steps", "", "physics steps taken"),
     Index("fine_steps", "fine steps", "", "physics steps taken at dt_s"),
-    Index("impact_steps", "impact steps", "", "steps shortened after a touchdown"),
+    Index("impact_steps", "impact steps", "", "steps shortened after a touchdown (error "
+          "control: shortened to end at a predicted touchdown)"),
+    Index("rejected_steps", "rejected steps", "", "steps the error control rejected on its "
+          "error test (taken again shorter)"),
+    Index("event_steps", "event rejections", "", "steps the error control rejected to locate a "
+          "contact event within dt_s"),
+    Index("step_evaluations", "step evaluations", "", "kernel + MuJoCo step evaluations (error "
+          "control: the whole step and its two halves, rejected ones included)"),
+    Index("stepping", "stepping", "", "the step scheme: error, fixed or rules"),
     Index("dt_s", "base step", "h", "the base physics step simulation.dt_s", fmt=".3g"),
     Index("dt_coarse_s", "coarse step", "", "the step between touchdowns", fmt=".3g"),
     Index("us_per_step", "wall time per step", "", "wall time per physics step",
+          base_unit="us", fmt=".3g"),
+    Index("us_per_evaluation", "wall time per evaluation", "", "wall time per step evaluation",
           base_unit="us", fmt=".3g"),
     Index("wall_s", "wall time", "", "wall time of the simulation loop (the observers' writes "
           "in the main thread included: the CSV rows)", fmt=".3g"),
@@ -330,10 +340,13 @@ PER_LEG = {
 }
 INDICES: dict[str, Index] = {ix.key: ix for ix in _INDEX_LIST}
 #: Indices that depend on the machine, not the physics (left out of comparisons).
-MACHINE_DEPENDENT = frozenset({"wall_s", "real_time_factor", "us_per_step", "startup_s"})
+MACHINE_DEPENDENT = frozenset(
+    {"wall_s", "real_time_factor", "us_per_step", "us_per_evaluation", "startup_s"}
+)
 #: Indices that count (integers in tables and parquet files).
 COUNTS = frozenset(
-    {"steps", "fine_steps", "impact_steps", "contact_fallback_steps", "touchdowns", "iterations"}
+    {"steps", "fine_steps", "impact_steps", "rejected_steps", "event_steps", "step_evaluations",
+     "contact_fallback_steps", "touchdowns", "iterations"}
 )
 
 #: What the CLI summary of a run shows, in order.

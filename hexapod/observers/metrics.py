@@ -59,12 +59,16 @@ def hip_drift(s0, s1, s2, t0: float, span: float) -> tuple[np.ndarray, np.ndarra
 def compute_metrics(
     scenario, acc: np.ndarray, *, steps: int, fine_steps: int, ticks: int, wall_s: float,
     window: tuple[float, float], window_ticks: int, body_x: tuple[float, float],
-    impact_steps: int = 0, startup_s: float = 0.0,
+    impact_steps: int = 0, startup_s: float = 0.0, rejected_steps: int = 0,
+    event_steps: int = 0, step_evaluations: int | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     """``ticks``, ``window_ticks``: simulated time in whole base steps ``simulation.dt_s``;
     ``steps``: physics steps taken (fewer than ticks with a coarse step), ``fine_steps`` of
     them at ``dt_s`` and ``impact_steps`` shortened by the step growth after a touchdown
-    (:mod:`hexapod.plant.loop`)."""
+    (or, under error control, by a predicted touchdown); ``rejected_steps`` and
+    ``event_steps``: steps the error control rejected on its error test and to locate a
+    contact event; ``step_evaluations``: the kernel and MuJoCo step evaluations in all
+    (three per error-controlled step; default ``steps``) (:mod:`hexapod.plant.loop`)."""
     h = scenario.simulation.dt_s
     n = scenario.robot.legs
     span = window_ticks * h
@@ -90,9 +94,14 @@ def compute_metrics(
         "steps": steps,
         "fine_steps": fine_steps,
         "impact_steps": impact_steps,
+        "rejected_steps": rejected_steps,
+        "event_steps": event_steps,
+        "step_evaluations": steps if step_evaluations is None else step_evaluations,
+        "stepping": scenario.simulation.stepping,
         "dt_s": h,
         "dt_coarse_s": scenario.coarse_ticks * h,
         "us_per_step": 1e6 * wall_s / steps if steps else math.nan,
+        "us_per_evaluation": 1e6 * wall_s / step_evaluations if step_evaluations else math.nan,
         "wall_s": wall_s,
         "real_time_factor": simulated / wall_s if wall_s > 0 else math.inf,
         "startup_s": startup_s,

@@ -180,8 +180,8 @@ NLAW_IO = max(L.NCI, L.NGI, L.NCO, L.NGO)  # length of State.law_x and State.law
 #: Views of MjData the kernel reads and writes (MuJoCo's own arrays, no copies).
 MjArrays = namedtuple(
     "MjArrays",
-    ("qpos", "qvel", "site_xpos", "xanchor", "mass", "qfrc_bias", "qfrc_passive", "ctrl",
-     "qfrc_applied"),
+    ("qpos", "qvel", "act", "site_xpos", "xanchor", "mass", "qfrc_bias", "qfrc_passive",
+     "ctrl", "qfrc_applied"),
 )  # fmt: skip
 #: Per-leg model indices (IX_*), gait phases [-] and nominal hip x [m].
 Legs = namedtuple("Legs", ("ix", "phases", "hip_x0"))
@@ -702,6 +702,57 @@ def step(t, h, in_window, mj, legs, par, st, log, log_row):
         log[log_row, 1 + legs.ix.shape[0] * NLEGCOL] = power
 
 
+#: The fields of :class:`State` carried from one step to the next: the contact state
+#: (touchdown points x_0, in-soil and pushing flags, heights and rates), the plan cached at
+#: the step's end, the force sensor's filter state and the applied forces, and the metric
+#: and interval integrals. Everything else in State is scratch rebuilt by every step. A step
+#: that the error control rejects restores exactly these (with MuJoCo's qpos, qvel, act):
+#: :class:`Saved`, :func:`save`, :func:`restore`. A new kind of kernel state is added here.
+KERNEL_STATE = ("contact", "plan", "force", "acc")
+#: A copy of the whole state of a run at one instant: MuJoCo's (qpos, qvel, act) and the
+#: kernel's (:data:`KERNEL_STATE`).
+Saved = namedtuple("Saved", ("qpos", "qvel", "act", *KERNEL_STATE))
+
+
+@nb.njit(cache=True, inline="always")
+def _copy(src, dst):
+    a, b = src.reshape(src.size), dst.reshape(dst.size)
+    for k in range(a.shape[0]):
+        b[k] = a[k]
+
+
+@nb.njit(cache=True, inline="always")
+def save(mj, st, sv):
+    """The run's whole state (MuJoCo's and :data:`KERNEL_STATE`) into ``sv``."""
+    _copy(mj.qpos, sv.qpos)
+    _copy(mj.qvel, sv.qvel)
+    _copy(mj.act, sv.act)
+    _copy(st.contact, sv.contact)
+    _copy(st.plan, sv.plan)
+    _copy(st.force, sv.force)
+    _copy(st.acc, sv.acc)
+
+
+@nb.njit(cache=True, inline="always")
+def restore(sv, mj, st):
+    """The state saved by :func:`save` back (MuJoCo's kinematics must be recomputed)."""
+    _copy(sv.qpos, mj.qpos)
+    _copy(sv.qvel, mj.qvel)
+    _copy(sv.act, mj.act)
+    _copy(sv.contact, st.contact)
+    _copy(sv.plan, st.plan)
+    _copy(sv.force, st.force)
+    _copy(sv.acc, st.acc)
+
+
+def new_saved(st: State, mj: MjArrays) -> Saved:
+    """An empty :class:`Saved` shaped for ``st`` and ``mj``."""
+    return Saved(
+        np.zeros_like(mj.qpos), np.zeros_like(mj.qvel), np.zeros_like(mj.act),
+        *(np.zeros_like(getattr(st, name)) for name in KERNEL_STATE),
+    )  # fmt: skip
+
+
 def new_state(n_legs: int) -> State:
     """State and scratch for :func:`step` (allocated once per run)."""
     contact = np.zeros((n_legs, 2, NST))
@@ -723,5 +774,5 @@ def new_state(n_legs: int) -> State:
 
 def mj_arrays(data) -> MjArrays:
     """The MjData views the kernel works on."""
-    return MjArrays(data.qpos, data.qvel, data.site_xpos, data.xanchor, data.M, data.qfrc_bias,
-                    data.qfrc_passive, data.ctrl, data.qfrc_applied)  # fmt: skip
+    return MjArrays(data.qpos, data.qvel, data.act, data.site_xpos, data.xanchor, data.M,
+                    data.qfrc_bias, data.qfrc_passive, data.ctrl, data.qfrc_applied)  # fmt: skip

@@ -33,6 +33,8 @@ advanced in place, timeseries rows in ``log``, accumulators in ``acc``, ``clock`
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import mujoco
 import numba as nb
 import numpy as np
@@ -40,16 +42,44 @@ import numpy as np
 from hexapod.plant import kernel as K
 from hexapod.plant.mjc import mj_step, mj_step1, mj_step2
 
-# clock (int64): where the loop is.
+# clock (int64): where the loop is. CK_STEPS: accepted steps; CK_FINE: of them one tick
+# long; CK_IMPACT: steps shortened by the rules' impact or approach rule, or (error
+# control) by a predicted touchdown; CK_REJ_ERR, CK_REJ_EVENT: steps rejected by the error
+# test and to locate a contact event; CK_EVALS: kernel + MuJoCo step evaluations in all.
 CK_TICK, CK_ROW, CK_STEPS, CK_FINE, CK_WIN_TICKS, CK_STATUS, CK_IMPACT = 0, 1, 2, 3, 4, 5, 6
-NCK = 7
-# schedule (int64): ticks of the run.
-SC_TPS, SC_END, SC_W0, SC_W1, SC_COARSE = 0, 1, 2, 3, 4
-NSC = 5
+CK_REJ_ERR, CK_REJ_EVENT, CK_EVALS = 7, 8, 9
+NCK = 10
+# schedule (int64): ticks of the run; SC_COARSE: the coarse step (rules) or the largest step
+# (error control) [ticks]; SC_MODE: the step scheme.
+SC_TPS, SC_END, SC_W0, SC_W1, SC_COARSE, SC_MODE = 0, 1, 2, 3, 4, 5
+NSC = 6
+MODE_RULES, MODE_ERROR = 0, 1  # (a fixed step: the rules with coarse = 1 tick)
 # rule (float64): dt [s], touchdown lead [s], contact settle [s], max depth [m], step growth
-# after a touchdown [s/s], approach fraction [-], approach acceleration bound [m/s^2].
+# after a touchdown [s/s], approach fraction [-], approach acceleration bound [m/s^2]; the
+# error control's relative tolerance [-], absolute tolerances on positions [m, rad],
+# velocities [m/s, rad/s] and the sensed forces [N], the controller's safety factor and its
+# bounds on the step's growth and shrink per step [-].
 RU_DT, RU_LEAD, RU_SETTLE, RU_MAXDEPTH, RU_GROWTH, RU_APPROACH, RU_ACCEL = 0, 1, 2, 3, 4, 5, 6
-NRU = 7
+RU_RTOL, RU_ATOL_Q, RU_ATOL_V, RU_ATOL_F, RU_SAFETY, RU_GROW, RU_SHRINK = 7, 8, 9, 10, 11, 12, 13
+NRU = 14
+# The error control's own state between calls (float64 ``Stepper.ctl``): the proposed step
+# [ticks], the last accepted step's error norm [-].
+EC_H, EC_ERR = 0, 1
+NEC = 2
+#: The error control's buffers: the run's whole state at the step's start and at its middle
+#: (:class:`hexapod.plant.kernel.Saved`), the full step's end state (qpos, qvel, the sensed
+#: forces) and ``ctl`` (EC_*).
+#: ``heights`` (3, legs, 2): heel and toe heights [m] at a step's start, middle and end.
+Stepper = namedtuple("Stepper", ("start", "mid", "qpos", "qvel", "sensed", "heights", "ctl"))
+
+
+def new_stepper(st, mj) -> Stepper:
+    """Buffers for :func:`error_steps`, shaped for the kernel state ``st`` and ``mj``."""
+    n = st.contact.shape[0]
+    ctl = np.zeros(NEC)
+    ctl[EC_H] = 2.0
+    return Stepper(K.new_saved(st, mj), K.new_saved(st, mj), np.zeros_like(mj.qpos),
+                   np.zeros_like(mj.qvel), np.zeros((n, 4)), np.zeros((3, n, 2)), ctl)  # fmt: skip
 # status codes
 OK, DIVERGED = 0, 1
 # MuJoCo warnings that mean the state is lost (frozen into the compiled code; the cache is
@@ -129,21 +159,292 @@ def _mean_hip_x(qpos, body_dofs, hip_x0):
     return s / body_dofs.shape[0]
 
 
+@nb.njit(cache=True, inline="always")
+def _diverged(warning, log, log_row, qvel, n, max_depth):
+    """The state is lost: MuJoCo's warnings, and on a sample step a non-finite value or a
+    point deeper than ``max_depth`` [m] in the row just logged."""
+    bad = warning[_BADQACC] > 0 or warning[_BADCTRL] > 0
+    if log_row >= 0:
+        if warning[_BADQPOS] > 0 or warning[_BADQVEL] > 0:
+            bad = True
+        out = log[log_row]
+        for c in range(out.shape[0]):
+            if not np.isfinite(out[c]):
+                bad = True
+        for c in range(qvel.shape[0]):
+            if not np.isfinite(qvel[c]):
+                bad = True
+        for i in range(n):
+            col = 1 + i * K.NLEGCOL + K.LC_DEPTH
+            if out[col] > max_depth or out[col + 1] > max_depth:
+                bad = True
+    return bad
+
+
 @nb.njit(cache=True, _nrt=False, nogil=True)
 def run_steps(
-    m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched, rule, marks, max_row
-):
+    m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched, rule, marks, max_row,
+    stp,
+):  # fmt: skip
     """Advance until ``clock[CK_ROW] == max_row`` samples are logged, the run ends, or the
     state diverges (``clock[CK_STATUS] = DIVERGED``; the offending row is the last logged).
 
     ``mj``, ``legs``, ``par``, ``st``: the kernel's named blocks (:mod:`hexapod.plant.kernel`);
     ``log`` the timeseries rows; ``clock``, ``sched``, ``rule``: CK_*, SC_*, RU_* above;
-    ``marks`` (2): the mean hip x [m] at the analysis window's ends.
+    ``marks`` (2): the mean hip x [m] at the analysis window's ends; ``stp``: the error
+    control's buffers (:class:`Stepper`). ``sched[SC_MODE]`` chooses the step scheme:
+    :func:`error_steps` or :func:`rule_steps`.
 
     Compiled with ``nogil=True``: it allocates nothing (``_nrt=False``) and touches no
     Python object once its arguments are unboxed, so it runs without the GIL and the
     recordings' writer threads (:mod:`hexapod.observers.recording`) encode the previous
     rows on the other core meanwhile."""
+    if sched[SC_MODE] == MODE_ERROR:
+        error_steps(m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched,
+                    rule, marks, max_row, stp)  # fmt: skip
+    else:
+        rule_steps(m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched,
+                   rule, marks, max_row)  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always")
+def _limit(tick, tps, w0, w1, end):
+    """The next tick a step may not cross: a sample instant, a window end, the run's end."""
+    limit = (tick // tps + 1) * tps
+    if tick < w0 and w0 < limit:
+        limit = w0
+    if tick < w1 and w1 < limit:
+        limit = w1
+    if end < limit:
+        limit = end
+    return limit
+
+
+@nb.njit(cache=True, inline="always")
+def _sub_step(m_addr, d_addr, timestep, tick, nt, dt, w0, w1, mj, legs, par, st, log, log_row):
+    """One physics step of ``nt`` ticks from ``tick`` (kernel between MuJoCo's two halves),
+    then MuJoCo's kinematics at the step's end (``mj_step1``: the next step starts from it,
+    and the contact events are read off it)."""
+    h = nt * dt
+    timestep[0] = h
+    K.step(tick * dt, h, w0 <= tick < w1, mj, legs, par, st, log, log_row)
+    mj_step2(m_addr, d_addr)
+    mj_step1(m_addr, d_addr)
+
+
+@nb.njit(cache=True, inline="always")
+def _event(z0, z1, push0, legs, st, site_xpos):
+    """The first contact event within a sub-step, from the heights [m] and pushing flags at
+    its two ends: -1 none; else the fraction [0, 1] of the sub-step at which it happened (a
+    point entering or leaving the soil: where its height crosses zero, linearly; the
+    pushing set changing: 0.5, a bisection). ``z0``, ``push0``: at its start; the heights at
+    its end (MuJoCo's sites) are written into ``z1``, the flags are the kernel's."""
+    first = 2.0
+    n = legs.ix.shape[0]
+    for i in range(n):
+        for p in range(2):
+            za = z0[i, p]
+            zb = site_xpos[legs.ix[i, K.IX_HEEL + p], 2]
+            z1[i, p] = zb
+            if (za < 0.0) != (zb < 0.0):
+                f = za / (za - zb)
+                if f < first:
+                    first = f
+            if (push0[i, p] > 0.5) != (st.contact[i, p, K.ST_PUSH] > 0.5) and 0.5 < first:
+                first = 0.5
+    return -1.0 if first > 1.0 else first
+
+
+@nb.njit(cache=True, _nrt=False, nogil=True)
+def error_steps(
+    m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched, rule, marks, max_row,
+    stp,
+):  # fmt: skip
+    """:func:`run_steps` under error control (``simulation.stepping: error``).
+
+    Each step of H ticks is taken twice from the same state (:func:`hexapod.plant.kernel.
+    save` / ``restore``): once whole, once as two halves; the halves' end state is kept and
+    their difference from the whole step's estimates its local error (step doubling;
+    semi-implicit Euler is first order, so the error of the halves is about that difference).
+    The error norm is the largest over the state of |difference| / scale: positions
+    [m, rad] ``atol_q``; velocities [m/s, rad/s] and the sensed soil forces [N]
+    ``atol + rtol * |value|``. A step with norm > 1 is rejected and retried shorter; the
+    next step is H * min(grow, max(shrink, safety * norm^(-1/2))), between one tick
+    (``dt_s``) and ``sched[SC_COARSE]`` ticks. A one-tick step is taken once, unchecked.
+
+    Contact events: a heel or toe entering or leaving the soil, or the pushing set changing,
+    within a sub-step longer than one tick rejects the step (a half that ends before the
+    event is kept), and the step is retried ending at the event's estimated instant (the
+    zero of the height, linearly; a bisection for the pushing set), so each event is
+    located within one tick. A point above the ground that its rate would carry into it
+    within the step shortens the step to end there.
+
+    Only accepted sub-steps reach the metric integrals, the interval means and the log:
+    a rejected step restores them with the rest of the state.
+    """
+    tps, end, w0, w1 = sched[SC_TPS], sched[SC_END], sched[SC_W0], sched[SC_W1]
+    hmax = sched[SC_COARSE]
+    dt, max_depth = rule[RU_DT], rule[RU_MAXDEPTH]
+    rtol, atol_q, atol_v, atol_f = rule[RU_RTOL], rule[RU_ATOL_Q], rule[RU_ATOL_V], rule[RU_ATOL_F]
+    safety, grow, shrink = rule[RU_SAFETY], rule[RU_GROW], rule[RU_SHRINK]
+    qpos, qvel, contact, hip_x0 = mj.qpos, mj.qvel, st.contact, legs.hip_x0
+    site_xpos = mj.site_xpos
+    body_dofs = legs.ix[:, K.IX_DOF]
+    n = legs.ix.shape[0]
+    sv0, sv1, ctl = stp.start, stp.mid, stp.ctl
+    # heel and toe heights [m] at the start, the middle and the end of a step
+    z_a, z_b, z_c = stp.heights[0], stp.heights[1], stp.heights[2]
+    tick = clock[CK_TICK]
+    row = clock[CK_ROW]
+    hc = ctl[EC_H]
+    cap = end  # a bound on the next attempt only (a located event), in ticks
+    mj_step1(m_addr, d_addr)  # kinematics of the present state (idempotent)
+    while tick < end and row < max_row:
+        t = tick * dt
+        if tick == w0:
+            marks[0] = _mean_hip_x(qpos, body_dofs, hip_x0)
+        if tick == w1:
+            marks[1] = _mean_hip_x(qpos, body_dofs, hip_x0)
+        limit = _limit(tick, tps, w0, w1, end)
+        nt = int(hc)
+        if nt > hmax:
+            nt = hmax
+        if nt < 1:
+            nt = 1
+        truncated = False
+        if nt > cap:
+            nt = cap
+            truncated = True
+        # a point above the ground that its rate carries into it within the step: end there
+        predicted = False
+        for i in range(n):
+            for p in range(2):
+                z = site_xpos[legs.ix[i, K.IX_HEEL + p], 2]
+                vz = contact[i, p, K.ST_VZ]
+                if z >= 0.0 and vz < 0.0 and -vz * nt * dt > z:
+                    reach = int(z / (-vz * dt))
+                    if reach < 1:
+                        reach = 1
+                    if reach < nt:
+                        nt = reach
+                        predicted = True
+        if tick + nt > limit:
+            nt = limit - tick
+            truncated = True
+        log_row = row if tick % tps == 0 else -1
+        if nt == 1:  # the finest step: taken once, no estimate
+            _sub_step(m_addr, d_addr, timestep, tick, 1, dt, w0, w1, mj, legs, par, st, log,
+                      log_row)  # fmt: skip
+            clock[CK_EVALS] += 1
+            used = 1
+            err = 0.0
+        else:
+            K.save(mj, st, sv0)
+            # the whole step, kept only as the estimate's other half
+            timestep[0] = nt * dt
+            K.step(t, nt * dt, False, mj, legs, par, st, log, -1)
+            mj_step2(m_addr, d_addr)
+            for c in range(qpos.shape[0]):
+                stp.qpos[c] = qpos[c]
+            for c in range(qvel.shape[0]):
+                stp.qvel[c] = qvel[c]
+            for i in range(n):
+                for k in range(4):
+                    stp.sensed[i, k] = st.force[i, K.FC_SENSED + k]
+            K.restore(sv0, mj, st)
+            n1 = nt // 2
+            n2 = nt - n1
+            for i in range(n):
+                for p in range(2):
+                    z_a[i, p] = site_xpos[legs.ix[i, K.IX_HEEL + p], 2]
+            _sub_step(m_addr, d_addr, timestep, tick, n1, dt, w0, w1, mj, legs, par, st, log,
+                      log_row)  # fmt: skip
+            ev1 = _event(z_a, z_b, sv0.contact[:, :, K.ST_PUSH], legs, st, site_xpos)
+            clock[CK_EVALS] += 2
+            # (the pushing flags after the first half are in st.contact: keep a copy)
+            K.save(mj, st, sv1)
+            _sub_step(m_addr, d_addr, timestep, tick + n1, n2, dt, w0, w1, mj, legs, par, st,
+                      log, -1)  # fmt: skip
+            clock[CK_EVALS] += 1
+            ev2 = _event(z_b, z_c, sv1.contact[:, :, K.ST_PUSH], legs, st, site_xpos)
+            # the error norm of the halves' end state against the whole step's
+            err = 0.0
+            for c in range(qpos.shape[0]):
+                e = abs(qpos[c] - stp.qpos[c]) / atol_q
+                if e > err:
+                    err = e
+            for c in range(qvel.shape[0]):
+                v = max(abs(qvel[c]), abs(stp.qvel[c]))
+                e = abs(qvel[c] - stp.qvel[c]) / (atol_v + rtol * v)
+                if e > err:
+                    err = e
+            for i in range(n):
+                for k in range(4):
+                    fa, fb = st.force[i, K.FC_SENSED + k], stp.sensed[i, k]
+                    e = abs(fa - fb) / (atol_f + rtol * max(abs(fa), abs(fb)))
+                    if e > err:
+                        err = e
+            if not err <= 1.0:  # (NaN too) rejected: shorter, from the same state
+                K.restore(sv0, mj, st)
+                mj_step1(m_addr, d_addr)
+                clock[CK_REJ_ERR] += 1
+                f = safety / np.sqrt(err) if np.isfinite(err) else shrink
+                hc = nt * max(shrink, min(1.0, f))
+                cap = end
+                if nt <= 2 and not np.isfinite(err):
+                    clock[CK_STATUS] = DIVERGED
+                    break
+                continue
+            used = nt
+            if ev1 >= 0.0 and n1 > 1:  # an event within the first half: retry to it
+                K.restore(sv0, mj, st)
+                mj_step1(m_addr, d_addr)
+                clock[CK_REJ_EVENT] += 1
+                cap = max(1, int(ev1 * n1))
+                continue
+            if ev2 >= 0.0 and n2 > 1:  # within the second: keep the first half, go on to it
+                K.restore(sv1, mj, st)
+                mj_step1(m_addr, d_addr)
+                clock[CK_REJ_EVENT] += 1
+                used = n1
+                cap = max(1, int(ev2 * n2))
+        # accepted: ``used`` ticks
+        clock[CK_STEPS] += 1
+        if used == 1:
+            clock[CK_FINE] += 1
+        elif predicted:
+            clock[CK_IMPACT] += 1
+        if w0 <= tick < w1:
+            clock[CK_WIN_TICKS] += used
+        if used == 1:  # an event crossed (or the finest step needed): restart small
+            hc = 2.0
+            cap = end
+        elif used == nt:
+            cap = end
+            f = grow if err <= 0.0 else safety / np.sqrt(err)
+            f = max(shrink, min(grow, f))
+            if not (truncated and f >= 1.0) and not predicted:
+                hc = nt * f
+            elif f < 1.0:
+                hc = nt * f
+            ctl[EC_ERR] = err
+        tick += used
+        if log_row >= 0:
+            row += 1
+        if _diverged(warning, log, log_row, qvel, n, max_depth):
+            clock[CK_STATUS] = DIVERGED
+            break
+    ctl[EC_H] = hc
+    clock[CK_TICK] = tick
+    clock[CK_ROW] = row
+
+
+@nb.njit(cache=True, _nrt=False, nogil=True)
+def rule_steps(
+    m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched, rule, marks, max_row
+):
+    """:func:`run_steps` with the step rules of the module docstring (a fixed step when the
+    coarse step is one tick)."""
     tps, end, w0, w1 = sched[SC_TPS], sched[SC_END], sched[SC_W0], sched[SC_W1]
     coarse = sched[SC_COARSE]
     dt, lead, settle, max_depth = rule[RU_DT], rule[RU_LEAD], rule[RU_SETTLE], rule[RU_MAXDEPTH]
@@ -198,23 +499,9 @@ def run_steps(
         if in_window:
             clock[CK_WIN_TICKS] += nt
         tick += nt
-        bad = warning[_BADQACC] > 0 or warning[_BADCTRL] > 0
         if log_row >= 0:
             row += 1
-            if warning[_BADQPOS] > 0 or warning[_BADQVEL] > 0:
-                bad = True
-            out = log[log_row]
-            for c in range(out.shape[0]):
-                if not np.isfinite(out[c]):
-                    bad = True
-            for c in range(qvel.shape[0]):
-                if not np.isfinite(qvel[c]):
-                    bad = True
-            for i in range(n):
-                col = 1 + i * K.NLEGCOL + K.LC_DEPTH
-                if out[col] > max_depth or out[col + 1] > max_depth:
-                    bad = True
-        if bad:
+        if _diverged(warning, log, log_row, qvel, n, max_depth):
             clock[CK_STATUS] = DIVERGED
             break
     clock[CK_TICK] = tick

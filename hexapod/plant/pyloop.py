@@ -24,6 +24,8 @@ from hexapod.plant import soil as S
 # The functions whose Python source runs: the path from the loop to the laws.
 _ON_PATH = {
     "run_steps",
+    "error_steps",
+    "rule_steps",
     "step",
     "control_leg",
     "control_law",
