@@ -345,8 +345,17 @@ MACHINE_DEPENDENT = frozenset(
 )
 #: Indices that count (integers in tables and parquet files).
 COUNTS = frozenset(
-    {"steps", "fine_steps", "impact_steps", "rejected_steps", "event_steps", "step_evaluations",
-     "contact_fallback_steps", "touchdowns", "iterations"}
+    {
+        "steps",
+        "fine_steps",
+        "impact_steps",
+        "rejected_steps",
+        "event_steps",
+        "step_evaluations",
+        "contact_fallback_steps",
+        "touchdowns",
+        "iterations",
+    }
 )
 
 #: What the CLI summary of a run shows, in order.

@@ -80,6 +80,8 @@ def new_stepper(st, mj) -> Stepper:
     ctl[EC_H] = 2.0
     return Stepper(K.new_saved(st, mj), K.new_saved(st, mj), np.zeros_like(mj.qpos),
                    np.zeros_like(mj.qvel), np.zeros((n, 4)), np.zeros((3, n, 2)), ctl)  # fmt: skip
+
+
 # status codes
 OK, DIVERGED = 0, 1
 # MuJoCo warnings that mean the state is lost (frozen into the compiled code; the cache is
