@@ -79,7 +79,7 @@ GRAVITY_M_S2 = 9.81
 #: (``simulation.tolerance``, :func:`hexapod.plant.loop.error_steps`), chosen so that the
 #: bench's indices stay within their stated tolerances of a 5e-7 s fixed step
 #: (docs/bench.md, "Convergence").
-STEP_TOLERANCE = MappingProxyType({"rtol": 1e-3, "atol_m": 1e-6, "atol_m_s": 1e-3, "atol_N": 1.0})
+STEP_TOLERANCE = MappingProxyType({"rtol": 1e-3, "atol_m": 5e-6, "atol_m_s": 1e-3, "atol_N": 1.0})
 
 #: The error controller's constants (standard values, e.g. Hairer, Norsett & Wanner, Solving
 #: ODEs I, II.4): the safety factor on the optimal step and the bounds on its change per

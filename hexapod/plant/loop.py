@@ -419,7 +419,7 @@ def error_steps(
         if w0 <= tick < w1:
             clock[CK_WIN_TICKS] += used
         if used == 1:  # an event crossed (or the finest step needed): restart small
-            hc = 2.0
+            hc = max(2.0, hc * rule[RU_SHRINK])
             cap = end
         elif used == nt:
             cap = end
