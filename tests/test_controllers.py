@@ -99,7 +99,7 @@ def test_the_kernel_filters_the_applied_foot_forces(tau):
     from hexapod.sim import simulate
 
     res = simulate(scenario("simulation.duration_s=0.6", "simulation.dt_s=1e-4",
-                            "simulation.dt_coarse_s=null", "output.rate_hz=10000",
+                            "simulation.stepping=fixed", "output.rate_hz=10000",
                             "output.scene_rate_hz=100",
                             f"control.force_sensor.time_constant_s={tau}"))  # fmt: skip
     alpha, w = sensor_decay(1e-4, tau), sensor_ramp_weight(1e-4, tau)

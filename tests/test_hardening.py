@@ -94,7 +94,7 @@ CASES = [
     ("memory_cost", {}, ["run", "--set", "simulation.duration_s=3600"],
      ["output.rate_hz", "GiB", "at most 2 GiB"]),
     ("step_cost", {}, ["run", "--set", "simulation.dt_s=1e-8", "--set",
-                       "simulation.dt_coarse_s=null", "--set", "simulation.duration_s=100"],
+                       "simulation.stepping=fixed", "--set", "simulation.duration_s=100"],
      ["simulation.duration_s", "steps", "at most"]),
     ("odd_legs", {}, ["run", "--set", "robot.legs=7"], ["robot.legs", "even"]),
     ("legs_text", {}, ["run", "--set", "robot.legs=six"], ["robot.legs", "integer", "4 <= x"]),

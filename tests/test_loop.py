@@ -50,7 +50,7 @@ def test_compiled_loop_equals_the_python_loop_driving_mujoco_from_python():
 
 
 def test_adaptive_steps_hit_every_sample_instant_and_window_end():
-    scn = scenario("simulation.duration_s=1.3", "simulation.dt_s=2e-6",
+    scn = scenario("simulation.duration_s=1.3", "simulation.dt_s=2e-6", "simulation.stepping=rules",
                    "simulation.dt_coarse_s=1e-4", "output.rate_hz=1000")  # fmt: skip
     res = simulate(scn)
     m = res.metrics
@@ -66,8 +66,9 @@ def test_adaptive_steps_hit_every_sample_instant_and_window_end():
 
 def test_adaptive_is_within_the_convergence_tolerances_of_the_fixed_fine_step():
     base = ("simulation.duration_s=2.0", "simulation.dt_s=2e-6")  # window [1, 2] s
-    fixed = simulate(scenario(*base, "simulation.dt_coarse_s=null")).metrics
-    adapt = simulate(scenario(*base, "simulation.dt_coarse_s=4e-4")).metrics
+    fixed = simulate(scenario(*base, "simulation.stepping=fixed")).metrics
+    adapt = simulate(scenario(*base, "simulation.stepping=rules",
+                              "simulation.dt_coarse_s=4e-4")).metrics  # fmt: skip
     assert adapt["steps"] < fixed["steps"] / 4
     for key, tol in (("energy_per_distance_J_m", 0.01), ("mean_abs_power_W", 0.01),
                      ("hip_error_rms_z_m", 0.01), ("max_penetration_m", 0.03),
@@ -146,8 +147,9 @@ def test_step_growth_after_touchdown():
     c[0, 0, K.ST_T_TOUCH], c[0, 1, K.ST_T_TOUCH] = 0.90, 0.97
     assert loop.since_touchdown(1.0, c) == pytest.approx(0.03)
     rules_off = ("simulation.step_growth=0", "simulation.approach_fraction=0")
-    off = simulate(scenario("simulation.duration_s=0.6", *rules_off)).metrics
-    on = simulate(scenario("simulation.duration_s=0.6")).metrics
+    rules = ("simulation.duration_s=0.6", "simulation.stepping=rules")
+    off = simulate(scenario(*rules, *rules_off)).metrics
+    on = simulate(scenario(*rules)).metrics
     assert off["impact_steps"] == 0 < on["impact_steps"]
     assert on["steps"] > off["steps"]
 
@@ -187,3 +189,113 @@ def test_a_loop_that_fails_to_load_leaves_the_signal_handlers_as_they_were(monke
     with pytest.raises(RuntimeError, match="cannot load"):
         sim.run()
     assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+
+
+# --- error control (simulation.stepping: error) --------------------------------------------
+
+
+def test_a_restored_step_leaves_no_trace_and_repeats_bit_for_bit():
+    """KERNEL_STATE + MuJoCo's qpos, qvel, act is the whole state carried between steps: a
+    step taken, undone (restore) and taken again gives the same state, bit for bit, as the
+    first time; if any carried state were missing from the saved block, the second step
+    would start from the first one's leftovers and differ."""
+    scn = scenario("simulation.duration_s=0.3")
+    sim = Simulation(scn)
+    m, d = sim.model, sim.data
+    res = sim.run()  # walk into stance: soil forces, sensor state, touchdown points all live
+    assert res.metrics["max_penetration_m"] > 0
+    par, _ = sim._params_and_loop()
+    legs = K.Legs(sim.ix, sim.plan.phases, sim.hip_x0)
+    mj = K.mj_arrays(d)
+    st = K.new_state(scn.robot.legs)
+    log = np.zeros((1, len(res.columns)))
+    t, h = 0.3, 2e-4
+    view = mjc.timestep_view(m)
+    view[0] = h
+
+    def one_step(tt):
+        mujoco.mj_step1(m, d)
+        K.step(tt, h, True, mj, legs, par, st, log, 0)
+        mujoco.mj_step2(m, d)
+
+    for k in range(20):  # a few steps so the kernel's own state is not the initial one
+        one_step(t + k * h)
+    t += 20 * h
+    sv = K.new_saved(st, mj)
+    K.save(mj, st, sv)
+    one_step(t)
+    first = [d.qpos.copy(), d.qvel.copy(), log.copy()] + [getattr(st, f).copy()
+                                                           for f in K.KERNEL_STATE]
+    K.restore(sv, mj, st)
+    np.testing.assert_array_equal(d.qpos, sv.qpos)
+    for f in K.KERNEL_STATE:
+        np.testing.assert_array_equal(getattr(st, f), getattr(sv, f))
+    one_step(t)
+    again = [d.qpos, d.qvel, log] + [getattr(st, f) for f in K.KERNEL_STATE]
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(first[0], sv.qpos)  # the step did move the state
+
+
+def test_event_fraction_is_the_heights_zero_and_a_bisection_for_the_pushing_set():
+    scn = scenario("simulation.duration_s=0.01")
+    sim = Simulation(scn)
+    legs = K.Legs(sim.ix, sim.plan.phases, sim.hip_x0)
+    st = K.new_state(scn.robot.legs)
+    n = scn.robot.legs
+    sites = np.zeros((int(sim.ix[:, [K.IX_HEEL, K.IX_TOE]].max()) + 1, 3))
+    z0 = np.full((n, 2), 0.01)
+    z1 = np.zeros((n, 2))
+    push0 = np.zeros((n, 2))
+    sites[sim.ix[:, K.IX_HEEL], 2] = 0.005
+    sites[sim.ix[:, K.IX_TOE], 2] = 0.004
+    assert loop._event(z0, z1, push0, legs, st, sites) == -1.0  # nothing crosses
+    np.testing.assert_array_equal(z1[:, 0], 0.005)  # the end heights are handed on
+    sites[sim.ix[2, K.IX_TOE], 2] = -0.0025  # leg 3's toe enters the soil at 0.8 of the step
+    sites[sim.ix[4, K.IX_HEEL], 2] = -0.01  # leg 5's heel at 0.5
+    assert loop._event(z0, z1, push0, legs, st, sites) == pytest.approx(0.5)
+    sites[sim.ix[4, K.IX_HEEL], 2] = 0.001
+    assert loop._event(z0, z1, push0, legs, st, sites) == pytest.approx(0.01 / 0.0125)
+    sites[sim.ix[2, K.IX_TOE], 2] = 0.002
+    st.contact[1, 1, K.ST_PUSH] = 1.0  # leg 2's toe starts pushing: bisect
+    assert loop._event(z0, z1, push0, legs, st, sites) == 0.5
+
+
+def test_error_control_takes_only_accepted_steps_into_the_metrics_and_the_log():
+    """Rejected steps (error and event) leave no trace: the samples sit on the exact
+    instants, the window is exactly its length, and the integrals that a repeated step would
+    count twice (contact time per leg, the vertical ground force) match a fixed 5e-6 s step
+    and the weight. (The touchdown count is not compared: a brief bounce of a toe at the
+    edge of pushing comes and goes between any two step schemes, fixed ones included.)"""
+    base = ("simulation.duration_s=1.2", "simulation.skip_cycles=0")
+    res = simulate(scenario(*base))
+    m = res.metrics
+    assert m["rejected_steps"] > 10 and m["event_steps"] > 10  # both kinds happened
+    np.testing.assert_array_equal(res.t, np.arange(1200) * 400 * 2.5e-6)
+    assert m["window_s"] == [0.0, 1.0]
+    ref = simulate(scenario(*base, "simulation.stepping=fixed", "simulation.dt_s=5e-6")).metrics
+    # within 5 ms of contact per second: a bounce is ~4 ms; counting the rejected attempts
+    # (hundreds, ~1e-4 s each) would add tens of ms
+    np.testing.assert_allclose(m["duty_factor_measured"], ref["duty_factor_measured"], atol=5e-3)
+    assert m["mean_vertical_ground_force_N"] == pytest.approx(
+        ref["mean_vertical_ground_force_N"], rel=2e-3)  # fmt: skip
+    assert m["mean_vertical_ground_force_N"] == pytest.approx(m["weight_N"], rel=0.02)
+
+
+def test_tightening_the_tolerance_moves_the_indices_towards_a_fixed_fine_step():
+    """The tolerance means something: at tolerance / 10 every index is at least as close to a
+    fixed 2.5e-6 s step as at the default (up to the reference's own error, 0.05 % here),
+    and the default is within the bench's tolerances on this short walk."""
+    from hexapod import vocabulary as V
+
+    base = ("simulation.duration_s=1.0",)
+    ref = V.flatten(simulate(scenario(*base, "simulation.stepping=fixed")).metrics)
+    default = V.flatten(simulate(scenario(*base)).metrics)
+    tight_set = [f"simulation.tolerance.{k}={v}"
+                 for k, v in scenario().simulation.tolerance.scaled(0.1).items()]  # fmt: skip
+    tight = V.flatten(simulate(scenario(*base, *tight_set)).metrics)
+    for key in V.CONVERGED:
+        e0 = abs(default[key] / ref[key] - 1)
+        e1 = abs(tight[key] / ref[key] - 1)
+        assert e0 <= V.index(key).tolerance, key
+        assert e1 <= e0 + 5e-4, (key, e0, e1)

@@ -142,5 +142,7 @@ def test_model_readme_states_the_default_steps():
 
     sim = Scenario().simulation
     text = (Path(__file__).resolve().parents[1] / "models" / "hexapod" / "README.md").read_text()
-    quoted = re.search(r"\(([\d.e-]+) s around contact events, ([\d.e-]+) s elsewhere", text)
-    assert (float(quoted[1]), float(quoted[2])) == (sim.dt_s, sim.dt_coarse_s)
+    quoted = re.search(r"base step \(([\d.e-]+) s: .* from ([\d.e-]+) s to ([\d.e-]+) s", text,
+                       re.S)  # fmt: skip
+    assert (float(quoted[1]), float(quoted[2]), float(quoted[3])) == (
+        sim.dt_s, sim.dt_s, sim.dt_max_s)  # fmt: skip

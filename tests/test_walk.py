@@ -29,12 +29,18 @@ def test_metrics_are_complete(default_walk):
     assert METRIC_KEYS <= set(m)
     assert (
         m["dt_s"] == 2.5e-6
-        and m["dt_coarse_s"] == pytest.approx(5e-4)
+        and m["dt_coarse_s"] == pytest.approx(1e-3)  # the longest step: dt_max_s
         and m["simulated_s"] == pytest.approx(3.0)
+        and m["stepping"] == "error"
     )
-    assert 0 < m["impact_steps"] < m["steps"] - m["fine_steps"]
-    # adaptive: fine steps only around contact events, far fewer steps than 3 s / 2e-6 s
-    assert 0 < m["fine_steps"] < m["steps"] < 1_500_000 / 4
+    # error control: one-tick steps only at contact events, far fewer steps than 3 s / 2.5e-6 s
+    assert 0 < m["fine_steps"] < m["steps"] < 1_200_000 / 20
+    # every error-controlled step is evaluated three times (whole, two halves), a one-tick
+    # step once; rejected attempts count too
+    doubled = m["steps"] - m["fine_steps"]
+    assert 3 * doubled + m["fine_steps"] <= m["step_evaluations"]
+    assert m["step_evaluations"] <= 3 * (m["steps"] + m["rejected_steps"] + m["event_steps"])
+    assert m["rejected_steps"] > 0 and m["event_steps"] > 0
     assert m["window_s"] == pytest.approx([1.0, 3.0])  # two whole cycles after the first
     for key in ("torque_peak_Nm", "torque_rms_Nm", "saturated_fraction"):
         assert set(m[key]) == {"hip", "knee", "ankle"}
@@ -147,7 +153,7 @@ def test_short_convergence_against_a_fine_reference():
     """First touchdowns of the default walk: the default (adaptive) step against a fixed
     1e-6 s step (docs/bench.md has the 4 s walks against 5e-7 s)."""
     base = ["simulation.duration_s=0.6"]
-    ref = simulate(scenario(*base, "simulation.dt_s=1e-6", "simulation.dt_coarse_s=null"))
+    ref = simulate(scenario(*base, "simulation.dt_s=1e-6", "simulation.stepping=fixed"))
     ref = ref.metrics
     run = simulate(scenario(*base)).metrics
     assert ref["steps"] == 600_000 and run["dt_s"] == 2.5e-6 and run["steps"] < 20_000

@@ -26,6 +26,7 @@ _ON_PATH = {
     "run_steps",
     "error_steps",
     "rule_steps",
+    "_sub_step",
     "step",
     "control_leg",
     "control_law",
