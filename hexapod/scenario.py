@@ -364,6 +364,14 @@ class Simulation(_Section):
         description="stepping 'error': the longest step [s] (rounded down to whole dt_s)",
     )  # fmt: skip
     tolerance: Tolerance = Tolerance()
+    error_estimate: Literal["halves", "doubling"] = Field(
+        "halves",
+        description="stepping 'error': how each step's local error is estimated. 'halves': "
+        "from the step's two halves alone (semi-implicit Euler against the trapezoidal rule "
+        "for positions, the change of rate between the halves for velocities and sensed "
+        "forces; two evaluations per step); 'doubling': the halves against the step taken "
+        "whole (three evaluations per step)",
+    )
     dt_coarse_s: float | None = Field(
         5e-4,
         gt=0,

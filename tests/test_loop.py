@@ -224,8 +224,9 @@ def test_a_restored_step_leaves_no_trace_and_repeats_bit_for_bit():
     sv = K.new_saved(st, mj)
     K.save(mj, st, sv)
     one_step(t)
-    first = [d.qpos.copy(), d.qvel.copy(), log.copy()] + [getattr(st, f).copy()
-                                                           for f in K.KERNEL_STATE]
+    first = [d.qpos.copy(), d.qvel.copy(), log.copy()] + [
+        getattr(st, f).copy() for f in K.KERNEL_STATE
+    ]
     K.restore(sv, mj, st)
     np.testing.assert_array_equal(d.qpos, sv.qpos)
     for f in K.KERNEL_STATE:

@@ -1,4 +1,7 @@
-"""The compiled step loop: ``mj_step1`` -> kernel -> ``mj_step2`` with the step-size rule.
+"""The compiled step loop: ``mj_step1`` -> kernel -> ``mj_step2`` with the step size under
+error control (:func:`error_steps`, ``simulation.stepping: error``, the default) or the
+earlier hand-set rules (:func:`rule_steps`, ``stepping: rules``; ``fixed``: one tick).
+The rest of this docstring describes the rules.
 
 Time is counted in integer *ticks* of the base step ``simulation.dt_s``; every physics step
 is a whole number of ticks, so sample instants (every ``ticks_per_sample``) and the analysis
@@ -51,8 +54,9 @@ CK_REJ_ERR, CK_REJ_EVENT, CK_EVALS = 7, 8, 9
 NCK = 10
 # schedule (int64): ticks of the run; SC_COARSE: the coarse step (rules) or the largest step
 # (error control) [ticks]; SC_MODE: the step scheme.
-SC_TPS, SC_END, SC_W0, SC_W1, SC_COARSE, SC_MODE = 0, 1, 2, 3, 4, 5
-NSC = 6
+SC_TPS, SC_END, SC_W0, SC_W1, SC_COARSE, SC_MODE, SC_ESTIMATE = 0, 1, 2, 3, 4, 5, 6
+NSC = 7
+EST_HALVES, EST_DOUBLING = 0, 1  # the error estimate (error_steps)
 MODE_RULES, MODE_ERROR = 0, 1  # (a fixed step: the rules with coarse = 1 tick)
 # rule (float64): dt [s], touchdown lead [s], contact settle [s], max depth [m], step growth
 # after a touchdown [s/s], approach fraction [-], approach acceleration bound [m/s^2]; the
@@ -257,6 +261,52 @@ def _event(z0, z1, push0, legs, st, site_xpos):
     return -1.0 if first > 1.0 else first
 
 
+@nb.njit(cache=True, inline="always")
+def _scaled(e, a, b, atol, rtol):
+    """|e| against atol + rtol max(|a|, |b|)."""
+    return abs(e) / (atol + rtol * max(abs(a), abs(b)))
+
+
+@nb.njit(cache=True, inline="always")
+def _doubling_norm(qpos, qvel, force, stp, atol_q, atol_v, atol_f, rtol):
+    """The error norm of step doubling: the halves' end state against the whole step's."""
+    err = 0.0
+    for c in range(qpos.shape[0]):
+        err = max(err, abs(qpos[c] - stp.qpos[c]) / atol_q)
+    for c in range(qvel.shape[0]):
+        err = max(err, _scaled(qvel[c] - stp.qvel[c], qvel[c], stp.qvel[c], atol_v, rtol))
+    for i in range(force.shape[0]):
+        for k in range(4):
+            fa, fb = force[i, K.FC_SENSED + k], stp.sensed[i, k]
+            err = max(err, _scaled(fa - fb, fa, fb, atol_f, rtol))
+    return err
+
+
+@nb.njit(cache=True, inline="always")
+def _halves_norm(qvel, force, sv0, sv1, h1, h2, atol_q, atol_v, atol_f, rtol):
+    """The error norm of the embedded estimate from the two halves (module docstring):
+    positions: semi-implicit Euler against the trapezoidal rule over the two halves,
+    (h1 (v1 - v0) + h2 (v2 - v1)) / 2; velocities and the sensed forces: the change of their
+    rate between the halves, (h1 + h2) / 4 |(y2 - y1) / h2 - (y1 - y0) / h1|, the two
+    halves' first-order error h^2 y''/ 2 with y'' from it. (All dofs are hinges or slides:
+    qpos and qvel share their indices.)"""
+    err = 0.0
+    quarter = 0.25 * (h1 + h2)
+    v0s, v1s = sv0.qvel, sv1.qvel
+    for c in range(qvel.shape[0]):
+        v0, v1, v2 = v0s[c], v1s[c], qvel[c]
+        err = max(err, abs(h1 * (v1 - v0) + h2 * (v2 - v1)) / (2.0 * atol_q))
+        ev = quarter * ((v2 - v1) / h2 - (v1 - v0) / h1)
+        err = max(err, _scaled(ev, v1, v2, atol_v, rtol))
+    for i in range(force.shape[0]):
+        for k in range(4):
+            c = K.FC_SENSED + k
+            f0, f1, f2 = sv0.force[i, c], sv1.force[i, c], force[i, c]
+            ef = quarter * ((f2 - f1) / h2 - (f1 - f0) / h1)
+            err = max(err, _scaled(ef, f1, f2, atol_f, rtol))
+    return err
+
+
 @nb.njit(cache=True, _nrt=False, nogil=True)
 def error_steps(
     m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched, rule, marks, max_row,
@@ -264,15 +314,19 @@ def error_steps(
 ):  # fmt: skip
     """:func:`run_steps` under error control (``simulation.stepping: error``).
 
-    Each step of H ticks is taken twice from the same state (:func:`hexapod.plant.kernel.
-    save` / ``restore``): once whole, once as two halves; the halves' end state is kept and
-    their difference from the whole step's estimates its local error (step doubling;
-    semi-implicit Euler is first order, so the error of the halves is about that difference).
-    The error norm is the largest over the state of |difference| / scale: positions
-    [m, rad] ``atol_q``; velocities [m/s, rad/s] and the sensed soil forces [N]
-    ``atol + rtol * |value|``. A step with norm > 1 is rejected and retried shorter; the
-    next step is H * min(grow, max(shrink, safety * norm^(-1/2))), between one tick
-    (``dt_s``) and ``sched[SC_COARSE]`` ticks. A one-tick step is taken once, unchecked.
+    Each step of H ticks is taken as two halves from a saved state (:func:`hexapod.plant.
+    kernel.save` / ``restore``: MuJoCo's and the kernel's whole state). Its local error is
+    estimated (``sched[SC_ESTIMATE]``) either from the two halves alone
+    (:func:`_halves_norm`: semi-implicit Euler against the trapezoidal rule for positions,
+    the change of rate between the halves for velocities and sensed forces; two
+    evaluations) or by step doubling (:func:`_doubling_norm`: the halves against the step
+    taken whole from the same state, three evaluations; semi-implicit Euler is first
+    order, so the halves' error is about that difference). The norm is the largest over
+    the state of |error| / scale: positions [m, rad] ``atol_q``; velocities [m/s, rad/s]
+    and the sensed soil forces [N] ``atol + rtol * |value|``. A step with norm > 1 is
+    rejected and retried shorter; the next step is H * min(grow, max(shrink, safety *
+    norm^(-1/2))), between one tick (``dt_s``) and ``sched[SC_COARSE]`` ticks. A one-tick
+    step is taken once, unchecked.
 
     Contact events: a heel or toe entering or leaving the soil, or the pushing set changing,
     within a sub-step longer than one tick rejects the step (a half that ends before the
@@ -342,18 +396,20 @@ def error_steps(
             err = 0.0
         else:
             K.save(mj, st, sv0)
-            # the whole step, kept only as the estimate's other half
-            timestep[0] = nt * dt
-            K.step(t, nt * dt, False, mj, legs, par, st, log, -1)
-            mj_step2(m_addr, d_addr)
-            for c in range(qpos.shape[0]):
-                stp.qpos[c] = qpos[c]
-            for c in range(qvel.shape[0]):
-                stp.qvel[c] = qvel[c]
-            for i in range(n):
-                for k in range(4):
-                    stp.sensed[i, k] = st.force[i, K.FC_SENSED + k]
-            K.restore(sv0, mj, st)
+            doubling = sched[SC_ESTIMATE] == EST_DOUBLING
+            if doubling:  # the whole step, kept only as the estimate's other half
+                timestep[0] = nt * dt
+                K.step(t, nt * dt, False, mj, legs, par, st, log, -1)
+                mj_step2(m_addr, d_addr)
+                clock[CK_EVALS] += 1
+                for c in range(qpos.shape[0]):
+                    stp.qpos[c] = qpos[c]
+                for c in range(qvel.shape[0]):
+                    stp.qvel[c] = qvel[c]
+                for i in range(n):
+                    for k in range(4):
+                        stp.sensed[i, k] = st.force[i, K.FC_SENSED + k]
+                K.restore(sv0, mj, st)
             n1 = nt // 2
             n2 = nt - n1
             for i in range(n):
@@ -362,30 +418,16 @@ def error_steps(
             _sub_step(m_addr, d_addr, timestep, tick, n1, dt, w0, w1, mj, legs, par, st, log,
                       log_row)  # fmt: skip
             ev1 = _event(z_a, z_b, sv0.contact[:, :, K.ST_PUSH], legs, st, site_xpos)
-            clock[CK_EVALS] += 2
-            # (the pushing flags after the first half are in st.contact: keep a copy)
-            K.save(mj, st, sv1)
+            K.save(mj, st, sv1)  # the middle (and its pushing flags)
             _sub_step(m_addr, d_addr, timestep, tick + n1, n2, dt, w0, w1, mj, legs, par, st,
                       log, -1)  # fmt: skip
-            clock[CK_EVALS] += 1
+            clock[CK_EVALS] += 2
             ev2 = _event(z_b, z_c, sv1.contact[:, :, K.ST_PUSH], legs, st, site_xpos)
-            # the error norm of the halves' end state against the whole step's
-            err = 0.0
-            for c in range(qpos.shape[0]):
-                e = abs(qpos[c] - stp.qpos[c]) / atol_q
-                if e > err:
-                    err = e
-            for c in range(qvel.shape[0]):
-                v = max(abs(qvel[c]), abs(stp.qvel[c]))
-                e = abs(qvel[c] - stp.qvel[c]) / (atol_v + rtol * v)
-                if e > err:
-                    err = e
-            for i in range(n):
-                for k in range(4):
-                    fa, fb = st.force[i, K.FC_SENSED + k], stp.sensed[i, k]
-                    e = abs(fa - fb) / (atol_f + rtol * max(abs(fa), abs(fb)))
-                    if e > err:
-                        err = e
+            if doubling:
+                err = _doubling_norm(qpos, qvel, st.force, stp, atol_q, atol_v, atol_f, rtol)
+            else:
+                err = _halves_norm(qvel, st.force, sv0, sv1, n1 * dt, n2 * dt, atol_q, atol_v,
+                                   atol_f, rtol)  # fmt: skip
             if not err <= 1.0:  # (NaN too) rejected: shorter, from the same state
                 K.restore(sv0, mj, st)
                 mj_step1(m_addr, d_addr)
