@@ -257,7 +257,6 @@ _INDEX_LIST = [
           "contact event within dt_s"),
     Index("step_evaluations", "step evaluations", "", "kernel + MuJoCo step evaluations (error "
           "control: the whole step and its two halves, rejected ones included)"),
-    Index("stepping", "stepping", "", "the step scheme: error, fixed or rules"),
     Index("dt_s", "base step", "h", "the base physics step simulation.dt_s", fmt=".3g"),
     Index("dt_coarse_s", "coarse step", "", "the step between touchdowns", fmt=".3g"),
     Index("us_per_step", "wall time per step", "", "wall time per physics step",

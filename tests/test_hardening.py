@@ -223,7 +223,7 @@ CASES = [
     ("baseline_missing", {}, ["run", *SHORT, "--expect", "b.json"], ["b.json", "cannot read"]),
     # 8. messages that help
     ("typo_key", {}, ["run", "--set", "simulation.duraton_s=3"],
-     ["simulation.duraton_s", "allowed: duration_s, dt_s", "did you mean 'duration_s'?"]),
+     ["simulation.duraton_s", "allowed: duration_s, stepping, dt_s", "did you mean 'duration_s'?"]),
     ("typo_section", {"s.yaml": "simulaton: {duration_s: 1}\n"}, ["validate", "s.yaml"],
      ["simulaton", "allowed: name, robot", "did you mean 'simulation'?"]),
     ("typo_command", {}, ["rnu"],

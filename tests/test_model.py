@@ -142,7 +142,7 @@ def test_model_readme_states_the_default_steps():
 
     sim = Scenario().simulation
     text = (Path(__file__).resolve().parents[1] / "models" / "hexapod" / "README.md").read_text()
-    quoted = re.search(r"base step \(([\d.e-]+) s: .* from ([\d.e-]+) s to ([\d.e-]+) s", text,
+    quoted = re.search(r"base step \(([\d.e-]+) s: .*\sfrom ([\d.e-]+) s to ([\d.e-]+) s", text,
                        re.S)  # fmt: skip
     assert (float(quoted[1]), float(quoted[2]), float(quoted[3])) == (
         sim.dt_s, sim.dt_s, sim.dt_max_s)  # fmt: skip

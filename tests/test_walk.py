@@ -31,7 +31,6 @@ def test_metrics_are_complete(default_walk):
         m["dt_s"] == 2.5e-6
         and m["dt_coarse_s"] == pytest.approx(1e-3)  # the longest step: dt_max_s
         and m["simulated_s"] == pytest.approx(3.0)
-        and m["stepping"] == "error"
     )
     # error control: one-tick steps only at contact events, far fewer steps than 3 s / 2.5e-6 s
     assert 0 < m["fine_steps"] < m["steps"] < 1_200_000 / 20
