@@ -300,10 +300,8 @@ def cmd_run(args) -> int:
         return EXIT_USAGE
     out = args.out or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     sim_s = scn.simulation
-    steps = (f"{sim_s.dt_s:g} s" if sim_s.dt_coarse_s is None
-             else f"{sim_s.dt_coarse_s:g} s, {sim_s.dt_s:g} s at contact events")  # fmt: skip
     if not args.quiet:
-        print(f"hexapod run: {scn.name}: {sim_s.duration_s:g} s simulated in steps of {steps} "
+        print(f"hexapod run: {scn.name}: {sim_s.duration_s:g} s simulated, {_step_text(scn)} "
               f"-> {out}/", file=sys.stderr)  # fmt: skip
     from hexapod.progress import Bar
 
@@ -329,6 +327,10 @@ def cmd_run(args) -> int:
         f"({m['real_time_factor']:.2f}x real time, the CSV rows written meanwhile included); "
         f"metrics over t = [{m['window_s'][0]:g}, {m['window_s'][1]:g}] s"
     )
+    if scn.simulation.stepping == "error":
+        print(f"  steps: {m['steps']} accepted ({m['fine_steps']} of one dt_s), "
+              f"{m['rejected_steps']} rejected on the error test, {m['event_steps']} retried to "
+              f"locate a contact event; {m['step_evaluations']} evaluations")  # fmt: skip
     if m.get("startup_s", 0.0) > STARTUP_NOTE_S:
         print(
             f"  (and {m['startup_s']:.1f} s before the first step compiling the step loop: "
@@ -709,6 +711,20 @@ def window_note(scn, metrics) -> str:
                 f"gait cycles of {loco.cycle_time_s:g} s, so the metrics include the start "
                 f"transient; simulate at least {need:g} s for steady-state indices")  # fmt: skip
     return ""
+
+
+def _step_text(scn) -> str:
+    """The run header's account of the step scheme."""
+    sim = scn.simulation
+    if sim.stepping == "error":
+        tol = sim.tolerance
+        return (f"error-controlled steps of {sim.dt_s:g}-{scn.coarse_ticks * sim.dt_s:g} s "
+                f"(rtol {tol.rtol:g}, atol {tol.atol_m:g} m, {tol.atol_m_s:g} m/s, "
+                f"{tol.atol_N:g} N)")  # fmt: skip
+    if scn.coarse_ticks == 1:
+        return f"fixed steps of {sim.dt_s:g} s"
+    return (f"steps of {scn.coarse_ticks * sim.dt_s:g} s by the step rules, {sim.dt_s:g} s at "
+            "contact events")  # fmt: skip
 
 
 def cmd_bench(args) -> int:
