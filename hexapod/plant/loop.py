@@ -396,6 +396,9 @@ def error_steps(
             err = 0.0
         else:
             K.save(mj, st, sv0)
+            # MuJoCo's warnings of a bad state: a rejected attempt's do not count
+            w_acc, w_vel, w_pos, w_ctrl = (warning[_BADQACC], warning[_BADQVEL],
+                                           warning[_BADQPOS], warning[_BADCTRL])  # fmt: skip
             doubling = sched[SC_ESTIMATE] == EST_DOUBLING
             if doubling:  # the whole step, kept only as the estimate's other half
                 timestep[0] = nt * dt
@@ -430,6 +433,8 @@ def error_steps(
                                    atol_f, rtol)  # fmt: skip
             if not err <= 1.0:  # (NaN too) rejected: shorter, from the same state
                 K.restore(sv0, mj, st)
+                warning[_BADQACC], warning[_BADQVEL] = w_acc, w_vel
+                warning[_BADQPOS], warning[_BADCTRL] = w_pos, w_ctrl
                 mj_step1(m_addr, d_addr)
                 clock[CK_REJ_ERR] += 1
                 f = safety / np.sqrt(err) if np.isfinite(err) else shrink
