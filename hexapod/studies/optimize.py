@@ -692,7 +692,7 @@ def run_optimization(
 def _fine_tree(opt: Optimization, params: dict[str, Any]) -> dict[str, Any]:
     tree = opt.tree(params)
     tree["simulation"]["dt_s"] = opt.confirm_dt_s
-    tree["simulation"]["dt_coarse_s"] = None
+    tree["simulation"]["stepping"] = "fixed"
     return tree
 
 
