@@ -98,6 +98,12 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     run.add_argument("--rtol", type=float, default=0.01, help="rtol of --expect (0.01)")
     run.add_argument("--no-record", action="store_true", help="write no run.rrd / run.mcap")
+    run.add_argument(
+        "--check-convergence", action="store_true",
+        help="after the run, run it again at simulation.tolerance x 0.1 (stepping fixed / "
+        "rules: the steps / 10) and report each index's difference and whether it is within "
+        "its tolerance (metrics.json 'convergence'; = --set simulation.check_convergence=true)",
+    )  # fmt: skip
 
     def backend_args(q, what):
         q.add_argument("--backend", choices=("local", "ray"), default="local",
@@ -115,6 +121,9 @@ def _parser() -> argparse.ArgumentParser:
     cmp.add_argument("--out", type=Path, help="output folder (default runs/compare-<time>/)")
     backend_args(cmp, "runs")
     cmp.add_argument("--quiet", action="store_true", help="no progress bar")
+    cmp.add_argument("--check-convergence", action="store_true",
+                     help="check every run's convergence as `hexapod run --check-convergence` "
+                     "does (= --set simulation.check_convergence=true)")  # fmt: skip
 
     val = sub.add_parser("validate", help="check scenario, sweep or optimisation files "
                          "without running them")  # fmt: skip
@@ -147,6 +156,10 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--retry-failed", action="store_true", help="run failed runs again")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.add_argument("--list", action="store_true", help="print the runs and exit")
+    sw.add_argument("--check-convergence", type=float, metavar="FRACTION",
+                    help="check the convergence of this fraction of the runs, in [0, 1] "
+                    "(chosen by the sweep's seed; overrides the file's "
+                    "check_convergence)")  # fmt: skip
 
     op = sub.add_parser("optimize", help="search gaits and gains for an objective "
                         "(differential evolution, resumable)")  # fmt: skip
@@ -157,6 +170,10 @@ def _parser() -> argparse.ArgumentParser:
     op.add_argument("--resume", action="store_true", help="reuse the evaluations already in "
                     "the output folder (after an interruption, or to extend a search)")  # fmt: skip
     op.add_argument("--quiet", action="store_true", help="no progress bar")
+    op.add_argument("--check-convergence", type=float, metavar="FRACTION",
+                    help="check the convergence of this fraction of the evaluations, in "
+                    "[0, 1] (chosen by the seed; overrides the file's check_convergence); "
+                    "the best point is always checked")  # fmt: skip
 
     st = sub.add_parser("study", help="regenerate a study report (paper: docs/study/)")
     st.add_argument("name", choices=("paper",), help="paper: reproduce Silva et al. (2006)")
@@ -242,10 +259,17 @@ def _workers_problem(workers: int | None) -> str | None:
     return None
 
 
+#: The override of ``--check-convergence`` (run, compare).
+CHECK_OVERRIDE = "simulation.check_convergence=true"
+
+
 def _load(args):
     from hexapod.scenario import load_scenario
 
-    return load_scenario(args.scenario, args.overrides, check_plan=True)
+    overrides = list(args.overrides)
+    if getattr(args, "check_convergence", False):
+        overrides.append(CHECK_OVERRIDE)
+    return load_scenario(args.scenario, overrides, check_plan=True)
 
 
 def format_summary(metrics: dict) -> str:
@@ -305,12 +329,32 @@ def cmd_run(args) -> int:
     if not args.quiet:
         print(f"hexapod run: {scn.name}: {sim_s.duration_s:g} s simulated in steps of {steps} "
               f"-> {out}/", file=sys.stderr)  # fmt: skip
+    if sim_s.check_convergence and not args.quiet:
+        from hexapod.convergence import FACTOR, settings_text
+
+        print(f"  then the convergence check: the run again at "
+              f"{settings_text({'stepping': sim_s.stepping, 'factor': FACTOR})}",
+              file=sys.stderr)  # fmt: skip
+    import contextlib
+
     from hexapod.progress import Bar
 
-    with Bar(sim_s.duration_s, "s", scn.name, not args.quiet, simulated=True) as bar:
+    with Bar(sim_s.duration_s, "s", scn.name, not args.quiet, simulated=True) as bar, \
+            contextlib.ExitStack() as later:  # fmt: skip
+        check_bar: list = []
+
+        def check_progress(fraction, t):  # the check's own bar, once the run's is done
+            if not check_bar:
+                bar.close()
+                check_bar.append(later.enter_context(Bar(
+                    sim_s.duration_s, "s", f"{scn.name} convergence check", not args.quiet,
+                    simulated=True)))  # fmt: skip
+            check_bar[0].to(t)
+
         outcome = run_to_dir(scn, out, lambda fraction, t: bar.to(t),
                              record=not args.no_record,
-                             claim="exclusive" if args.out else "fresh")  # fmt: skip
+                             claim="exclusive" if args.out else "fresh",
+                             check_progress=check_progress)  # fmt: skip
     out = outcome.out
     if outcome.status == "io_error":
         _error(f"{outcome.error}; timeseries.csv holds whole rows only")
@@ -318,6 +362,10 @@ def cmd_run(args) -> int:
     if outcome.status == "diverged":
         _error(f"{outcome.error}\n  outputs up to that time are in {out}/")
         return EXIT_DIVERGED
+    if outcome.status == "interrupted" and "convergence" in outcome.metrics:
+        _error(f"{outcome.error}; in {out}/ (metrics.json: the run's indices, and "
+               "'convergence' with status interrupted)")  # fmt: skip
+        return EXIT_INTERRUPTED
     if outcome.status == "interrupted":
         t = outcome.metrics.get("simulated_s")
         at = f" at t = {t:g} s (simulated)" if t is not None else ""
@@ -337,6 +385,10 @@ def cmd_run(args) -> int:
     if note := window_note(scn, m):
         print(f"  ({note})")
     print(format_summary(m))
+    if "convergence" in m:
+        from hexapod.convergence import format_check
+
+        print("\n" + format_check(m["convergence"]))
     files = [f.name for f in sorted(out.iterdir()) if f.is_file()]
     print(f"\noutputs: {out}/ ({', '.join(files)})")
     if (out / "run.rrd").is_file():
@@ -369,6 +421,8 @@ def cmd_compare(args) -> int:
     if len(args.scenarios) + 2 * args.paper < 2:
         _error("compare needs two or more scenario files, or --paper")
         return EXIT_USAGE
+    if args.check_convergence:
+        args.overrides = [*args.overrides, CHECK_OVERRIDE]
     items = paper_scenarios() if args.paper else []
     items += [load_scenario(f, args.overrides, check_plan=True) for f in args.scenarios]
     if args.out is not None and (problem := _out_problem(args.out, folder=True)):
@@ -602,10 +656,11 @@ def cmd_sweep(args) -> int:
     if not (math.isfinite(args.connect_timeout) and 0 < args.connect_timeout <= 3600):
         _error(f"--connect-timeout must be in (0, 3600] s, got {args.connect_timeout}")
         return EXIT_USAGE
-    spec = sw.load_sweep(args.sweep)
+    spec = sw.load_sweep(args.sweep, check_convergence=args.check_convergence)
     if args.list:
         for r in spec.runs:
-            print(f"{r.index:4d}  {r.key}  " + "  ".join(f"{k}={v}" for k, v in r.params.items()))
+            print(f"{r.index:4d}  {r.key}  " + "  ".join(f"{k}={v}" for k, v in r.params.items())
+                  + ("  (convergence check)" if r.checked else ""))  # fmt: skip
         return EXIT_OK
     out = args.out or Path("runs") / "sweeps" / spec.name
     backend = _backend(args, out)
@@ -629,6 +684,19 @@ def cmd_sweep(args) -> int:
         print(f"  run {r['index']} ({params}): {r['status']}: {r['error']}")
     if res.failed and not args.retry_failed:
         print("  (a failed run stays in the table: `--retry-failed` runs the failed ones again)")
+    if checked := res.checked:
+        from hexapod.vocabulary import CONVERGENCE_COLUMNS
+
+        within, col = CONVERGENCE_COLUMNS
+        bad = [r for r in checked if not r[within]]
+        print(f"convergence check of {len(checked)} runs (columns {within}, {col}): "
+              f"{len(checked) - len(bad)} within tolerance"
+              + (f", {len(bad)} NOT within" if bad else ""))  # fmt: skip
+        for r in bad:
+            params = ", ".join(f"{k}={r[k]}" for k in spec.parameters)
+            ratio = r.get(col)
+            at = f"{ratio:.3g}" if isinstance(ratio, float) else "unknown"
+            print(f"  run {r['index']} ({params}): worst |difference| / tolerance {at}")
     if res.interrupted:
         _error("interrupted; finished runs are kept, run the same command again to resume")
         return EXIT_INTERRUPTED
@@ -641,7 +709,7 @@ def cmd_optimize(args) -> int:
     if problem := _workers_problem(args.workers):
         _error(problem)
         return EXIT_USAGE
-    spec = opt_mod.load_optimization(args.optimization)
+    spec = opt_mod.load_optimization(args.optimization, check_convergence=args.check_convergence)
     out = args.out or Path("runs") / "optimizations" / spec.name
     log = out / "evaluations.jsonl"
     if log.is_file() and log.stat().st_size and not args.resume:

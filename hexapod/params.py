@@ -85,3 +85,9 @@ STEP_TOLERANCE = MappingProxyType({"rtol": 1e-3, "atol_m": 1e-6, "atol_m_s": 1e-
 #: ODEs I, II.4): the safety factor on the optimal step and the bounds on its change per
 #: step [-].
 STEP_CONTROLLER = MappingProxyType({"safety": 0.9, "grow": 2.0, "shrink": 0.2})
+
+#: Not the paper's: the convergence check (``simulation.check_convergence``,
+#: ``hexapod run --check-convergence``, :mod:`hexapod.convergence`) runs a scenario again
+#: with every ``simulation.tolerance`` times this factor (``stepping: fixed`` / ``rules``:
+#: the steps divided by its inverse, 10) [-].
+CONVERGENCE_CHECK_FACTOR = 0.1

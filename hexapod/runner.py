@@ -25,8 +25,9 @@ try:
 except ImportError:  # no flock on this platform (Windows): the live-run check is skipped
     fcntl = None
 
-#: Metrics that depend on the machine, not the model: never compared with a baseline.
-UNCOMPARED = {"status", "contact_fallback_steps", *V.MACHINE_DEPENDENT}
+#: Metrics that depend on the machine, not the model, and the convergence check's verdict
+#: (a property of the numerics): never compared with a baseline.
+UNCOMPARED = {"status", "contact_fallback_steps", V.CONVERGENCE, *V.MACHINE_DEPENDENT}
 
 
 @dataclass
@@ -130,10 +131,17 @@ def _short_path(path: Path, limit: int = 120) -> str:
 
 
 def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True,
-               claim: str = "exclusive") -> RunOutcome:  # fmt: skip
+               claim: str = "exclusive", check_progress=None) -> RunOutcome:  # fmt: skip
     """Simulate ``scenario`` writing scenario.yaml, timeseries.csv, metrics.json in ``out``,
     and the recordings run.rrd and run.mcap (``output.rerun``/``output.mcap``; ``record``
     False skips both).
+
+    With ``simulation.check_convergence`` the finished run's metrics.json is written, then
+    the convergence check runs (:func:`hexapod.convergence.check`, ``check_progress`` its
+    progress callback) and metrics.json is written again with it under ``convergence``
+    (the recordings, closed with the run, hold the run's metrics without it). A Ctrl-C in
+    the check: status "interrupted" with the run's metrics whole and ``convergence``
+    saying it was interrupted.
 
     The model is built and the plan checked before the folder is created, so bad input
     leaves nothing behind; the folder is then claimed (:func:`claim_folder`, ``claim``:
@@ -151,12 +159,18 @@ def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True
     _signals.checkpoint()  # a Ctrl-C in the start-up of `hexapod run`: nothing written yet
     out, marker = claim_folder(out, claim)
     try:
-        return _run_claimed(sim, scenario, out, marker, progress, record)
+        return _run_claimed(sim, scenario, out, marker, progress, record, check_progress)
     finally:
         marker.close()  # written and closed in the run; closed here if that failed
 
 
-def _run_claimed(sim, scenario: Scenario, out: Path, marker, progress, record: bool):
+#: The error of a run whose convergence check was interrupted (the run itself finished).
+CHECK_INTERRUPTED = ("interrupted during the convergence check (the run itself finished: "
+                     "its outputs are whole)")  # fmt: skip
+
+
+def _run_claimed(sim, scenario: Scenario, out: Path, marker, progress, record: bool,
+                 check_progress=None):  # fmt: skip
     """The body of :func:`run_to_dir`, ``out`` claimed and locked."""
     from hexapod import _signals
     from hexapod.sim import SimulationDiverged
@@ -186,6 +200,17 @@ def _run_claimed(sim, scenario: Scenario, out: Path, marker, progress, record: b
             write_metrics(out / "metrics.json", metrics)
             return RunOutcome(out, "diverged", metrics, str(err))
         write_metrics(out / "metrics.json", result.metrics)
+        if scenario.simulation.check_convergence:
+            from hexapod import convergence
+
+            try:
+                conv = convergence.check(scenario, result.metrics, progress=check_progress)
+            except KeyboardInterrupt:
+                result.metrics[V.CONVERGENCE] = convergence.interrupted(scenario)
+                write_metrics(out / "metrics.json", result.metrics)
+                return RunOutcome(out, "interrupted", result.metrics, CHECK_INTERRUPTED)
+            result.metrics[V.CONVERGENCE] = conv
+            write_metrics(out / "metrics.json", result.metrics)
     except KeyboardInterrupt as err:  # in the run, or while the outputs were being opened
         _shut(sinks, abort=False)
         t = getattr(err, "t", None)  # a SimulationInterrupted from the run loop has it
@@ -261,11 +286,17 @@ def _io_failure(out: Path, sinks: list, err: OSError) -> RunOutcome:
     return RunOutcome(out, "io_error", metrics, error)
 
 
-def flatten(metrics: dict[str, Any]) -> dict[str, float]:
+def flatten(metrics: dict[str, Any], convergence: bool = False) -> dict[str, float]:
     """The comparable metrics, flattened as :func:`hexapod.vocabulary.flatten` names them
-    (``name``, ``name.hip``, ``name.L3``), without the machine-dependent ones."""
-    return {k: v for k, v in V.flatten(metrics).items()
-            if k.split(".")[0] not in UNCOMPARED and k.split(".")[0] != "tolerances"}  # fmt: skip
+    (``name``, ``name.hip``, ``name.L3``), without the machine-dependent ones; with
+    ``convergence`` (the rows of sweeps and optimisations) the convergence check's
+    :data:`~hexapod.vocabulary.CONVERGENCE_COLUMNS` too, when the run has them."""
+    flat = V.flatten(metrics)
+    out = {k: v for k, v in flat.items()
+           if k.split(".")[0] not in UNCOMPARED and k.split(".")[0] != "tolerances"}  # fmt: skip
+    if convergence:
+        out.update({k: flat[k] for k in V.CONVERGENCE_COLUMNS if k in flat})
+    return out
 
 
 @dataclass

@@ -364,6 +364,15 @@ class Simulation(_Section):
         description="stepping 'error': the longest step [s] (rounded down to whole dt_s)",
     )  # fmt: skip
     tolerance: Tolerance = Tolerance()
+    check_convergence: bool = Field(
+        False,
+        description="after the run, run it again with every simulation.tolerance x 0.1 "
+        "(stepping 'fixed': dt_s / 10; 'rules': dt_s and dt_coarse_s / 10) and report each "
+        "index with a convergence tolerance: its relative difference and whether it is "
+        "within that tolerance (metrics.json 'convergence'); costs the tightened run. Read "
+        "by hexapod run (--check-convergence), compare, sweeps and optimisations (from "
+        "Python: hexapod.convergence.check)",
+    )
     dt_coarse_s: float | None = Field(
         5e-4,
         gt=0,
@@ -475,11 +484,34 @@ class Scenario(_Section):
         if sim.duration_s < sim.dt_s:
             problems.append(("simulation.duration_s", sim.duration_s,
                              f"must be at least one timestep ({sim.dt_s:g} s)"))  # fmt: skip
+        problems += self._check_problems()
         problems += self._cost_problems()
         problems += _law_problems(self)
         if problems:
             raise _Inconsistent(problems)
         return self
+
+    def _check_problems(self) -> list[tuple[str, Any, str]]:
+        """``check_convergence`` under stepping 'fixed' or 'rules': the tightened run's step
+        dt_s / 10 must be a valid dt_s, its cost within MAX_STEPS (hexapod.convergence)."""
+        sim = self.simulation
+        if not sim.check_convergence or sim.stepping == "error":
+            return []
+        divisor = round(1 / params.CONVERGENCE_CHECK_FACTOR)
+        dt = sim.dt_s / divisor
+        lowest = next(m.ge for m in type(sim).model_fields["dt_s"].metadata
+                      if getattr(m, "ge", None) is not None)  # fmt: skip
+        if dt < lowest * (1 - 1e-9):
+            return [("simulation.check_convergence", True,
+                     f"the check re-runs at simulation.dt_s / {divisor} = {dt:g} s, below the "
+                     f"shortest step {lowest:g} s: simulation.dt_s >= {lowest * divisor:g} s, "
+                     "or stepping: error")]  # fmt: skip
+        if sim.duration_s / dt > MAX_STEPS:
+            return [("simulation.check_convergence", True,
+                     f"the check re-runs at simulation.dt_s / {divisor} = {dt:g} s: "
+                     f"{sim.duration_s / dt:.3g} steps, at most {MAX_STEPS:.3g} (a shorter "
+                     "simulation.duration_s or a larger dt_s)")]  # fmt: skip
+        return []
 
     def _cost_problems(self) -> list[tuple[str, Any, str]]:
         """The run's cost, checked before it starts: base steps and timeseries memory."""

@@ -233,6 +233,8 @@ class Index:
             return "-"
         if isinstance(value, str):
             return value
+        if isinstance(value, bool):
+            return "yes" if value else "no"
         if isinstance(value, int) and not isinstance(value, bool) and self.scale == 1.0:
             return str(value)
         v = float(value) * self.scale
@@ -311,6 +313,13 @@ _INDEX_LIST = [
           "runs of the fixed-point iteration"),
     Index("contact_fallback_steps", "contact fall-back steps", "",
           "steps solved by the explicit contact fall-back"),
+    Index("convergence.within", "convergence check within tolerance", "",
+          "simulation.check_convergence: every index with a convergence tolerance within it "
+          "of the same run at simulation.tolerance x 0.1 (stepping fixed / rules: the steps "
+          "/ 10); its per-index differences are under 'convergence' in metrics.json"),
+    Index("convergence.worst_ratio", "convergence check worst ratio", "",
+          "simulation.check_convergence: the largest abs(relative difference) / tolerance "
+          "over those indices (within tolerance: at most 1)", fmt=".3g"),
 ]
 for _j in JOINTS:
     _INDEX_LIST += [
@@ -383,6 +392,11 @@ PLOTTED = (
 )  # fmt: skip
 #: The indices the accuracy benchmark holds to a convergence tolerance.
 CONVERGED = tuple(k for k, ix in INDICES.items() if ix.tolerance is not None)
+#: The metrics.json block of the convergence check (:mod:`hexapod.convergence`): it flattens
+#: to its verdict and worst ratio only (:data:`CONVERGENCE_COLUMNS`, the columns of sweep and
+#: optimisation tables); its per-index detail stays in metrics.json.
+CONVERGENCE = "convergence"
+CONVERGENCE_COLUMNS = ("convergence.within", "convergence.worst_ratio")
 
 
 def index(key: str) -> Index:
@@ -415,10 +429,19 @@ def known(key: str) -> bool:
 
 def flatten(metrics: dict[str, Any], prefix: str = "") -> dict[str, float]:
     """Numeric metrics as flat keys -> value: ``name``, ``name.hip`` (per joint),
-    ``name.L3`` (per leg), ``window_s.start`` / ``.end``. Counts stay ints."""
+    ``name.L3`` (per leg), ``window_s.start`` / ``.end``. Counts stay ints. The convergence
+    check's block gives :data:`CONVERGENCE_COLUMNS` alone (``convergence.within`` a bool,
+    ``convergence.worst_ratio`` a float; absent when not known)."""
     flat: dict[str, float] = {}
     for key, value in metrics.items():
         name = f"{prefix}{key}"
+        if name == CONVERGENCE and isinstance(value, dict):
+            within, worst = value.get("within"), value.get("worst_ratio")
+            if isinstance(within, bool):
+                flat[CONVERGENCE_COLUMNS[0]] = within
+            if isinstance(worst, int | float) and not isinstance(worst, bool):
+                flat[CONVERGENCE_COLUMNS[1]] = float(worst)
+            continue
         if isinstance(value, dict):
             flat.update(flatten(value, name + "."))
         elif isinstance(value, list | tuple):

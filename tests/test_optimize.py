@@ -108,9 +108,14 @@ def test_analytic_constrained_optimum_failures_recorded(tmp_path):
     # every feasible row meets the constraint, every ok row over it is marked infeasible
     assert all(r["hip_error_rms_z_m"] <= 0.01 for r in rows if r["feasible"])
     assert any(r["status"] == "ok" and not r["feasible"] for r in rows)
-    # only the runnable points reached the backend, each once
+    # only the runnable points reached the backend, each once, and the best point's
+    # convergence check (its scenario at tolerance / 10: the analytic indices do not move)
     ran = [r for r in rows if r["status"] != "unreachable"]
-    assert backend.calls == len(ran) == res.computed
+    assert backend.calls == len(ran) + 1 == res.computed
+    assert res.check["status"] == "ok" and res.check["within"] is True
+    assert res.check["worst_ratio"] == 0.0
+    assert set(res.check["indices"]) == {"energy_per_distance_J_m", "mean_abs_power_W",
+                                         "hip_error_rms_z_m"}  # fmt: skip
     assert len({r["key"] for r in rows}) == len(rows)
     # the outputs
     table = pq.read_table(tmp_path / "out" / "evaluations.parquet").to_pylist()
@@ -154,12 +159,13 @@ def test_seeded_rerun_is_identical_and_resume_computes_nothing_twice(tmp_path):
     assert _evals(resumed) == _evals(first)
     # exactly what the log lacked was simulated: no evaluation twice
     ran_total = sum(r["status"] != "unreachable" for r in first.evaluations)
-    assert backend.calls == ran_total - 17
+    assert backend.calls == ran_total - 17 + 1  # and the best point's convergence check
     assert resumed.reused == len(logged)
     keys = [
         json.loads(line)["key"] for line in (out / "evaluations.jsonl").read_text().splitlines()
     ]
-    assert len(keys) == len(set(keys)) == len(first.evaluations)
+    assert len(keys) == len(set(keys)) == len(first.evaluations) + 1
+    assert resumed.check == first.check
 
 
 def test_ray_gives_the_same_evaluations(tmp_path, ray_local):
@@ -216,7 +222,8 @@ def test_short_real_optimisation_from_the_cli(tmp_path, capsys):
     summary = json.loads((out / "optimization.json").read_text())
     logged = len((out / "evaluations.jsonl").read_text().splitlines())
     n = summary["evaluations"]  # scipy's population: at least 5 points, 3 generations
-    assert 10 <= n <= 15 and logged == n + 2  # and the fine-step re-runs of best and base
+    # and the fine-step re-runs of best and base, and the best point's convergence check
+    assert 10 <= n <= 15 and logged == n + 3
     assert f"{n} evaluations ({logged} computed now, 0 from the log)" in printed
     best, base = summary["best"], summary["base"]
     assert best["objective"] <= base["objective"]  # the base is in the first generation

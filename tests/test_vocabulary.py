@@ -28,7 +28,18 @@ def test_every_metric_has_an_index_and_counts_stay_integers():
     # what hexapod.sim adds under ground.max_penetration_m: self_consistent
     m["max_penetration_iteration"] = {"value_m": 6.9e-5, "converged": True, "rtol": 0.01,
                                       "iterations": 5, "iterates": [[4.8e-5, 6.0e-5]]}  # fmt: skip
+    # what the runner adds under simulation.check_convergence (hexapod.convergence.check):
+    # its verdict and worst ratio flatten, its per-index detail does not
+    m["convergence"] = {"factor": 0.1, "stepping": "error", "status": "ok", "within": True,
+                        "worst_ratio": 0.2, "worst_index": "mean_abs_power_W", "steps": 9,
+                        "changed": {"simulation.tolerance.rtol": [1e-3, 1e-4]},
+                        "indices": {"mean_abs_power_W": {"value": 1.0, "tightened": 1.0,
+                                                         "relative_difference": 0.0,
+                                                         "tolerance": 0.01, "within": True}},
+                        "cpu_s": 0.5}  # fmt: skip
     flat = V.flatten(m)
+    assert flat["convergence.within"] is True and flat["convergence.worst_ratio"] == 0.2
+    assert [k for k in flat if k.startswith("convergence")] == list(V.CONVERGENCE_COLUMNS)
     assert flat["max_penetration_iteration.iterations"] == 5
     assert isinstance(flat["max_penetration_iteration.iterations"], int)
     unknown = [k for k in flat if not V.known(k)]
@@ -42,9 +53,12 @@ def test_every_metric_has_an_index_and_counts_stay_integers():
     assert flat["window_s.start"] == 0.0 and flat["window_s.end"] == pytest.approx(
         1e-4 * 10 / 1e-4 * 2.5e-6
     )
-    # every registered scalar index is produced by the metrics (no stale entry)
-    stale = [k for k in V.INDICES if k not in flat and k != "status"]
+    # every registered scalar index is produced by the metrics (no stale entry; status and
+    # stepping are text)
+    stale = [k for k in V.INDICES if k not in flat and k not in ("status", "stepping")]
     assert stale == []
+    # a check without a verdict (interrupted) flattens to nothing
+    assert V.flatten({"convergence": {"status": "interrupted", "within": None}}) == {}
 
 
 def test_columns_follow_the_naming_scheme_and_carry_their_unit():
@@ -78,6 +92,8 @@ def test_display_units_and_formats():
     assert (sat.unit, sat.shown_unit, sat.text(0.00058)) == ("", "%", "0.058")
     assert V.index("touchdowns.L3").label == "touchdowns L3"
     assert V.index("us_per_step").unit == "us"
+    within = V.index("convergence.within")
+    assert (within.text(True), within.text(False), within.text(None)) == ("yes", "no", "-")
     with pytest.raises(KeyError, match="unknown index"):
         V.index("no_such_index")
 

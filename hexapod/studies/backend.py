@@ -9,7 +9,8 @@ A job is a dict with at least ``index`` and ``key`` (and, for :func:`execute`, t
 - :class:`RayBackend`: the same jobs as Ray tasks, on a local Ray or a cluster.
 
 :func:`execute` is the plain job: simulate one scenario (or run it into a folder, with every
-output, when the job names one in ``keep``) and return its flattened metrics; it never
+output, when the job names one in ``keep``), with its convergence check when the scenario
+asks for one (``simulation.check_convergence``), and return its flattened metrics; it never
 raises.
 """
 
@@ -56,7 +57,11 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
                 metrics, status, error = simulate(scn).metrics, "ok", ""
             except SimulationDiverged as err:
                 metrics, status, error = {}, "diverged", str(err)
-        row.update(status=status, error=error, metrics=flatten(metrics))
+            if status == "ok" and scn.simulation.check_convergence:
+                from hexapod import convergence
+
+                metrics["convergence"] = convergence.check(scn, metrics)
+        row.update(status=status, error=error, metrics=flatten(metrics, convergence=True))
     except Exception as err:
         row.update(status="error", error=f"{type(err).__name__}: {err}",
                    traceback=traceback.format_exc(limit=5), metrics={})  # fmt: skip

@@ -49,7 +49,28 @@ class Comparison:
             vals = "".join(f"  {ix.text(v):>{w}}" for v in r["values"])
             ratios = "".join(f"  {_fmt(x, ratio=True):>9}" for x in r["ratios"][1:])
             lines.append(f"  {r['index']:<{w0}}  {r['unit']:<4}{vals}{ratios}")
+        lines += [f"  {line}" for line in self.convergence_lines()]
         return "\n".join(lines)
+
+    @property
+    def checks(self) -> dict[str, dict[str, Any]]:
+        """The convergence check of each run that has one (metrics.json ``convergence``)."""
+        return {n: o.metrics[V.CONVERGENCE] for n, o in zip(self.names, self.outcomes, strict=True)
+                if isinstance(o.metrics.get(V.CONVERGENCE), dict)}  # fmt: skip
+
+    def convergence_lines(self) -> list[str]:
+        """One line per run with a convergence check: its verdict and worst index (none
+        when no run has one)."""
+        from hexapod.convergence import settings_text, verdict
+
+        checks = self.checks
+        if not checks:
+            return []
+        w = max(len(n) for n in checks)
+        lines = ["", "convergence check (each run again with tighter numerics):"]
+        for n, conv in checks.items():
+            lines.append(f"  {n:<{w}}  at {settings_text(conv)}: {verdict(conv)}")
+        return lines
 
 
 def _fmt(x, ratio=False) -> str:
@@ -249,6 +270,8 @@ def _write_markdown(cmp: Comparison, scns) -> None:
         ratios = " | ".join(_fmt(x, ratio=True) for x in r["ratios"][1:])
         lines.append(f"| {r['index']} | {r['unit']} | {vals} | {ratios} |")
     lines.append("")
+    if checks := cmp.checks:
+        lines += _convergence_markdown(checks)
     for p in cmp.figures:
         lines += [
             f"![{p.stem}]({p.name})",
@@ -258,3 +281,29 @@ def _write_markdown(cmp: Comparison, scns) -> None:
             "",
         ]
     (cmp.out / "comparison.md").write_text("\n".join(lines))
+
+
+def _convergence_markdown(checks: dict[str, dict[str, Any]]) -> list[str]:
+    """The runs' convergence checks: per index, each run's relative difference from its
+    tightened run and the tolerance, then each run's verdict."""
+    from hexapod.convergence import settings_text, verdict
+
+    names = list(checks)
+    keys = list(dict.fromkeys(k for c in checks.values() for k in c.get("indices") or {}))
+    lines = ["## Convergence check", "",
+             "Each run again with tighter numerics; the relative difference of each index "
+             "from the tightened run (*NOT within* its tolerance marked).", "",
+             "| index | tolerance | " + " | ".join(names) + " |",
+             "|---|---|" + "---|" * len(names)]  # fmt: skip
+    for k in keys:
+        cells = []
+        for n in names:
+            e = (checks[n].get("indices") or {}).get(k)
+            d = e.get("relative_difference") if e else None
+            text = "-" if d is None else f"{100 * d:+.3f} %"
+            cells.append(text if not e or e.get("within") else f"{text} *NOT within*")
+        lines.append(f"| {V.index(k).label} | {100 * V.index(k).tolerance:g} % | "
+                     + " | ".join(cells) + " |")  # fmt: skip
+    lines.append("")
+    lines += [f"- `{n}` (at {settings_text(c)}): {verdict(c)}" for n, c in checks.items()]
+    return [*lines, ""]

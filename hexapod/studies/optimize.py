@@ -24,6 +24,7 @@ and constraints on the indices of ``metrics.json`` (flattened as in sweep tables
       maxiter: 20
     confirm:                                      # the best re-run at a fixed fine step
       dt_s: 2.5e-6                                # default: the scenario's simulation.dt_s
+    check_convergence: 0.1                        # convergence check of 10 % of the points
 
 The search is scipy's ``differential_evolution`` (Storn & Price; population-based, the
 nearest well-kept relative of the genetic algorithms Silva, Machado et al. tuned this model
@@ -40,11 +41,20 @@ seeded search from the log and computes only what it lacks. Outputs: ``best.yaml
 ``evaluations.parquet``, ``convergence.png``, ``variables.png`` (a panel per variable),
 ``report.md`` and ``optimization.json``; the best and the base scenario are re-run at a
 fixed fine step and their indices printed next to the optimiser's.
+
+The best point's convergence is always checked (:mod:`hexapod.convergence`: its scenario
+run again at tighter numerics, one more evaluation with role "check", each index compared
+with the search's); ``check_convergence`` (a fraction in [0, 1], default 0) also checks
+that fraction of the search's points, each point in or out by a hash of the seed and its
+scenario (so a rerun checks the same ones): they run with ``simulation.check_convergence``
+on and the table gets their ``convergence.within`` and ``convergence.worst_ratio``. The
+objective and constraints read the run's own indices, never the check's.
 """
 
 from __future__ import annotations
 
 import difflib
+import hashlib
 import json
 import math
 import re
@@ -78,6 +88,7 @@ from hexapod.studies.sweep import (
     _number,
     _set_path,
     arrow_table,
+    check_fraction,
     read_log,
     read_yaml,
     resolve_base,
@@ -86,7 +97,7 @@ from hexapod.studies.sweep import (
 )
 
 _SECTIONS = {"name", "description", "base", "set", "variables", "objective", "constraints",
-             "algorithm", "confirm"}  # fmt: skip
+             "algorithm", "confirm", "check_convergence"}  # fmt: skip
 #: Settings of scipy.optimize.differential_evolution an optimisation file may give.
 DE_SETTINGS = {
     "popsize": ("int", 15, 1),
@@ -187,6 +198,7 @@ class Optimization:
     confirm_dt_s: float | None  # None: no fine-step re-run
     base_tree: dict[str, Any] = field(default_factory=dict)
     metric_names: list[str] = field(default_factory=list)
+    check_fraction: float = 0.0  # check_convergence: the fraction of the points checked
 
     @property
     def parameters(self) -> list[str]:
@@ -247,12 +259,15 @@ def metric_names(legs: int = 6) -> list[str]:
 # -- reading an optimisation file ---------------------------------------------------------
 
 
-def load_optimization(path: str | Path) -> Optimization:
-    """Read and check an optimisation file; every problem is reported at once."""
+def load_optimization(path: str | Path, check_convergence: float | None = None) -> Optimization:
+    """Read and check an optimisation file; every problem is reported at once.
+    ``check_convergence``: the fraction of points checked, instead of the file's (the
+    command's ``--check-convergence``)."""
     path = Path(path)
     data = read_yaml(path, OptimizationError)
     name = slug(path.stem)[: NAME_MAX - 5]
-    return optimization_from_dict(data, path.parent, str(path), default_name=name)
+    return optimization_from_dict(data, path.parent, str(path), default_name=name,
+                                  check_convergence=check_convergence)  # fmt: skip
 
 
 def _variable(path: str, spec: Any, problems: list) -> Variable | None:
@@ -289,11 +304,20 @@ def _variable(path: str, spec: Any, problems: list) -> Variable | None:
 
 
 def optimization_from_dict(data, folder: Path = Path("."), source: str = "(optimisation)",
-                           default_name: str = "optimization") -> Optimization:  # fmt: skip
+                           default_name: str = "optimization",
+                           check_convergence: float | None = None) -> Optimization:  # fmt: skip
     problems: list[tuple[str, Any, str]] = []
     if not isinstance(data, dict):
         raise OptimizationError([("(top level)", data, "an optimisation file is a mapping")],
                                 source)  # fmt: skip
+    what = ("the fraction of the search's points whose convergence is checked, a number in "
+            "[0, 1] (each point in or out by a hash of the seed and its scenario; 1: every "
+            "point; the best point is checked whatever it is)")  # fmt: skip
+    if check_convergence is not None:
+        fraction = check_fraction(check_convergence, "--check-convergence", problems, what)
+    else:
+        fraction = check_fraction(data.get("check_convergence", 0), "check_convergence",
+                                  problems, what)  # fmt: skip
     for key in data:
         if key not in _SECTIONS:
             problems.append((str(key), NOT_ECHOED,
@@ -465,7 +489,8 @@ def optimization_from_dict(data, folder: Path = Path("."), source: str = "(optim
     if problems:
         raise OptimizationError(problems, source)
     return Optimization(name, source, base_path, dict(fixed), variables, objective,
-                        constraints, seed, settings, confirm_dt, base_tree, names)  # fmt: skip
+                        constraints, seed, settings, confirm_dt, base_tree, names,
+                        fraction)  # fmt: skip
 
 
 # -- evaluating points ----------------------------------------------------------------------
@@ -482,7 +507,11 @@ class Point:
     error: str = ""
 
 
-def make_point(opt: Optimization, params: dict[str, Any], tree: dict | None = None) -> Point:
+def make_point(opt: Optimization, params: dict[str, Any], tree: dict | None = None,
+               search: bool = True) -> Point:  # fmt: skip
+    """The point of ``params`` (its scenario ``tree``, default ``opt.tree(params)``); a
+    ``search`` point in the checked fraction (:func:`checked`) runs with its convergence
+    check (``simulation.check_convergence`` on, unless that would make it invalid)."""
     tree = tree if tree is not None else opt.tree(params)
     try:
         scn = Scenario.model_validate(tree)
@@ -493,7 +522,24 @@ def make_point(opt: Optimization, params: dict[str, Any], tree: dict | None = No
     problems = plan_problems(scn)
     if problems:
         return Point(params, key, scn, "unreachable", problems[0][2])
+    if search and not scn.simulation.check_convergence and checked(opt, key):
+        flagged = scn.to_dict()
+        flagged["simulation"]["check_convergence"] = True
+        try:
+            scn = Scenario.model_validate(flagged)
+            key = scenario_key(scn)
+        except ValidationError:  # the check cannot run here (dt_s / 10 too short): unchecked
+            pass
     return Point(params, key, scn)
+
+
+def checked(opt: Optimization, key: str) -> bool:
+    """Whether the search point of scenario ``key`` is in the checked fraction: a hash of the
+    seed and the key, read as a number in [0, 1), below ``opt.check_fraction``."""
+    if opt.check_fraction <= 0:
+        return False
+    digest = hashlib.sha256(f"{opt.seed}:{key}".encode()).hexdigest()
+    return int(digest[:15], 16) / 16**15 < opt.check_fraction
 
 
 class Evaluator:
@@ -603,6 +649,7 @@ class OptimizationResult:
     message: str
     wall_s: float
     interrupted: bool = False
+    check: dict[str, Any] | None = None  # the best point's convergence check
 
 
 def run_optimization(
@@ -670,12 +717,19 @@ def run_optimization(
                     pairs = [("best", best["params"])]
                     if ev.rows[base_point.key]["status"] == "ok":
                         pairs.append(("base", base_point.params))
-                    fine = [make_point(opt, params, _fine_tree(opt, params)) for _, params in pairs]
+                    fine = [make_point(opt, params, _fine_tree(opt, params), search=False)
+                            for _, params in pairs]  # fmt: skip
                     try:
                         rows = ev.evaluate(fine, role="confirm")
                         confirm = {name: r for (name, _), r in zip(pairs, rows, strict=True)}
                     except KeyboardInterrupt:
                         interrupted = True
+            check = None
+            if best is not None and not interrupted:
+                try:
+                    check = check_best(opt, ev, best)
+                except KeyboardInterrupt:
+                    interrupted = True
     finally:
         if bar is not None:
             bar.close()
@@ -684,7 +738,7 @@ def run_optimization(
     base = _row(opt, ev, base_row) if base_row is not None else None
     result = OptimizationResult(out, rows, best, base, confirm, ev.computed, ev.reused,
                                 generations[0], message, time.perf_counter() - t0,
-                                interrupted)  # fmt: skip
+                                interrupted, check)  # fmt: skip
     write_outputs(opt, result)
     return result
 
@@ -693,7 +747,33 @@ def _fine_tree(opt: Optimization, params: dict[str, Any]) -> dict[str, Any]:
     tree = opt.tree(params)
     tree["simulation"]["dt_s"] = opt.confirm_dt_s
     tree["simulation"]["stepping"] = "fixed"
+    tree["simulation"]["check_convergence"] = False
     return tree
+
+
+def check_best(opt: Optimization, ev: Evaluator, best: dict[str, Any]) -> dict[str, Any]:
+    """The convergence check of the best point: its scenario run again with tighter numerics
+    (:func:`hexapod.convergence.tightened`, one evaluation of role "check", logged and
+    resumed like the others), each index of the search's row against it
+    (:func:`hexapod.convergence.difference`). The dict of metrics.json's ``convergence``,
+    with ``key``, the tightened run's key."""
+    from hexapod import convergence
+
+    scn = Scenario.model_validate(opt.tree(best["params"]))
+    head: dict[str, Any] = {"factor": convergence.FACTOR, "stepping": scn.simulation.stepping}
+    try:
+        tight = convergence.tightened(scn)
+    except ValueError as err:
+        return {**head, **convergence.diverged(str(err), status="invalid")}
+    head["changed"] = convergence.changes(scn, tight)
+    point = make_point(opt, best["params"], tight.to_dict(), search=False)
+    head["key"] = point.key
+    row = ev.evaluate([point], role="check")[0]
+    if row["status"] != "ok":
+        return {**head, **convergence.diverged(row.get("error") or "", status=row["status"])}
+    metrics = ev.rows[best["key"]].get("metrics", {})
+    return {**head, "status": "ok", **convergence.difference(metrics, row["metrics"]),
+            "steps": row["metrics"].get("steps")}  # fmt: skip
 
 
 def _row(opt: Optimization, ev: Evaluator, logged: dict[str, Any]) -> dict[str, Any]:
@@ -713,8 +793,9 @@ def _row(opt: Optimization, ev: Evaluator, logged: dict[str, Any]) -> dict[str, 
 
 def _evaluated(ev: Evaluator) -> list[str]:
     """Keys of the search points and the base, in the order this run asked for them (an
-    interruption leaves some without a row); the fine-step re-runs left out."""
-    return [k for k in ev.order if k in ev.rows and ev.roles[k] != "confirm"]
+    interruption leaves some without a row); the fine-step re-runs and the best point's
+    convergence check left out."""
+    return [k for k in ev.order if k in ev.rows and ev.roles[k] not in ("confirm", "check")]
 
 
 def _table(opt: Optimization, ev: Evaluator) -> list[dict[str, Any]]:
@@ -765,9 +846,19 @@ def write_outputs(opt: Optimization, res: OptimizationResult) -> None:
         "wall_s": res.wall_s, "interrupted": res.interrupted,
         "best": _brief(opt, res.best), "base": _brief(opt, res.base),
         "confirm": {k: _brief(opt, v) for k, v in res.confirm.items()},
+        "check_convergence": opt.check_fraction, "check": res.check,
+        "checked": _checked_counts(res),
     }  # fmt: skip
     (out / "optimization.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     (out / "report.md").write_text(render_report(opt, res, figures))
+
+
+def _checked_counts(res: OptimizationResult) -> dict[str, int]:
+    """How many search evaluations had their convergence checked (``check_convergence``),
+    and how many of those were within tolerance."""
+    within = [r.get(V.CONVERGENCE_COLUMNS[0]) for r in res.evaluations]
+    return {"evaluations": sum(isinstance(w, bool) for w in within),
+            "within": sum(w is True for w in within)}  # fmt: skip
 
 
 def _brief(opt: Optimization, row: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -913,6 +1004,15 @@ def format_result(opt: Optimization, res: OptimizationResult) -> str:
         lines.append(f"  {n:<{w}}  {txt[0]:>12}  {txt[1]:>22}  {txt[2]:>12}  {txt[3]:>22}")
     bind = binding(opt, best)
     lines.append("binding constraints: " + (", ".join(bind) if bind else "none"))
+    if res.check is not None:
+        from hexapod.convergence import format_check
+
+        lines.append(format_check(res.check, "convergence check of the best point"))
+    counts = _checked_counts(res)
+    if counts["evaluations"]:
+        lines.append(f"convergence checks of the search (check_convergence "
+                     f"{opt.check_fraction:g}): {counts['evaluations']} evaluations, "
+                     f"{counts['within']} within tolerance")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -1026,9 +1126,47 @@ def render_report(opt: Optimization, res: OptimizationResult, figures: list[str]
         elif "best" in fine:
             lines += [f"The fine-step re-run of the best point: {fine['best']['status']} "
                       f"{fine['best'].get('error', '')}", ""]  # fmt: skip
+    lines += _check_report(opt, res)
     for f in figures:
         lines += [f"![{f}]({f})", ""]
     lines += ["Files: `best.yaml` (the best scenario, fully resolved), `evaluations.parquet` "
               "(every evaluation: variables, indices, feasibility), `evaluations.jsonl` (the "
               "log a rerun with `--resume` reads), `optimization.json`.", ""]  # fmt: skip
     return "\n".join(lines)
+
+
+def _check_report(opt: Optimization, res: OptimizationResult) -> list[str]:
+    """report.md's convergence section: the best point's check, index by index, and the
+    checks of the search's points (``check_convergence``)."""
+    from hexapod.convergence import settings_text, verdict
+
+    lines: list[str] = []
+    check = res.check
+    if check is not None:
+        lines += ["## Convergence check of the best point", "",
+                  f"The best point run again at {settings_text(check)} (stepping "
+                  f"{check.get('stepping')}), each index against the search's run: "
+                  f"{verdict(check)}.", ""]  # fmt: skip
+        if check.get("indices"):
+            lines += ["| index | search | tightened | difference | tolerance | within |",
+                      "|---|---|---|---|---|---|"]  # fmt: skip
+            for k, e in check["indices"].items():
+                ix = V.index(k)
+                d = e.get("relative_difference")
+                unit = f" {ix.shown_unit}" if ix.shown_unit else ""
+                lines.append(f"| {ix.label} | {ix.text(e.get('value'))}{unit} | "
+                             f"{ix.text(e.get('tightened'))}{unit} | "
+                             f"{'-' if d is None else format(100 * d, '+.3f') + ' %'} | "
+                             f"{100 * e['tolerance']:g} % | "
+                             f"{'yes' if e.get('within') else '**no**'} |")  # fmt: skip
+            lines.append("")
+    counts = _checked_counts(res)
+    if opt.check_fraction or counts["evaluations"]:
+        bad = [r for r in res.evaluations if r.get(V.CONVERGENCE_COLUMNS[0]) is False]
+        lines += [f"Convergence checks of the search (`check_convergence: "
+                  f"{opt.check_fraction:g}`): {counts['evaluations']} evaluations checked, "
+                  f"{counts['within']} within tolerance"
+                  + (": not within: " + ", ".join(f"evaluation {r['index']}" for r in bad)
+                     if bad else "") + " (columns `convergence.within`, "
+                  "`convergence.worst_ratio` of `evaluations.parquet`).", ""]  # fmt: skip
+    return lines

@@ -18,10 +18,18 @@ as ``control.kp[0]``)::
       seed: 0
       parameters:
         control.kp[0]: {uniform: [6000, 10000]}
+    check_convergence: 0.1                        # the convergence check of 10 % of the runs
 
 Value specs: a list; ``{linspace: [start, stop, num]}``; ``{geomspace: [start, stop, num]}``
 (log-spaced); for ``random``: ``{uniform: [lo, hi]}``, ``{loguniform: [lo, hi]}``,
 ``{choice: [...]}``. The runs are grid x zip x random samples (each section optional).
+
+``check_convergence`` (a fraction in [0, 1], default 0): that fraction of the runs that can
+be simulated, rounded up, is chosen with a generator seeded by ``random.seed`` (0 without a
+random section) and run with ``simulation.check_convergence`` on (:mod:`hexapod.convergence`:
+each is run again with tighter numerics); the tables get ``convergence.within`` and
+``convergence.worst_ratio`` for them. The flag is part of a checked run's scenario, so of its
+key: a resumed sweep with another fraction computes the runs newly checked or unchecked.
 
 Each run is keyed by a hash of its fully resolved scenario: results already in the output
 folder's ``results.jsonl`` (appended as runs finish) are not computed again, so running the
@@ -76,7 +84,10 @@ RUN_FIELD_UNITS = {
     "attempts": ("", "attempts made (a lost worker is retried)"),
     "wall_s": ("s", "wall time of the run"),
 }
-_SECTIONS = {"name", "base", "set", "grid", "zip", "random", "description"}
+_SECTIONS = {"name", "base", "set", "grid", "zip", "random", "description", "check_convergence"}
+#: The stream of the generator that picks the checked runs (apart from the random draws, so
+#: a fraction does not move them).
+CHECK_STREAM = 0x636865636B
 #: At most this many runs in one sweep (checked before any run is expanded).
 MAX_RUNS = 100_000
 #: A sweep's name, with "-<index>" appended, names its runs (at most NAME_MAX characters).
@@ -104,6 +115,11 @@ class Run:
     key: str
     unreachable: str = ""
 
+    @property
+    def checked(self) -> bool:
+        """Whether the run gets the convergence check (``simulation.check_convergence``)."""
+        return self.scenario.simulation.check_convergence
+
 
 @dataclass
 class Sweep:
@@ -115,6 +131,12 @@ class Sweep:
     random: dict[str, Any] | None
     source: str = "(sweep)"
     runs: list[Run] = field(default_factory=list)
+    check_fraction: float = 0.0  # check_convergence: the fraction of the runs checked
+
+    @property
+    def seed(self) -> int:
+        """The sweep's seed: ``random.seed`` (0 without a random section)."""
+        return int((self.random or {}).get("seed") or 0)
 
     @property
     def parameters(self) -> list[str]:
@@ -139,6 +161,35 @@ def _number(value, path, problems, integer=False):
         kind = "a whole number" if integer else "a finite number"
         problems.append((path, value, f"must be {kind}"))
         return None
+
+
+#: What ``check_convergence`` is, in a sweep (:func:`check_fraction`).
+SWEEP_FRACTION = ("the fraction of the runs whose convergence is checked, a number in [0, 1] "
+                  "(0.1: one run in ten, rounded up; 1: every run)")  # fmt: skip
+
+
+def check_fraction(value, path, problems, what: str = SWEEP_FRACTION) -> float:
+    """``check_convergence`` of a sweep or optimisation file (or its ``--check-convergence``):
+    the fraction checked, a number in [0, 1]; a problem ``must be <what>`` (and 0)
+    otherwise."""
+    try:
+        x = math.nan if isinstance(value, bool) else float(value)
+    except (TypeError, ValueError):
+        x = math.nan
+    if not 0.0 <= x <= 1.0:  # NaN fails too
+        problems.append((path, value, f"must be {what}"))
+        return 0.0
+    return x
+
+
+def checked_positions(count: int, fraction: float, seed: int) -> set[int]:
+    """Which of ``count`` runs are checked: ceil(fraction x count) of them, drawn without
+    replacement by a generator seeded by ``seed`` (and :data:`CHECK_STREAM`)."""
+    k = min(count, math.ceil(fraction * count - 1e-9)) if fraction > 0 else 0
+    if k <= 0:
+        return set()
+    rng = np.random.default_rng([seed, CHECK_STREAM])
+    return {int(i) for i in rng.choice(count, size=k, replace=False)}
 
 
 def _axis_values(spec, path, problems, random_ok=False):
@@ -217,19 +268,28 @@ def read_yaml(path: Path, error=None) -> Any:
         raise error([("file", str(path), str(err))]) from None
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read and expand a sweep file; every problem is reported at once (SweepError)."""
+def load_sweep(path: str | Path, check_convergence: float | None = None) -> Sweep:
+    """Read and expand a sweep file; every problem is reported at once (SweepError).
+    ``check_convergence``: the fraction of runs checked, instead of the file's (the
+    command's ``--check-convergence``)."""
     path = Path(path)
     data = read_yaml(path)
     name = slug(path.stem)[:SWEEP_NAME_MAX]
-    return sweep_from_dict(data, path.parent, str(path), default_name=name)
+    return sweep_from_dict(data, path.parent, str(path), default_name=name,
+                           check_convergence=check_convergence)  # fmt: skip
 
 
 def sweep_from_dict(data, folder: Path = Path("."), source: str = "(sweep)",
-                    default_name: str = "sweep") -> Sweep:  # fmt: skip
+                    default_name: str = "sweep",
+                    check_convergence: float | None = None) -> Sweep:  # fmt: skip
     problems: list[tuple[str, Any, str]] = []
     if not isinstance(data, dict):
         raise SweepError([("(top level)", data, "a sweep file is a mapping")], source)
+    if check_convergence is not None:
+        fraction = check_fraction(check_convergence, "--check-convergence", problems)
+    else:
+        fraction = check_fraction(data.get("check_convergence", 0), "check_convergence",
+                                  problems)  # fmt: skip
     for key in data:
         if key not in _SECTIONS:
             problems.append(
@@ -286,7 +346,8 @@ def sweep_from_dict(data, folder: Path = Path("."), source: str = "(sweep)",
         problems.append(("parameters", sorted(dup), "a path may be varied in one section only"))
     if not seen:
         problems.append(("grid", None, "a sweep varies at least one parameter"))
-    sweep = Sweep(name, base_path, dict(fixed), grid, zipped, random, source)
+    sweep = Sweep(name, base_path, dict(fixed), grid, zipped, random, source,
+                  check_fraction=fraction)  # fmt: skip
     if not problems:
         count = math.prod(len(v) for v in grid.values())
         count *= len(next(iter(zipped.values()))) if zipped else 1
@@ -376,9 +437,33 @@ def expand(sweep: Sweep) -> list[Run]:
         # a valid point the legs cannot reach is a result of the sweep, not a mistake in it
         reach = "; ".join(f"{q}: {msg}" for q, _, msg in plan_problems(scn))
         runs.append(Run(index, params, scn, scenario_key(scn), reach))
+    if not problems and sweep.check_fraction:
+        runs = _with_checks(runs, sweep, problems)
     if problems:
         raise SweepError(problems[:20], sweep.source)
     return runs
+
+
+def _with_checks(runs: list[Run], sweep: Sweep, problems: list) -> list[Run]:
+    """The runs with ``simulation.check_convergence`` on for the checked fraction of those
+    that can be simulated (:func:`checked_positions`)."""
+    simulated = [i for i, r in enumerate(runs) if not r.unreachable]
+    chosen = {simulated[p] for p in checked_positions(len(simulated), sweep.check_fraction,
+                                                      sweep.seed)}  # fmt: skip
+    out = []
+    for i, r in enumerate(runs):
+        if i in chosen and not r.checked:
+            tree = r.scenario.to_dict()
+            tree["simulation"]["check_convergence"] = True
+            try:
+                scn = scenario_from_dict(tree, [], f"{sweep.source} run {r.index}")
+            except ScenarioError as err:
+                problems += [(f"check_convergence: run {r.index} {r.params}: {q}", val, msg)
+                             for q, val, msg in err.problems]  # fmt: skip
+                continue
+            r = Run(r.index, r.params, scn, scenario_key(scn), r.unreachable)
+        out.append(r)
+    return out
 
 
 def _no_field(path: str, tree: dict) -> str:
@@ -422,6 +507,11 @@ class SweepResult:
     @property
     def unreachable(self) -> list[dict[str, Any]]:
         return [r for r in self.rows if r["status"] == "unreachable"]
+
+    @property
+    def checked(self) -> list[dict[str, Any]]:
+        """The rows with a convergence check's verdict (``convergence.within``)."""
+        return [r for r in self.rows if isinstance(r.get(V.CONVERGENCE_COLUMNS[0]), bool)]
 
 
 class ResultLog:
@@ -577,6 +667,8 @@ def _table_row(run: Run, logged: dict[str, Any], sweep: Sweep) -> dict[str, Any]
         row[p] = json.dumps(v) if isinstance(v, list | dict) else v
     for k, v in (logged.get("metrics") or {}).items():
         if k not in V.MACHINE_DEPENDENT and (_is_number(v) or v is None):
+            row[k] = v
+        elif k in V.CONVERGENCE_COLUMNS and isinstance(v, bool):  # convergence.within
             row[k] = v
     return row
 
