@@ -508,6 +508,8 @@ def _validate_study(f: Path, kind: str) -> bool:
         far = [r for r in spec.runs if r.unreachable]
         note = (f", {len(far)} of them out of reach (recorded as unreachable, not simulated: "
                 f"run {far[0].index}: {far[0].unreachable})" if far else "")  # fmt: skip
+        checked = sum(r.checked for r in spec.runs)
+        note += f", {checked} with the convergence check" if checked else ""
         what = (f"sweep {spec.name}: {len(spec.runs)} runs of {', '.join(spec.parameters)}, "
                 f"every run's scenario valid{note}")  # fmt: skip
     else:

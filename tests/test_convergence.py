@@ -225,6 +225,8 @@ def test_sweep_checks_a_seeded_fraction_of_its_runs(tmp_path, capsys):
     assert main(["sweep", str(f), "--list"]) == 0
     listed = capsys.readouterr().out.splitlines()
     assert [int(x.split()[0]) for x in listed if "(convergence check)" in x] == checked
+    assert main(["validate", str(f)]) == 0
+    assert "every run's scenario valid, 2 with the convergence check" in capsys.readouterr().out
     res = sw.run_sweep(spec, tmp_path / "out", bk.LocalBackend(2), progress=False)
     assert not res.failed
     table = pq.read_table(tmp_path / "out" / "results.parquet")
