@@ -64,8 +64,11 @@ def test_quick_benchmark_writes_every_section(tmp_path, capsys, monkeypatch):
     assert "## Recordings, default settings" in md
 
     for case in ("motor ankle", "passive ankle"):
-        rt = report["realtime"][case]
-        assert rt["dt_coarse_s"] == 5e-4 and 0 < rt["fine_steps"] <= rt["steps"]
+        rt = report["realtime"][case]  # the default: the error-controlled step, up to 1 ms
+        assert rt["stepping"] == "error" and rt["dt_coarse_s"] == pytest.approx(1e-3)
+        assert 0 <= rt["fine_steps"] <= rt["steps"] < rt["step_evaluations"]
+        assert rt["rejected_steps"] >= 0 and rt["event_steps"] >= 0
+    assert "dt shortest / longest [s]" in md
 
     assert [r["legs"] for r in report["legs"].values()] == list(bench.LEGS)
 

@@ -62,7 +62,8 @@ CONVERGENCE_CASES = {
                                     3.0),
     "ideal sensor, motor ankle": (["control.force_sensor.time_constant_s=0"], 4.0),
 }  # fmt: skip
-FIXED = ("simulation.dt_coarse_s=null",)
+#: A fixed step of ``simulation.dt_s`` (every step the same).
+FIXED = ("simulation.stepping=fixed",)
 #: (label, settings) of the schemes compared with the reference; "default" is the
 #: scenario's own numerics (the adaptive step).
 SCHEMES = (
@@ -135,8 +136,8 @@ def per_step_section(duration: float, repeats: int, workdir: Path) -> dict[str, 
     """Rows (1)-(5) of the report at one fixed step: the floor, the simulation without
     outputs, a run without recordings (its CSV, metrics, scenario), with them, and the
     built-in laws as user laws; CPU time, medians of interleaved repeats."""
-    fixed = _scenario([f"simulation.duration_s={duration}", "simulation.dt_coarse_s=null"])
-    recorded = _scenario([f"simulation.duration_s={duration}", "simulation.dt_coarse_s=null",
+    fixed = _scenario([f"simulation.duration_s={duration}", *FIXED])
+    recorded = _scenario([f"simulation.duration_s={duration}", *FIXED,
                           "output.rerun=true", "output.mcap=true"])  # fmt: skip
     user = user_law_scenario(fixed)
     short = ["simulation.duration_s=0.002"]
@@ -254,9 +255,12 @@ def realtime_section(duration: float, repeats: int = 5) -> dict[str, Any]:
         m = metrics[case]
         cpu, wall = statistics.median(cpus[case]), statistics.median(walls[case])
         out[case] = {
-            "duration_s": duration, "dt_s": scn.simulation.dt_s,
-            "dt_coarse_s": scn.simulation.dt_coarse_s, "steps": m["steps"],
+            "duration_s": duration, "dt_s": scn.simulation.dt_s, "stepping": m["stepping"],
+            # the longest step the scheme takes (stepping 'error': dt_max_s, whole dt_s)
+            "dt_coarse_s": m["dt_coarse_s"], "steps": m["steps"],
             "fine_steps": m["fine_steps"], "impact_steps": m["impact_steps"],
+            "rejected_steps": m["rejected_steps"], "event_steps": m["event_steps"],
+            "step_evaluations": m["step_evaluations"],
             "repeats": repeats, "cpu_s_samples": cpus[case], "cpu_s": cpu, "wall_s": wall,
             "cpu_s_per_simulated_s": cpu / duration, "wall_s_per_simulated_s": wall / duration,
             "real_time_factor_cpu": duration / cpu, "real_time_factor_wall": duration / wall,
@@ -268,8 +272,7 @@ def realtime_section(duration: float, repeats: int = 5) -> dict[str, Any]:
 def legs_section(duration: float) -> dict[str, Any]:
     out = {}
     for n in LEGS:
-        extra = [f"robot.legs={n}", f"simulation.duration_s={duration}",
-                 "simulation.dt_coarse_s=null"]  # fmt: skip
+        extra = [f"robot.legs={n}", f"simulation.duration_s={duration}", *FIXED]
         if n == 4:  # the shipped quadruped's settings, so the plan stays in reach
             extra += ["locomotion.duty_factor=0.75", "locomotion.body_height_m=0.85"]
         full_cpu_s(_scenario([*extra, "simulation.duration_s=0.001"]), None)  # warm-up
@@ -508,6 +511,9 @@ def recordings_markdown(sec: dict[str, Any] | None) -> list[str]:
 
 def markdown(report: dict[str, Any]) -> str:
     mc, ps = report["machine"], report["per_step"]
+    # a report of the error-controlled step (its rows name their stepping): the shortest and
+    # longest step; an earlier one: the fine and coarse step of the step rules
+    stepped = any("stepping" in r for r in report["realtime"].values())
     lines = [
         "# Benchmark: speed, memory and accuracy",
         "",
@@ -543,8 +549,8 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         "Each run alone on one core, the two cases interleaved, median of 5 (CPU time).",
         "",
-        "| case | dt fine / coarse [s] | steps (fine) | CPU s per simulated s | real-time "
-        "factor (CPU) | us / step |",
+        "| case | dt " + ("shortest / longest" if stepped else "fine / coarse")
+        + " [s] | steps (fine) | CPU s per simulated s | real-time factor (CPU) | us / step |",
         "|---|---|---|---|---|---|",
     ]  # fmt: skip
     for case, r in report["realtime"].items():
