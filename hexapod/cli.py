@@ -182,8 +182,19 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--quiet", action="store_true", help="no progress bar")
     bench.add_argument(
         "--only", default="", help="comma-separated sections to rerun (per_step, realtime, "
-        "recordings, legs, memory, convergence), keeping the others of OUT/bench.json",
+        "recordings, legs, memory, convergence, sample), keeping the others of "
+        "OUT/bench.json",
     )  # fmt: skip
+    bench.add_argument("--sample-seed", type=int, default=None,
+                       help="seed of the random sample's configurations (default: the fixed "
+                       "hexapod.studies.bench.SAMPLE_SEED; another seed is a check, not a "
+                       "tuning target)")  # fmt: skip
+    bench.add_argument(
+        "--sample-count",
+        type=int,
+        default=None,
+        help="configurations in the random sample (24; --quick: 2)",
+    )
 
     model = sub.add_parser("model", help="write the MJCF model of a scenario")
     scenario_args(model)
@@ -716,6 +727,12 @@ def cmd_bench(args) -> int:
         _error(f"--workers must be in 1..{MAX_WORKERS} and --repeats in 1..1000, got "
                f"{args.workers}, {args.repeats}")  # fmt: skip
         return EXIT_USAGE
+    if args.sample_count is not None and not 1 <= args.sample_count <= 10_000:
+        _error(f"--sample-count must be in 1..10000, got {args.sample_count}")
+        return EXIT_USAGE
+    if args.sample_seed is not None and not 0 <= args.sample_seed < 2**63:
+        _error(f"--sample-seed must be a non-negative integer, got {args.sample_seed}")
+        return EXIT_USAGE
     if args.out is None:
         args.out = Path("runs/bench-quick" if args.quick else "docs")
     if problem := _out_problem(args.out, folder=True):
@@ -724,10 +741,14 @@ def cmd_bench(args) -> int:
     from hexapod.studies import bench
 
     only = tuple(x.strip() for x in args.only.split(",") if x.strip())
+    seed = bench.SAMPLE_SEED if args.sample_seed is None else args.sample_seed
+    command = ("hexapod bench" + (" --quick" if args.quick else "")
+               + (f" --only {','.join(only)}" if only else "")
+               + (f" --sample-seed {seed}" if args.sample_seed is not None else "")
+               + (f" --sample-count {args.sample_count}" if args.sample_count else ""))  # fmt: skip
     report = bench.run(args.out, quick=args.quick, workers=args.workers, repeats=args.repeats,
-                       command="hexapod bench" + (" --quick" if args.quick else "")
-                       + (f" --only {','.join(only)}" if only else ""), only=only,
-                       progress=not args.quiet)  # fmt: skip
+                       command=command, only=only, progress=not args.quiet,
+                       sample_seed=seed, sample_count=args.sample_count)  # fmt: skip
     ps = report["per_step"]
     print(
         f"per step at dt {ps['dt_s']:g} s: floor {ps['floor_us_per_step']:.2f} us, full "
@@ -743,6 +764,15 @@ def cmd_bench(args) -> int:
     for case, r in report["realtime"].items():
         print(f"{case}: {r['real_time_factor_cpu']:.2f}x real time (CPU), "
               f"{r['steps']} steps ({r['fine_steps']} fine)")  # fmt: skip
+    if sample := report.get("sample"):
+        s = sample["summary"]
+        worst = (f"{s['worst_ratio']:.2f} ({s['worst_label']}, {s['worst_index']})"
+                 if s["worst_ratio"] is not None else "none compared")  # fmt: skip
+        rtf = s["median_real_time_factor_cpu"]
+        skipped = f"; not compared: {len(s['not_compared'])}" if s["not_compared"] else ""
+        print(f"random sample (seed {sample['seed']}): {s['within_tolerance']} of "
+              f"{s['configurations']} configurations within tolerance, worst error/tolerance "
+              f"{worst}, median RTF {'-' if rtf is None else f'{rtf:.2f}'}{skipped}")  # fmt: skip
     print(
         f"wrote {args.out / 'bench.md'}, bench.json, accuracy_speed.png and .svg"
         + (" (quick mode: tiny sizes, the numbers mean nothing)" if args.quick else "")

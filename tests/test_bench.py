@@ -93,11 +93,46 @@ def test_quick_benchmark_writes_every_section(tmp_path, capsys, monkeypatch):
             assert all(math.isfinite(v) and v >= 0 for v in spread.values())
     assert "### motor ankle" in md and "spread at default" in md
 
+    # the random sample, at quick size: 2 configurations of the default seed, 0.05 s walks
+    sample = report["sample"]
+    count, duration, ref_dt = bench.QUICK_SAMPLE
+    assert (sample["seed"], sample["count"], sample["duration_s"]) == (
+        bench.SAMPLE_SEED, count, duration)  # fmt: skip
+    assert [(r["label"], r["overrides"]) for r in sample["rows"]] == bench.draw_sample(
+        bench.SAMPLE_SEED, count
+    )
+    for row in sample["rows"]:
+        assert row["status"] == "ok", row
+        assert row["reference"]["steps"] == round(duration / ref_dt)  # a fixed step
+        assert row["reference"]["stepping"] == "fixed" and row["default"]["stepping"] == "error"
+        d = row["default"]
+        assert d["step_evaluations"] > d["steps"] > 0 and d["cpu_s"] > 0
+        assert d["real_time_factor_cpu"] == d["simulated_s"] / d["cpu_s"]
+        ratios = {k: abs(row["relative_error"][k]) / tol for k, _, tol in bench.INDICES}
+        assert row["worst_ratio"] == max(ratios.values()) == ratios[row["worst_index"]]
+        assert row["within_tolerance"] == (row["worst_ratio"] <= 1.0)
+    s = sample["summary"]
+    assert s["configurations"] == s["compared"] == count and not s["not_compared"]
+    assert s["worst_ratio"] == max(r["worst_ratio"] for r in sample["rows"])
+    assert s["within_tolerance"] == sum(r["within_tolerance"] for r in sample["rows"])
+    assert s["median_real_time_factor_cpu"] == statistics.median(
+        r["default"]["real_time_factor_cpu"] for r in sample["rows"]
+    )
+    assert "## Convergence on a random sample" in md and "`hexapod run --set robot.legs=" in md
+    assert f"numpy.random.default_rng({bench.SAMPLE_SEED})" in md
+    assert f"random sample (seed {bench.SAMPLE_SEED}): {s['within_tolerance']} of 2" in said
+
     # --only reruns one section and keeps the others of the report on disk
     again = bench.run(tmp_path, quick=True, workers=1, command="again", only=("legs",))
     assert again["convergence"] == on_disk["convergence"]
     assert again["per_step"] == on_disk["per_step"] and "then again" in again["command"]
     assert [r["legs"] for r in again["legs"].values()] == list(bench.LEGS)
+    # --only sample, another seed and size: the sample section alone is replaced
+    other = bench.run(tmp_path, quick=True, workers=1, only=("sample",), sample_seed=7,
+                      sample_count=1)  # fmt: skip
+    assert other["sample"]["seed"] == 7 and len(other["sample"]["rows"]) == 1
+    assert other["convergence"] == on_disk["convergence"] and other["legs"] == again["legs"]
+    assert "--sample-seed 7 --sample-count 1" in (tmp_path / "bench.md").read_text()
     assert ps["user_laws_us_per_step"] > 0  # row (5): the built-in laws as user laws
     # a report of an older format: --only refuses it before running anything, and leaves
     # it as it was (it used to run, then fail rendering after rewriting bench.json)
@@ -110,6 +145,24 @@ def test_quick_benchmark_writes_every_section(tmp_path, capsys, monkeypatch):
     import tempfile
 
     assert not list(Path(tempfile.gettempdir()).glob("hexapod-bench-*/rec-0"))  # cleaned up
+
+
+def test_bench_refuses_a_bad_sample_size(capsys):
+    from hexapod.cli import main
+
+    assert main(["bench", "--quick", "--sample-count", "0"]) == 2
+    assert "--sample-count must be in 1..10000" in capsys.readouterr().err
+    assert main(["bench", "--quick", "--sample-seed", "-1"]) == 2
+
+
+def test_markdown_renders_a_report_without_the_sample_section():
+    """An earlier report of this format (no sample section: docs/bench.json before it was
+    added) renders as before: the section is optional."""
+    from pathlib import Path
+
+    report = json.loads((Path(__file__).parents[1] / "docs" / "bench.json").read_text())
+    report.pop("sample", None)
+    assert "random sample" not in bench.markdown(report)
 
 
 def test_shipped_bench_report_is_of_this_format():

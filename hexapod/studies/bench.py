@@ -25,6 +25,15 @@ Measured in one process, side by side, on the default scenario (sections of the 
    three tiny perturbations (hip Kp x (1 +- 1e-6), body height + 1 um) at the default and at
    the reference. Tolerances: E_av, power, hip z error and torque RMS 1 %; maximum
    penetration and hip x error 3 %.
+7. **convergence on a random sample** (``--only sample``): :func:`draw_sample` draws, with a
+   fixed seed (``--sample-seed``, default :data:`SAMPLE_SEED`), 24 configurations across the
+   schema (``--sample-count``): 4-12 legs, every gait, duty factor, speed, step length, body
+   height and foot angle within reach, the soil's stiffness x 0.1-10, motor or passive
+   ankle with K_3 0-1000, cascade or pd control, sensor time constant 0.5-5 ms, body mass
+   x 0.5-2; each walks 3 s at the default numerics and at a fixed 1e-6 s step, and every
+   index's relative error, the worst error / tolerance, the CPU time and real-time factor
+   of the default run are reported. The sample was drawn before anything was tuned and
+   nothing is tuned to it; another seed is the check.
 
 Writes ``bench.json``, ``bench.md`` and ``accuracy_speed.png`` (+ .svg) to the output folder. The
 quick mode (CI) runs every section on tiny sizes so the code cannot rot; its numbers mean
@@ -399,6 +408,245 @@ def convergence_section(workers: int, cases=CONVERGENCE_CASES, schemes=SCHEMES,
     return out
 
 
+# -- convergence on a random sample ---------------------------------------------------------
+
+#: The random sample's default seed. The sample is drawn before anything is tuned and the
+#: seed stays fixed; nothing is tuned to it (a second seed, run once, is the check).
+SAMPLE_SEED = 20261222
+SAMPLE_COUNT = 24
+SAMPLE_DURATION_S = 3.0
+SAMPLE_REFERENCE_DT = 1e-6
+#: What :func:`draw_sample` draws: the number of legs (one of these, equally likely), every
+#: gait of :data:`hexapod.planner.gaits.GAITS`, every soil preset, motor or passive ankle,
+#: cascade or pd control (each equally likely), and these [low, high] ranges: uniform, but
+#: the soil stiffness scale and K_3 log-uniform, K_3 = 0 with probability SAMPLE_K3_ZERO.
+#: The step length, body height and foot angle are the ranges a draw starts from: a draw
+#: whose plan is out of reach is drawn again (so the sample holds reachable plans only).
+SAMPLE_LEGS = (4, 6, 8, 10, 12)
+SAMPLE_RANGES = {
+    "locomotion.duty_factor": (0.5, 0.85),
+    "locomotion.speed_m_s": (0.3, 2.0),
+    "locomotion.step_length_m": (0.5, 1.2),
+    "locomotion.body_height_m": (0.7, 0.95),
+    "locomotion.foot_angle_rad": (-0.3, 0.3),
+    "soil stiffness scale": (0.1, 10.0),  # x the preset's K_xF and K_yF, log-uniform
+    "ankle.stiffness_Nm_rad": (0.1, 1000.0),  # K_3, log-uniform (or 0)
+    "control.force_sensor.time_constant_s": (0.5e-3, 5e-3),
+    "body mass scale": (0.5, 2.0),  # x Table 1's M_b
+}
+SAMPLE_K3_ZERO = 0.2
+#: Draws of one configuration before :func:`draw_sample` gives up (a reachable plan is
+#: found within a few in practice).
+SAMPLE_MAX_DRAWS = 1000
+GAIT_ABBREVIATIONS = {
+    "wave": "W", "backward_wave": "BW", "equal_phase_half_cycle": "EPHC",
+    "backward_equal_phase_half_cycle": "BEPHC", "equal_phase_full_cycle": "EPFC",
+    "backward_equal_phase_full_cycle": "BEPFC",
+}  # fmt: skip
+
+
+def _draw_configuration(rng) -> tuple[str, list[str]]:
+    """One configuration drawn from ``rng``: a short label and its ``--set`` overrides,
+    every drawn value (rounded: 4 significant digits, the soil and body mass scales 3; the
+    overrides are what runs). K_3 is drawn in [0.1, 1000] only when it is not 0."""
+    import math
+
+    from hexapod import params
+    from hexapod.planner.gaits import GAITS
+
+    def uniform(key):
+        lo, hi = SAMPLE_RANGES[key]
+        return float(rng.uniform(lo, hi))
+
+    def log_uniform(key):
+        lo, hi = SAMPLE_RANGES[key]
+        return math.exp(float(rng.uniform(math.log(lo), math.log(hi))))
+
+    def sig(x: float, digits: int = 4) -> float:
+        return float(f"{x:.{digits}g}")
+
+    legs = int(rng.choice(SAMPLE_LEGS))
+    gait = str(rng.choice(GAITS))
+    drawn = ("duty_factor", "speed_m_s", "step_length_m", "body_height_m", "foot_angle_rad")
+    loco = {k: sig(uniform(f"locomotion.{k}")) for k in drawn}
+    preset = str(rng.choice(sorted(params.SOIL_PRESETS)))
+    soil_scale = sig(log_uniform("soil stiffness scale"), 3)
+    ankle = str(rng.choice(("motor", "passive")))
+    k3_zero = float(rng.uniform()) < SAMPLE_K3_ZERO
+    k3 = 0.0 if k3_zero else sig(log_uniform("ankle.stiffness_Nm_rad"))
+    law = str(rng.choice(("cascade", "pd")))
+    sensor = sig(uniform("control.force_sensor.time_constant_s"))
+    mass_scale = sig(uniform("body mass scale"), 3)
+    soil = params.SOIL_PRESETS[preset]
+    overrides = [
+        f"robot.legs={legs}", f"locomotion.gait={gait}",
+        *(f"locomotion.{k}={v!r}" for k, v in loco.items()),
+        f"ground.preset={preset}",
+        f"ground.stiffness_x_N_m={sig(soil['stiffness_x_N_m'] * soil_scale, 7)!r}",
+        f"ground.stiffness_z_N_m={sig(soil['stiffness_z_N_m'] * soil_scale, 7)!r}",
+        f"ankle.mode={ankle}", f"ankle.stiffness_Nm_rad={k3!r}", f"control.law={law}",
+        f"control.force_sensor.time_constant_s={sensor!r}",
+        f"robot.body_mass_kg={sig(params.TABLE1_ROBOT['body_mass_kg'] * mass_scale, 7)!r}",
+    ]  # fmt: skip
+    label = (f"{legs} legs {GAIT_ABBREVIATIONS[gait]}, {ankle}, {law}, soil x{soil_scale:g}, "
+             f"mass x{mass_scale:g}")  # fmt: skip
+    return label, overrides
+
+
+def draw_sample(seed: int, count: int = SAMPLE_COUNT) -> list[tuple[str, list[str]]]:
+    """``count`` configurations across the schema, (label, ``--set`` overrides) each,
+    drawn with ``numpy.random.default_rng(seed)`` from :data:`SAMPLE_LEGS` and
+    :data:`SAMPLE_RANGES`. A draw that does not validate or whose plan is out of reach
+    (:func:`hexapod.scenario.plan_problems`) is drawn again from the same generator, so the
+    sample depends on the seed alone, and the first k of a sample are the sample of k.
+    ``hexapod run --set ...`` with a row's overrides runs that configuration."""
+    import numpy as np
+
+    from hexapod.scenario import ScenarioError, scenario_from_dict
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(count):
+        for _ in range(SAMPLE_MAX_DRAWS):
+            label, overrides = _draw_configuration(rng)
+            try:
+                scenario_from_dict({}, overrides, check_plan=True)
+            except ScenarioError:
+                continue
+            break
+        else:
+            raise RuntimeError(f"draw_sample: no reachable configuration in {SAMPLE_MAX_DRAWS} "
+                               f"draws (seed {seed}, configuration {i + 1})")  # fmt: skip
+        out.append((f"{i + 1:02d} {label}", overrides))
+    return out
+
+
+#: Set in a worker once it has run a tiny walk: the compiled loop is loaded, so that no
+#: timed run pays for loading it.
+_WARM: list[bool] = []
+
+
+def _sample_job(job: dict[str, Any]) -> dict[str, Any]:
+    """One run of the sample (a job of :mod:`hexapod.studies.backend`): its metrics and CPU
+    seconds (``time.process_time`` around ``Simulation.run``); a diverged run is a row
+    with status 'diverged', any other failure one with status 'error' (never raises)."""
+    from hexapod.sim import Simulation, SimulationDiverged
+
+    row: dict[str, Any] = {"index": job["index"], "key": job["key"]}
+    try:
+        if not _WARM:
+            Simulation(_scenario(["simulation.duration_s=0.002"])).run()
+            _WARM.append(True)
+        sim = Simulation(_scenario(job["overrides"]))
+        c0 = time.process_time()
+        try:
+            m = sim.run().metrics
+        except SimulationDiverged as err:
+            row.update(status="diverged", error=str(err), cpu_s=time.process_time() - c0)
+            return row
+        row.update(status="ok", metrics=m, cpu_s=time.process_time() - c0)
+    except Exception as err:
+        row.update(status="error", error=f"{type(err).__name__}: {err}")
+    return row
+
+
+def _relative_error(value: float, ref: float) -> float:
+    """value / ref - 1; 0 when both are 0; inf (beyond any tolerance) when ``ref`` alone is
+    0 or either is not finite."""
+    import math
+
+    if not (math.isfinite(value) and math.isfinite(ref)):
+        return math.inf
+    if ref == 0.0:
+        return 0.0 if value == 0.0 else math.inf
+    return value / ref - 1.0
+
+
+def _sample_run(row: dict[str, Any]) -> dict[str, Any]:
+    """What the section keeps of one run: status, CPU, step counts, the indices."""
+    out: dict[str, Any] = {"status": row["status"], "cpu_s": row.get("cpu_s")}
+    if row["status"] != "ok":
+        out["error"] = row.get("error", "")
+        return out
+    m = row["metrics"]
+    out.update({
+        "steps": m["steps"], "step_evaluations": m["step_evaluations"],
+        "rejected_steps": m["rejected_steps"], "event_steps": m["event_steps"],
+        "stepping": m["stepping"], "simulated_s": m["simulated_s"],
+        "real_time_factor_cpu": m["simulated_s"] / row["cpu_s"] if row["cpu_s"] else None,
+        "values": {lbl: get(m) for lbl, get, _ in INDICES},
+    })  # fmt: skip
+    return out
+
+
+def sample_section(seed: int = SAMPLE_SEED, count: int = SAMPLE_COUNT,
+                   duration: float = SAMPLE_DURATION_S,
+                   reference_dt: float = SAMPLE_REFERENCE_DT, workers: int = 2,
+                   progress: bool = True) -> dict[str, Any]:  # fmt: skip
+    """Convergence on a random sample: each configuration of :func:`draw_sample` walked
+    for ``duration`` s at the default numerics and at a fixed ``reference_dt`` step (the
+    reference), in ``workers`` worker processes; for every index of :data:`INDICES` the
+    default's relative error against the reference, the worst |error| / tolerance, the
+    default run's CPU seconds and real-time factor (simulated s per CPU s). A run that
+    diverged (or failed) makes a row saying so."""
+    from hexapod.progress import Bar
+    from hexapod.studies.backend import LocalBackend
+
+    draws = draw_sample(seed, count)
+    base = [f"simulation.duration_s={duration}"]
+    reference = [*FIXED, f"simulation.dt_s={reference_dt}"]
+    settings = {"reference": reference, "default": []}
+    jobs = [(i, which, [*overrides, *base, *settings[which]])
+            for which in settings for i, (_, overrides) in enumerate(draws)]  # fmt: skip
+    tasks = [{"index": k, "key": f"{draws[i][0]} | {which}", "overrides": o}
+             for k, (i, which, o) in enumerate(jobs)]  # fmt: skip
+    got: dict[tuple[int, str], dict[str, Any]] = {}
+    with Bar(len(tasks), "run", "bench sample", progress) as bar:
+        for row in LocalBackend(workers, _sample_job).run(tasks):  # the references first
+            i, which, _ = jobs[row["index"]]
+            got[i, which] = row
+            bar.update()
+    rows = []
+    for i, (label, overrides) in enumerate(draws):
+        ref, default = (_sample_run(got[i, w]) for w in ("reference", "default"))
+        row: dict[str, Any] = {"label": label, "overrides": overrides, "default": default,
+                               "reference": ref}  # fmt: skip
+        if ref["status"] == default["status"] == "ok":
+            errs = {lbl: _relative_error(default["values"][lbl], ref["values"][lbl])
+                    for lbl, _, _ in INDICES}  # fmt: skip
+            ratios = {lbl: abs(errs[lbl]) / tol for lbl, _, tol in INDICES}
+            worst = max(ratios, key=ratios.__getitem__)
+            row.update(status="ok", relative_error=errs, ratio=ratios, worst_ratio=ratios[worst],
+                       worst_index=worst, within_tolerance=ratios[worst] <= 1.0)  # fmt: skip
+        else:
+            runs = (("default", default), ("reference", ref))
+            failed = [w for w, r in runs if r["status"] != "ok"]
+            row.update(status=" and ".join(f"{w} {got[i, w]['status']}" for w in failed),
+                       worst_ratio=None, worst_index=None, within_tolerance=False)  # fmt: skip
+        rows.append(row)
+    compared = [r for r in rows if r["status"] == "ok"]
+    worst = max(compared, key=lambda r: r["worst_ratio"], default=None)
+    rtf = [r["default"]["real_time_factor_cpu"] for r in rows
+           if r["default"]["status"] == "ok" and r["default"]["real_time_factor_cpu"]]  # fmt: skip
+    return {
+        "seed": seed, "count": count, "duration_s": duration, "reference_dt_s": reference_dt,
+        "reference": [*FIXED, f"simulation.dt_s={reference_dt}"],
+        "legs": list(SAMPLE_LEGS), "ranges": {k: list(v) for k, v in SAMPLE_RANGES.items()},
+        "k3_zero_probability": SAMPLE_K3_ZERO,
+        "tolerances": {lbl: tol for lbl, _, tol in INDICES},
+        "rows": rows,
+        "summary": {
+            "worst_ratio": worst["worst_ratio"] if worst else None,
+            "worst_label": worst["label"] if worst else None,
+            "worst_index": worst["worst_index"] if worst else None,
+            "within_tolerance": sum(r["within_tolerance"] for r in rows),
+            "compared": len(compared), "configurations": len(rows),
+            "not_compared": [f"{r['label']}: {r['status']}" for r in rows if r["status"] != "ok"],
+            "median_real_time_factor_cpu": statistics.median(rtf) if rtf else None,
+        },
+    }  # fmt: skip
+
+
 #: The marker of each numerical scheme in accuracy_speed.png (others: the spare ones).
 SCHEME_MARKERS = {"default": "*", "fixed 2e-5": "s", "fixed 1e-5": "^", "fixed 1e-6": "o"}
 
@@ -506,6 +754,85 @@ def recordings_markdown(sec: dict[str, Any] | None) -> list[str]:
               f"static data) + {sec['per_sample_us_cpu']:.1f} us per sample (the "
               "simulation itself costs about as much per sample as the real-time section's "
               "CPU per simulated s / 1000)."]  # fmt: skip
+    return lines
+
+
+def sample_markdown(sec: dict[str, Any] | None) -> list[str]:
+    """The random sample's section of bench.md ([] for a report without one)."""
+    if not sec:
+        return []
+    import math
+
+    labels = [V.index(k).label for k, _, _ in INDICES]
+    tols = ", ".join(f"{V.index(k).label} {100 * tol:g} %" for k, tol in sec["tolerances"].items())
+    ranges = "; ".join(f"{k} {lo:g} to {hi:g}" for k, (lo, hi) in sec["ranges"].items())
+    ref = " ".join(f"`--set {o}`" for o in sec["reference"])
+    duration = f"simulation.duration_s={sec['duration_s']:g}"
+    rerun = f"--only sample --sample-seed {sec['seed']}" + (
+        f" --sample-count {sec['count']}" if sec["count"] != SAMPLE_COUNT else ""
+    )
+    lines = ["", "## Convergence on a random sample", "",
+             f"{sec['count']} configurations drawn with `numpy.random.default_rng"
+             f"({sec['seed']})` (`hexapod bench {rerun}`, "
+             f"`hexapod.studies.bench.draw_sample`): legs {', '.join(map(str, sec['legs']))}, "
+             f"every gait, both ankles, cascade and pd control, every soil preset; {ranges} "
+             f"(the soil stiffness scale and K_3 log-uniform, K_3 = 0 with probability "
+             f"{sec['k3_zero_probability']:g}); a draw out of reach is drawn again. The "
+             "sample was drawn before anything was tuned and nothing is tuned to it. Each "
+             f"configuration walks {sec['duration_s']:g} s at the default numerics and at the "
+             f"reference ({ref}); each index's relative error against the reference, "
+             f"**bold** beyond its tolerance ({tols}). *worst*: the largest |error| / "
+             "tolerance and its index. CPU [s] and RTF (simulated s per CPU s) of the "
+             "default run, in its worker process (the runs share the machine's cores); "
+             "steps / evaluations / rejected: its accepted steps, step evaluations and "
+             "steps rejected by the error control (+ at contact events). The overrides "
+             "of each row follow the table.", ""]  # fmt: skip
+    head = ["#", "configuration", "CPU [s]", "RTF", "steps / evaluations / rejected",
+            "reference CPU [s]", *labels, "worst", "within"]  # fmt: skip
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def cell(e: float, tol: float) -> str:
+        text = f"{100 * e:+.2f} %" if math.isfinite(e) else "inf"
+        return text if abs(e) <= tol else f"**{text}**"
+
+    def run_cells(r: dict[str, Any]) -> list[str]:
+        if r["status"] != "ok":
+            return [f"{r['cpu_s']:.2f}" if r.get("cpu_s") is not None else "", "", ""]
+        evals = r["step_evaluations"] if r["step_evaluations"] is not None else "-"
+        return [f"{r['cpu_s']:.2f}", f"{r['real_time_factor_cpu']:.2f}",
+                f"{r['steps']} / {evals} / {r['rejected_steps']} + {r['event_steps']}"]  # fmt: skip
+
+    for row in sec["rows"]:
+        num, _, name = row["label"].partition(" ")
+        d, ref_run = row["default"], row["reference"]
+        ref_cpu = f"{ref_run['cpu_s']:.2f}" if ref_run.get("cpu_s") is not None else ""
+        if row["status"] == "ok":
+            errs = [cell(row["relative_error"][k], tol) for k, tol in sec["tolerances"].items()]
+            worst = f"{row['worst_ratio']:.2f} ({V.index(row['worst_index']).label})"
+            within = "yes" if row["within_tolerance"] else "no"
+        else:
+            errs = [""] * len(labels)
+            worst, within = f"**{row['status']}**", "no"
+        lines.append("| " + " | ".join([num, name, *run_cells(d), ref_cpu, *errs, worst, within])
+                     + " |")  # fmt: skip
+    s = sec["summary"]
+    worst = "none"
+    if s["worst_ratio"] is not None:
+        worst = (f"**{s['worst_ratio']:.2f}** ({s['worst_label']}, "
+                 f"{V.index(s['worst_index']).label})")  # fmt: skip
+    rtf = s["median_real_time_factor_cpu"]
+    text = (f"Worst |error| / tolerance over the sample: {worst}. Within tolerance: "
+            f"**{s['within_tolerance']} of {s['configurations']}** configurations")  # fmt: skip
+    if s["not_compared"]:
+        text += f" ({len(s['not_compared'])} not compared: {'; '.join(s['not_compared'])})"
+    if rtf is not None:
+        text += f". Median RTF of the default runs: **{rtf:.2f}**"
+    lines += ["", text + ".", ""]
+    lines += ["| # | the configuration at its default numerics |", "|---|---|"]
+    for row in sec["rows"]:
+        num = row["label"].partition(" ")[0]
+        sets = " ".join(f"--set {o}" for o in [*row["overrides"], duration])
+        lines.append(f"| {num} | `hexapod run {sets}` |")
     return lines
 
 
@@ -619,19 +946,29 @@ def markdown(report: dict[str, Any]) -> str:
                         for k, v in sec["reference"].items())  # fmt: skip
         lines += ["", f"Default numerics converged: **{'yes' if verdict else 'no'}**. "
                   f"Reference values (SI): {ref}", ""]  # fmt: skip
+    if sample := sample_markdown(report.get("sample")):
+        lines += sample[1:]  # (the convergence sections end with an empty line)
     return "\n".join(lines) + "\n"
 
 
-SECTIONS = ("per_step", "realtime", "recordings", "legs", "memory", "convergence")
-#: The layout of bench.json's sections: ``--only`` refuses a report of another format.
+SECTIONS = ("per_step", "realtime", "recordings", "legs", "memory", "convergence", "sample")
+#: The layout of bench.json's sections: ``--only`` refuses a report of another format. A
+#: section added later (recordings, sample) is optional in a report of the format it came
+#: in with (:func:`markdown` renders a report without it), so adding one needs no new
+#: format; changing an existing section's layout does.
 FORMAT = 2
+#: The random sample at ``--quick``: (configurations, walk [s], reference step [s]).
+QUICK_SAMPLE = (2, 0.05, 1e-5)
 
 
 def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
         command: str = "hexapod bench", only: tuple[str, ...] = (),
-        progress: bool = True) -> dict[str, Any]:  # fmt: skip
+        progress: bool = True, sample_seed: int = SAMPLE_SEED,
+        sample_count: int | None = None) -> dict[str, Any]:  # fmt: skip
     """Run every section (or ``only`` those, keeping the others of ``out``/bench.json) and
-    write bench.json, bench.md, accuracy_speed.png into ``out``."""
+    write bench.json, bench.md, accuracy_speed.png into ``out``. The random sample:
+    ``sample_count`` configurations (default SAMPLE_COUNT, at ``quick`` QUICK_SAMPLE's) of
+    ``sample_seed``."""
     unknown = [x for x in only if x not in SECTIONS]
     if unknown:
         raise ValueError(f"bench --only: unknown section(s) {unknown}; choose from {SECTIONS}")
@@ -644,10 +981,13 @@ def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
         cases = {c: CONVERGENCE_CASES[c] for c in ("motor ankle", "passive ankle")}
         durations = dict.fromkeys(cases, 0.01)
         schemes = (SCHEMES[0], SCHEMES[1])
+        count, sample_s, sample_dt = QUICK_SAMPLE
     else:
         sizes = {"per_step": 0.2, "realtime": 4.0, "recordings": (0.5, 4.0), "legs": 0.05,
                  "memory": (10.0, 60.0), "repeats": repeats}  # fmt: skip
         cases, durations, schemes = CONVERGENCE_CASES, None, SCHEMES
+        count, sample_s, sample_dt = SAMPLE_COUNT, SAMPLE_DURATION_S, SAMPLE_REFERENCE_DT
+    count = count if sample_count is None else sample_count
     report: dict[str, Any] = {}
     if only:
         previous = out / "bench.json"
@@ -676,6 +1016,10 @@ def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
         "convergence": ("convergence: accuracy against speed ...",
                         lambda: convergence_section(workers, cases, schemes, durations,
                                                     progress)),
+        "sample": (f"convergence on a random sample (seed {sample_seed}, {count} "
+                   "configurations) ...",
+                   lambda: sample_section(sample_seed, count, sample_s, sample_dt, workers,
+                                          progress)),
     }  # fmt: skip
     try:
         for name in SECTIONS:
