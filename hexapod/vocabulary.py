@@ -253,6 +253,8 @@ _INDEX_LIST = [
     Index("fine_steps", "fine steps", "", "physics steps taken at dt_s"),
     Index("impact_steps", "impact steps", "", "steps shortened after a touchdown (error "
           "control: shortened to end at a predicted touchdown)"),
+    Index("stepping", "stepping", "", "the step scheme (simulation.stepping): error, fixed or "
+          "rules"),
     Index("rejected_steps", "rejected steps", "", "steps the error control rejected on its "
           "error test (taken again shorter)"),
     Index("event_steps", "event rejections", "", "steps the error control rejected to locate a "

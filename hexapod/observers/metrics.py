@@ -97,6 +97,7 @@ def compute_metrics(
         "rejected_steps": rejected_steps,
         "event_steps": event_steps,
         "step_evaluations": steps if step_evaluations is None else step_evaluations,
+        "stepping": scenario.simulation.stepping,
         "dt_s": h,
         "dt_coarse_s": scenario.coarse_ticks * h,
         "us_per_step": 1e6 * wall_s / steps if steps else math.nan,
