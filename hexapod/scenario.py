@@ -364,13 +364,15 @@ class Simulation(_Section):
         description="stepping 'error': the longest step [s] (rounded down to whole dt_s)",
     )  # fmt: skip
     tolerance: Tolerance = Tolerance()
-    error_estimate: Literal["halves", "doubling"] = Field(
-        "halves",
-        description="stepping 'error': how each step's local error is estimated. 'halves': "
-        "from the step's two halves alone (semi-implicit Euler against the trapezoidal rule "
-        "for positions, the change of rate between the halves for velocities and sensed "
-        "forces; two evaluations per step); 'doubling': the halves against the step taken "
-        "whole (three evaluations per step)",
+    error_estimate: Literal["richardson", "doubling", "halves"] = Field(
+        "richardson",
+        description="stepping 'error': how each step's local error is estimated. "
+        "'richardson': the step taken whole and as two halves from the same state, their "
+        "difference the error, the state kept extrapolated, 2 halves - whole (second order; "
+        "three evaluations per step); 'doubling': the same, the halves' state kept (first "
+        "order); 'halves': from the two halves alone (Euler against the trapezoidal rule for "
+        "positions, the change of rate between the halves for velocities and sensed forces; "
+        "two evaluations per step, first order)",
     )
     check_convergence: bool = Field(
         False,

@@ -230,9 +230,11 @@ class Simulation:
         rule[loop.RU_APPROACH] = sim.approach_fraction
         rule[loop.RU_ACCEL] = sim.approach_accel_m_s2
         sched[loop.SC_MODE] = loop.MODE_ERROR if sim.stepping == "error" else loop.MODE_RULES
-        sched[loop.SC_ESTIMATE] = (
-            loop.EST_DOUBLING if sim.error_estimate == "doubling" else loop.EST_HALVES
-        )
+        sched[loop.SC_ESTIMATE] = {
+            "halves": loop.EST_HALVES,
+            "doubling": loop.EST_DOUBLING,
+            "richardson": loop.EST_RICHARDSON,
+        }[sim.error_estimate]
         tol = sim.tolerance
         rule[loop.RU_RTOL], rule[loop.RU_ATOL_Q] = tol.rtol, tol.atol_m
         rule[loop.RU_ATOL_V], rule[loop.RU_ATOL_F] = tol.atol_m_s, tol.atol_N

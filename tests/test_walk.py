@@ -34,11 +34,11 @@ def test_metrics_are_complete(default_walk):
     )
     # error control: one-tick steps only at contact events, far fewer steps than 3 s / 2.5e-6 s
     assert 0 < m["fine_steps"] < m["steps"] < 1_200_000 / 20
-    # every error-controlled step is evaluated twice (its two halves), a one-tick step once;
-    # rejected attempts count too
-    halved = m["steps"] - m["fine_steps"]
-    assert 2 * halved + m["fine_steps"] <= m["step_evaluations"]
-    assert m["step_evaluations"] <= 2 * (m["steps"] + m["rejected_steps"] + m["event_steps"])
+    # every error-controlled step is evaluated three times (whole, two halves: Richardson),
+    # a one-tick step once; rejected attempts count too
+    doubled = m["steps"] - m["fine_steps"]
+    assert 3 * doubled + m["fine_steps"] <= m["step_evaluations"]
+    assert m["step_evaluations"] <= 3 * (m["steps"] + m["rejected_steps"] + m["event_steps"])
     assert m["rejected_steps"] > 0 and m["event_steps"] > 0
     assert m["window_s"] == pytest.approx([1.0, 3.0])  # two whole cycles after the first
     for key in ("torque_peak_Nm", "torque_rms_Nm", "saturated_fraction"):

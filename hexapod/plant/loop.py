@@ -56,7 +56,7 @@ NCK = 10
 # (error control) [ticks]; SC_MODE: the step scheme.
 SC_TPS, SC_END, SC_W0, SC_W1, SC_COARSE, SC_MODE, SC_ESTIMATE = 0, 1, 2, 3, 4, 5, 6
 NSC = 7
-EST_HALVES, EST_DOUBLING = 0, 1  # the error estimate (error_steps)
+EST_HALVES, EST_DOUBLING, EST_RICHARDSON = 0, 1, 2  # the error estimate (error_steps)
 MODE_RULES, MODE_ERROR = 0, 1  # (a fixed step: the rules with coarse = 1 tick)
 # rule (float64): dt [s], touchdown lead [s], contact settle [s], max depth [m], step growth
 # after a touchdown [s/s], approach fraction [-], approach acceleration bound [m/s^2]; the
@@ -307,6 +307,23 @@ def _halves_norm(qvel, force, sv0, sv1, h1, h2, atol_q, atol_v, atol_f, rtol):
     return err
 
 
+@nb.njit(cache=True, inline="always")
+def _extrapolate(qpos, qvel, st, stp):
+    """Local (Richardson) extrapolation of an accepted step: y = 2 y_halves - y_whole for
+    MuJoCo's qpos and qvel and the force sensor's output (second order). The contact flags,
+    touchdown points and the metric integrals stay the halves' (the integrals are left sums
+    along the halves; extrapolating them too gave negative torque-square integrals, a NaN
+    RMS, within the first 0.2 s of the default walk)."""
+    for c in range(qpos.shape[0]):
+        qpos[c] = 2.0 * qpos[c] - stp.qpos[c]
+    for c in range(qvel.shape[0]):
+        qvel[c] = 2.0 * qvel[c] - stp.qvel[c]
+    for i in range(st.force.shape[0]):
+        for k in range(4):
+            c = K.FC_SENSED + k
+            st.force[i, c] = 2.0 * st.force[i, c] - stp.sensed[i, k]
+
+
 @nb.njit(cache=True, _nrt=False, nogil=True)
 def error_steps(
     m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched, rule, marks, max_row,
@@ -316,17 +333,18 @@ def error_steps(
 
     Each step of H ticks is taken as two halves from a saved state (:func:`hexapod.plant.
     kernel.save` / ``restore``: MuJoCo's and the kernel's whole state). Its local error is
-    estimated (``sched[SC_ESTIMATE]``) either from the two halves alone
-    (:func:`_halves_norm`: semi-implicit Euler against the trapezoidal rule for positions,
-    the change of rate between the halves for velocities and sensed forces; two
-    evaluations) or by step doubling (:func:`_doubling_norm`: the halves against the step
-    taken whole from the same state, three evaluations; semi-implicit Euler is first
-    order, so the halves' error is about that difference). The norm is the largest over
-    the state of |error| / scale: positions [m, rad] ``atol_q``; velocities [m/s, rad/s]
-    and the sensed soil forces [N] ``atol + rtol * |value|``. A step with norm > 1 is
-    rejected and retried shorter; the next step is H * min(grow, max(shrink, safety *
-    norm^(-1/2))), between one tick (``dt_s``) and ``sched[SC_COARSE]`` ticks. A one-tick
-    step is taken once, unchecked.
+    estimated (``sched[SC_ESTIMATE]``) by step doubling (:func:`_doubling_norm`: the halves
+    against the step taken whole from the same state, three evaluations; semi-implicit Euler
+    is first order, so the halves' error is about that difference), with the accepted state
+    extrapolated, 2 halves - whole (:func:`_extrapolate`, ``richardson``, the default; second
+    order), or not (``doubling``); or from the two halves alone (:func:`_halves_norm`:
+    semi-implicit Euler against the trapezoidal rule for positions, the change of rate
+    between the halves for velocities and sensed forces; two evaluations, ``halves``). The
+    norm is the largest over the state of |error| / scale: positions [m, rad] ``atol_q``;
+    velocities [m/s, rad/s] and the sensed soil forces [N] ``atol + rtol * |value|``. A step
+    with norm > 1 is rejected and retried shorter; the next step is H * min(grow, max(shrink,
+    safety * norm^(-1/2))), between one tick (``dt_s``) and ``sched[SC_COARSE]`` ticks. A
+    one-tick step is taken once, unchecked.
 
     Contact events: a heel or toe entering or leaving the soil, or the pushing set changing,
     within a sub-step longer than one tick rejects the step (a half that ends before the
@@ -399,8 +417,10 @@ def error_steps(
             # MuJoCo's warnings of a bad state: a rejected attempt's do not count
             w_acc, w_vel, w_pos, w_ctrl = (warning[_BADQACC], warning[_BADQVEL],
                                            warning[_BADQPOS], warning[_BADCTRL])  # fmt: skip
-            doubling = sched[SC_ESTIMATE] == EST_DOUBLING
-            if doubling:  # the whole step, kept only as the estimate's other half
+            est = sched[SC_ESTIMATE]
+            doubling = est != EST_HALVES
+            rich = est == EST_RICHARDSON
+            if doubling:  # the whole step: the estimate's other half (and the extrapolation's)
                 timestep[0] = nt * dt
                 K.step(t, nt * dt, False, mj, legs, par, st, log, -1)
                 mj_step2(m_addr, d_addr)
@@ -457,6 +477,9 @@ def error_steps(
                 clock[CK_REJ_EVENT] += 1
                 used = n1
                 cap = max(1, int(ev2 * n2))
+            elif rich:  # Richardson: 2 (halves) - (whole), second order
+                _extrapolate(qpos, qvel, st, stp)
+                mj_step1(m_addr, d_addr)
         # accepted: ``used`` ticks
         clock[CK_STEPS] += 1
         if used == 1:

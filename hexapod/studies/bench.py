@@ -73,10 +73,23 @@ CONVERGENCE_CASES = {
 }  # fmt: skip
 #: A fixed step of ``simulation.dt_s`` (every step the same).
 FIXED = ("simulation.stepping=fixed",)
+
+
 #: (label, settings) of the schemes compared with the reference; "default" is the
 #: scenario's own numerics (the adaptive step).
+def _tolerance_x(factor: float) -> list[str]:
+    """Every ``simulation.tolerance`` of the default times ``factor``."""
+    from hexapod.params import STEP_TOLERANCE
+
+    return [f"simulation.tolerance.{k}={v * factor:.6g}" for k, v in STEP_TOLERANCE.items()]
+
+
+#: The error control's tolerance curve: index error and CPU against the tolerance.
+TOLERANCE_FACTORS = (10.0, 3.0, 0.3, 0.1)
 SCHEMES = (
     ("default", []),
+    *((f"tolerance x {f:g}", _tolerance_x(f)) for f in TOLERANCE_FACTORS),
+    ("step rules (the earlier default)", ["simulation.stepping=rules"]),
     ("fixed 2e-5", ["simulation.dt_s=2e-5", *FIXED]),
     ("fixed 1e-5", ["simulation.dt_s=1e-5", *FIXED]),
     ("fixed 1e-6", ["simulation.dt_s=1e-6", *FIXED]),
@@ -274,6 +287,7 @@ def realtime_section(duration: float, repeats: int = 5) -> dict[str, Any]:
             "cpu_s_per_simulated_s": cpu / duration, "wall_s_per_simulated_s": wall / duration,
             "real_time_factor_cpu": duration / cpu, "real_time_factor_wall": duration / wall,
             "us_per_step_cpu": 1e6 * cpu / m["steps"],
+            "us_per_evaluation_cpu": 1e6 * cpu / m["step_evaluations"],
         }  # fmt: skip
     return out
 
@@ -652,9 +666,15 @@ SCHEME_MARKERS = {"default": "*", "fixed 2e-5": "s", "fixed 1e-5": "^", "fixed 1
 
 
 def _scheme_order(scheme: str) -> tuple[int, float]:
-    """default first, then the fixed steps from the coarsest."""
+    """default first, then the tolerances from the loosest, the step rules, the fixed steps
+    from the coarsest."""
     m = re.search(r"\d[\d.e+-]*", scheme)
-    return (0, 0.0) if scheme == "default" else (1, -float(m.group(0)) if m else 0.0)
+    number = -float(m.group(0)) if m else 0.0
+    if scheme == "default":
+        return (0, 0.0)
+    if scheme.startswith("tolerance"):
+        return (1, number)
+    return (3, number) if scheme.startswith("fixed") else (2, 0.0)
 
 
 @_styled
@@ -700,7 +720,8 @@ def plot_accuracy(acc: dict[str, Any], path: Path) -> None:
     ax.grid(True, which="both", alpha=0.3)
     scheme_handles = [
         Line2D([], [], ls="none", marker=m, ms=11 if m == "*" else 6.5, mfc="0.6", mec="k",
-               mew=0.5, label="default numerics" if s == "default" else f"{s} s step")
+               mew=0.5, label="default numerics" if s == "default"
+               else f"{s} s step" if s.startswith("fixed") else s)
         for s, m in sorted(markers.items(), key=lambda sm: _scheme_order(sm[0]))
     ]  # fmt: skip
     scheme_handles.append(Line2D([], [], color=LIMIT_COLOR, lw=1.4, ls="--",
@@ -886,6 +907,17 @@ def markdown(report: dict[str, Any]) -> str:
             f"({r['fine_steps']}) | {r['cpu_s_per_simulated_s']:.2f} | "
             f"{r['real_time_factor_cpu']:.2f} | {r['us_per_step_cpu']:.1f} |"
         )
+    evaluated = [(c, r) for c, r in report["realtime"].items() if "us_per_evaluation_cpu" in r]
+    if evaluated:
+        lines += ["", "The error control's cost: each accepted step is evaluated (kernel + "
+                  "MuJoCo step) more than once, rejected attempts included; per evaluation it "
+                  "costs about what a fixed step costs (compare the per-step table above).", "",
+                  "| case | evaluations | rejected (error) | retried (event) | evaluations per "
+                  "step | us / evaluation |", "|---|---|---|---|---|---|"]  # fmt: skip
+        for case, r in evaluated:
+            lines.append(f"| {case} | {r['step_evaluations']} | {r['rejected_steps']} | "
+                         f"{r['event_steps']} | {r['step_evaluations'] / r['steps']:.2f} | "
+                         f"{r['us_per_evaluation_cpu']:.1f} |")  # fmt: skip
     lines += recordings_markdown(report.get("recordings"))
     lines += [
         "",
