@@ -49,8 +49,9 @@ def sample_runs():
 #: what was measured (issue 23 stays open on them): strict, so a fix must unmark them.
 KNOWN_BEYOND = {
     2: "6 legs, backward EPFC, passive ankle, pd, soil x0.19, mass x1.68: at 1 s max "
-    "penetration +4.0 % and ankle torque RMS +1.4 % against the 1e-6 s step, which itself "
-    "differs from 5e-7 s by 1.3 % and 1.2 %; a tenth of the tolerance does not close it",
+    "penetration +5.4 % and hip z RMS +1.2 % against the 1e-6 s step (Richardson default); "
+    "the 1e-6 s step itself differs from 5e-7 s by 1.3 % in max penetration, and at 3 s the "
+    "walk chatters (docs/bench.md, random sample)",
 }
 
 
