@@ -1012,7 +1012,7 @@ def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
                  "memory": (0.05, 0.1), "repeats": 1}  # fmt: skip
         cases = {c: CONVERGENCE_CASES[c] for c in ("motor ankle", "passive ankle")}
         durations = dict.fromkeys(cases, 0.01)
-        schemes = (SCHEMES[0], SCHEMES[1])
+        schemes = tuple(s for s in SCHEMES if s[0] in ("default", "fixed 2e-5"))
         count, sample_s, sample_dt = QUICK_SAMPLE
     else:
         sizes = {"per_step": 0.2, "realtime": 4.0, "recordings": (0.5, 4.0), "legs": 0.05,
