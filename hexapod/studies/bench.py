@@ -42,6 +42,7 @@ nothing and nothing is asserted on timings.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import platform
@@ -689,7 +690,7 @@ def plot_accuracy(acc: dict[str, Any], path: Path) -> None:
     plt = pyplot()
     floor = 1e-3
     fig, ax = plt.subplots(figsize=(9, 4.8), layout="constrained")
-    spare = iter("vDPXph")
+    spare = itertools.cycle("vDPXph<>hd8")
     markers: dict[str, str] = {}
     refs, floored = set(), False
     case_handles = []
@@ -1060,8 +1061,19 @@ def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
                 report[name] = jobs[name][1]()
     finally:
         shutil.rmtree(work, ignore_errors=True)  # the runs' folders
-    text = markdown(report)  # before anything is written: a report that cannot be shown
+    try:  # rendered before anything is written: a report that cannot be shown is not kept
+        text = markdown(report)
+        plot_accuracy(report["convergence"], Path(work.parent) / f"{work.name}.png")
+    except Exception:
+        # ... but what was computed is not lost either: the raw report, for a re-render
+        kept = out / "bench.unrendered.json"
+        kept.write_text(json.dumps(report, indent=2) + "\n")
+        say(f"bench: the report did not render; what was computed is in {kept}")
+        raise
     (out / "bench.json").write_text(json.dumps(report, indent=2) + "\n")
-    plot_accuracy(report["convergence"], out / "accuracy_speed.png")
+    shutil.move(Path(work.parent) / f"{work.name}.png", out / "accuracy_speed.png")
+    svg = Path(work.parent) / f"{work.name}.svg"
+    if svg.exists():
+        shutil.move(svg, out / "accuracy_speed.svg")
     (out / "bench.md").write_text(text)
     return report
