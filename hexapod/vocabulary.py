@@ -271,7 +271,7 @@ _INDEX_LIST = [
           "in the main thread included: the CSV rows)", fmt=".3g"),
     Index("real_time_factor", "real-time factor", "", "simulated / wall time", fmt=".3g"),
     Index("startup_s", "start-up time", "", "wall time to load the compiled step loop before "
-          "the first step (the first run after an install or upgrade compiles it, ~20 s)",
+          "the first step (the first run after an install or upgrade compiles it, ~80 s)",
           fmt=".3g"),
     Index("window_s.start", "analysis window start", "", "start of the metrics window"),
     Index("window_s.end", "analysis window end", "", "end of the metrics window"),
