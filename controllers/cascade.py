@@ -35,9 +35,9 @@ References:
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from hexapod import _jit
 from hexapod.laws import (
     CI_H,
     CI_Q,
@@ -87,7 +87,7 @@ def control_params(scenario) -> np.ndarray:
     )
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def sensor_decay(h, time_constant_s):
     """alpha = exp(-h / T_s) of the foot-force sensor's exact step (module docstring);
     0 for the ideal sensor (T_s = 0): the sensed force is then the force of the step."""
@@ -96,7 +96,7 @@ def sensor_decay(h, time_constant_s):
     return np.exp(-h / time_constant_s)
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def sensor_ramp_weight(h, time_constant_s):
     """w = 1 - (T_s / h)(1 - exp(-h / T_s)): the weight of the step's end value of an input
     that ramps linearly over the step in the filter's exact response (first-order hold)."""
@@ -108,7 +108,7 @@ def sensor_ramp_weight(h, time_constant_s):
     return 1.0 + np.expm1(-x) / x
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def paper_control_terms(joint, h, q, qd, q_ref, qd_ref, p):
     """The paper's joint law of ``joint`` as the scalars (a, g, k, d, vt, limited) of
     :func:`paper_control` (what the compiled kernel calls: no arrays to pass)."""
@@ -130,7 +130,7 @@ def paper_control_terms(joint, h, q, qd, q_ref, qd_ref, p):
     return pd, 0.0, kp, kd, qd_des, 1.0
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 @control_law(*CONTROL_PARAMS)
 def paper_control(leg, joint, x, p, out):
     """The paper's joint laws in the contract form of :mod:`hexapod.laws` (``p`` the
@@ -150,7 +150,7 @@ def paper_control(leg, joint, x, p, out):
     out[CO_A], out[CO_G], out[CO_K], out[CO_D], out[CO_VT], out[CO_LIMITED] = a, g, k, d, vt, lim
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def saturation_side(tau_cmd, limited, tau_max):
     """Eq. (7): +1 / -1 where a limited actuator saturates high / low, else 0."""
     if limited and tau_cmd > tau_max:
@@ -160,7 +160,7 @@ def saturation_side(tau_cmd, limited, tau_max):
     return 0
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def saturate(tau_cmd, limited, tau_max):
     """Eq. (7): tau_m = tau_C if |tau_C| <= tau_max, else sgn(tau_C) tau_max (limited joints)."""
     if limited:

@@ -25,12 +25,14 @@ from pathlib import Path
 __version__ = "0.1.0"
 
 
-def _numba_cache_dir() -> str:
-    """A numba cache folder keyed by the kernels' sources.
+def _kernel_digest() -> str:
+    """A digest of the compiled code's sources (16 hex digits).
 
     numba invalidates a cached function only when its own file changes, not when a kernel
-    it calls (in another module) does; keying the folder by every kernel source makes a
-    stale compiled kernel impossible. Kept beside the package when writable.
+    it calls (in another module) does; keying the caches by every kernel source makes a
+    stale compiled kernel impossible. The sources: every file of the package and of
+    ``hexapod_controllers`` that holds compiled code, and the vocabulary, whose column
+    layout the kernel's offsets are compiled from.
     """
     here = Path(__file__).resolve().parent
     sources = sorted(here.rglob("*.py"))
@@ -40,16 +42,20 @@ def _numba_cache_dir() -> str:
     digest = hashlib.sha256()
     for src in sources:
         text = src.read_bytes()
-        # the compiled code's sources key it, and the vocabulary, whose column layout the
-        # kernel's offsets are compiled from
         if b"njit" in text or b"intrinsic" in text or src.name == "vocabulary.py":
             digest.update(text)
-    key = f"numba-{digest.hexdigest()[:16]}"
+    return digest.hexdigest()[:16]
+
+
+def _numba_cache_dir() -> str:
+    """The compiled code's cache folder, keyed by :func:`_kernel_digest`: beside the package
+    when writable, else under ``$XDG_CACHE_HOME/hexapod`` (``~/.cache/hexapod``)."""
+    here = Path(__file__).resolve().parent
     base = here / "__pycache__"
     if not os.access(here, os.W_OK):
         xdg = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
         base = Path(xdg) / "hexapod"
-    return str(base / key)
+    return str(base / f"numba-{_kernel_digest()}")
 
 
 os.environ.setdefault("NUMBA_CACHE_DIR", _numba_cache_dir())

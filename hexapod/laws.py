@@ -212,6 +212,9 @@ def _compile(law: Law):
     found = _COMPILED.get(key)
     if found is not None:
         return found
+    from hexapod import _jit
+
+    _jit.load()  # the kernel's dispatchers, which call the law by address
     import numba as nb
 
     try:

@@ -344,6 +344,12 @@ class Simulation:
             from hexapod.plant.pyloop import python_run_steps
 
             return par, python_run_steps(self.model, self.data, registry)
+        if not self.laws:  # the built-in laws: the native object, no numba in the process
+            from hexapod import native
+
+            found = native.get()
+            if found is not None:
+                return par, found.run_steps
         return par, loop.run_steps
 
     @staticmethod

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hexapod.planner.gaits import gait_phases, support_intervals
-from hexapod.planner.trajectory import GAIT_PARAMS, NPLAN, PLAN_FIELDS, plan_legs, plan_over
+from hexapod.planner.trajectory import GAIT_PARAMS, NPLAN, PLAN_FIELDS, plan_into, plan_legs
 
 __all__ = [
     "GAIT_PARAMS",
@@ -23,6 +23,17 @@ __all__ = [
     "gait_phases",
     "support_intervals",
 ]
+
+
+def _compiled(name: str, dispatcher):
+    """The planner's entry point ``name``: from the native object (:mod:`hexapod.native`,
+    no numba in the process) or, when it is off, numba's dispatcher."""
+    from hexapod import native
+
+    found = native.get()
+    if found is None:
+        return dispatcher
+    return lambda *args: found.call(name, *args)
 
 
 class PlanError(ValueError):
@@ -56,7 +67,9 @@ class MotionPlan:
             "foot_m": rob.foot_length_m,
         }
         gp = np.array([values[k] for k in GAIT_PARAMS], dtype=float)
-        return cls(phases, np.asarray(hip_x0, dtype=float), gp)
+        # contiguous float arrays: the compiled planner's arguments
+        return cls(np.ascontiguousarray(phases, dtype=float),
+                   np.ascontiguousarray(hip_x0, dtype=float), gp)  # fmt: skip
 
     @property
     def cycle_s(self) -> float:
@@ -69,13 +82,15 @@ class MotionPlan:
     def at(self, t: float) -> np.ndarray:
         """Plan of every leg at time t: array (n_legs, NPLAN), columns PLAN_FIELDS."""
         out = np.empty((self.phases.size, NPLAN))
-        plan_legs(float(t), self.phases, self.hip_x0, self.gait_params, out)
+        _compiled("plan_legs", plan_legs)(float(t), self.phases, self.hip_x0, self.gait_params, out)
         return out
 
     def over(self, times) -> np.ndarray:
         """Plan at each time: array (len(times), n_legs, NPLAN)."""
-        return plan_over(np.asarray(times, dtype=float), self.phases, self.hip_x0,
-                         self.gait_params)  # fmt: skip
+        times = np.ascontiguousarray(times, dtype=float)
+        out = np.empty((times.size, self.phases.size, NPLAN))
+        _compiled("plan_into", plan_into)(times, self.phases, self.hip_x0, self.gait_params, out)
+        return out
 
     def check_reach(self, samples_per_cycle: int = 2000) -> None:
         """Raise :class:`PlanError` if any planned pose of one cycle is out of reach.

@@ -22,11 +22,12 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from hexapod import _jit
 
-@nb.njit(cache=True)
+
+@_jit.njit(cache=True)
 def forward(q1, q2, q3, l1, l2, l3):
     """Toe and ankle positions relative to the hip [m]: (x_toe, z_toe, x_ankle, z_ankle)."""
     xa = l1 * math.sin(q1) + l2 * math.sin(q1 + q2)
@@ -35,7 +36,7 @@ def forward(q1, q2, q3, l1, l2, l3):
     return xa + l3 * math.cos(th), za + l3 * math.sin(th), xa, za
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def inverse(dx, dz, theta_h, l1, l2, l3):
     """Eq. (4b): joint angles for toe at (dx, dz) from the hip with foot angle theta_h.
 
@@ -46,7 +47,7 @@ def inverse(dx, dz, theta_h, l1, l2, l3):
     return inverse_cs(dx, dz, theta_h, math.cos(theta_h), math.sin(theta_h), l1, l2, l3)
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def inverse_cs(dx, dz, theta_h, cos_theta_h, sin_theta_h, l1, l2, l3):
     """:func:`inverse` given cos and sin of theta_h (the planner's foot angle is fixed, so
     the per-step plan computes them once for all legs); the same result bit for bit."""
@@ -68,7 +69,7 @@ def inverse_cs(dx, dz, theta_h, cos_theta_h, sin_theta_h, l1, l2, l3):
     return q1, q2, q3, excess
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def jacobian(q1, q2, q3, l1, l2, l3):
     """J = dp/dq of p = (x_toe, z_toe, theta_h) relative to the hip, a 3x3 array."""
     s1, c1 = math.sin(q1), math.cos(q1)
@@ -87,7 +88,7 @@ def jacobian(q1, q2, q3, l1, l2, l3):
     return j
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def joint_rates(q1, q2, q3, vx, vz, wth, l1, l2, l3):
     """Eq. (4c): joint rates J^-1 pdot for toe velocity (vx, vz) and foot rate wth [rad/s].
 

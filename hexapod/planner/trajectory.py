@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from hexapod import _jit
 from hexapod.planner.kinematics import inverse_cs, joint_rates
 
 #: Columns of the plan array returned by :func:`plan_legs`.
@@ -45,7 +45,7 @@ GAIT_PARAMS = (
 )  # fmt: skip
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def plan_legs(t, phases, hip_x0, gp, out):
     """Fill ``out[i, :]`` (:data:`PLAN_FIELDS`) with leg i's plan at time t [s]."""
     cycle, beta, step, clear, speed = gp[0], gp[1], gp[2], gp[3], gp[4]
@@ -82,10 +82,15 @@ def plan_legs(t, phases, hip_x0, gp, out):
         out[i, 14], out[i, 15] = support, excess
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
+def plan_into(times, phases, hip_x0, gp, out):
+    """Fill ``out[k]`` (n_legs, NPLAN) with the plan at ``times[k]``."""
+    for k in range(times.shape[0]):
+        plan_legs(times[k], phases, hip_x0, gp, out[k])
+
+
 def plan_over(times, phases, hip_x0, gp):
     """The plan at each of ``times``: array (len(times), n_legs, NPLAN)."""
     out = np.empty((times.shape[0], phases.shape[0], NPLAN))
-    for k in range(times.shape[0]):
-        plan_legs(times[k], phases, hip_x0, gp, out[k])
+    plan_into(times, phases, hip_x0, gp, out)
     return out

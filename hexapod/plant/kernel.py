@@ -41,7 +41,6 @@ from __future__ import annotations
 
 from collections import namedtuple
 
-import numba as nb
 import numpy as np
 from hexapod_controllers.cascade import (
     CP_PASSIVE,
@@ -53,9 +52,8 @@ from hexapod_controllers.cascade import (
     sensor_decay,
     sensor_ramp_weight,
 )
-from numba import types
-from numba.extending import overload
 
+from hexapod import _jit
 from hexapod import laws as L
 from hexapod import vocabulary as V
 from hexapod.planner.trajectory import PLAN_FIELDS, plan_legs
@@ -197,7 +195,7 @@ State = namedtuple(
 )
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def plan_step(t, h, legs, par, st):
     """1. Planner: the plan at t (reused from the last step's end when the steps join up,
     as they do but for the first) and at t + h (the control law's target)."""
@@ -215,7 +213,7 @@ def plan_step(t, h, legs, par, st):
     plan[0, PLAN_T] = t + h
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def sense_leg(i, h, mj, legs, st):
     """2. The leg's measured angles and rates, plan targets, mass block and the generalized
     forces other than soil (into ``meas`` and ``work``)."""
@@ -273,8 +271,9 @@ def control_law(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, 
     return out[L.CO_A], out[L.CO_G], out[L.CO_K], out[L.CO_D], out[L.CO_VT], out[L.CO_LIMITED]
 
 
-@overload(control_law, inline="always")
 def _control_law(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, out):
+    from numba import types
+
     if isinstance(law, types.NoneType):
 
         def builtin(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, out):
@@ -294,14 +293,15 @@ def sensed_jtf(law, i, j, work, force):
     return s
 
 
-@overload(sensed_jtf, inline="always")
 def _sensed_jtf(law, i, j, work, force):
+    from numba import types
+
     if isinstance(law, types.NoneType):
         return lambda law, i, j, work, force: 0.0
     return sensed_jtf
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def control_leg(i, t, h, par, st):
     """3. Controller: each joint's law (a, g, k, d, vt, limited) from the measured state,
     the plan at t + h and the sensed force at the step's start (J_F^T F_s)."""
@@ -334,8 +334,9 @@ def contact_law(law, i, p, x_rel, depth, vx, vz, h, sp, up, x, out):
     return out[L.GO_AX], out[L.GO_AZ], out[L.GO_CX], out[L.GO_CZ]
 
 
-@overload(contact_law, inline="always")
 def _contact_law(law, i, p, x_rel, depth, vx, vz, h, sp, up, x, out):
+    from numba import types
+
     if isinstance(law, types.NoneType):
 
         def builtin(law, i, p, x_rel, depth, vx, vz, h, sp, up, x, out):
@@ -345,7 +346,19 @@ def _contact_law(law, i, p, x_rel, depth, vx, vz, h, sp, up, x, out):
     return contact_law
 
 
-@nb.njit(cache=True, inline="always")
+def _register_overloads():
+    """The law dispatch by type, registered with numba when it is loaded (:mod:`hexapod._jit`)."""
+    from numba.extending import overload
+
+    overload(control_law, inline="always")(_control_law)
+    overload(sensed_jtf, inline="always")(_sensed_jtf)
+    overload(contact_law, inline="always")(_contact_law)
+
+
+_jit.on_load(_register_overloads)
+
+
+@_jit.njit(cache=True, inline="always")
 def contact_leg(i, t, h, mj, legs, par, st):
     """4. Soil: heel and toe Jacobians and path curvature over the step, the contact state
     (touchdown points, heights, rates for the step-size rule) and each point's affine
@@ -420,7 +433,7 @@ def contact_leg(i, t, h, mj, legs, par, st):
     return deepest
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def solve_leg_step(i, h, alpha, wold, wnew, par, st):
     """5. The soil forces F and the joint torques of this instant, solved together.
 
@@ -524,7 +537,7 @@ def solve_leg_step(i, h, alpha, wold, wnew, par, st):
     return fb
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def actuate_leg(i, t, alpha, wold, wnew, mj, legs, par, st):
     """6. Saturation (eq. 7) and the torques to ``ctrl``; the soil forces to
     ``qfrc_applied`` (J^T F); the sensor's exact step and the contact flags. Returns the
@@ -565,13 +578,13 @@ def actuate_leg(i, t, alpha, wold, wnew, mj, legs, par, st):
     return leg_power
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def pushing(i, contact):
     """Whether heel or toe of leg i pushes on the ground."""
     return contact[i, 0, ST_PUSH] > 0.5 or contact[i, 1, ST_PUSH] > 0.5
 
 
-@nb.njit(cache=True, _nrt=False)  # not inlined: numba 0.68's IR inliner lost its depth update
+@_jit.njit(cache=True, _nrt=False)  # not inlined: numba 0.68's IR inliner lost its depth update
 def accumulate_leg(i, t, h, depth_max, fb, pushing_before, mj, legs, par, st):
     """7a. The metric integrals of leg i over the analysis window (ACC_*)."""
     ix, meas, plan, acc = legs.ix, st.meas, st.plan, st.acc
@@ -606,7 +619,7 @@ def accumulate_leg(i, t, h, depth_max, fb, pushing_before, mj, legs, par, st):
     acc[i, ACC_FALLBACK] += fb
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def interval_leg(i, h, par, st, log, log_row):
     """7c. Leg i's interval means (IVL_COLUMNS): on a sample step the interval that ends at
     t is complete, its means and peaks go into ``log_row`` and the integrals restart; then
@@ -640,7 +653,7 @@ def interval_leg(i, h, par, st, log, log_row):
     acc[i, ACC_IVL_T] += h
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def log_leg(i, mj, legs, st, log, log_row):
     """7b. Leg i's block of the timeseries row ``log_row`` (columns of LEG_COLUMNS)."""
     ix, meas, plan, work, contact, force = legs.ix, st.meas, st.plan, st.work, st.contact, st.force
@@ -670,7 +683,7 @@ def log_leg(i, mj, legs, st, log, log_row):
     log[log_row, out + LC_TOE + 3] = plan[i, PL_TOE_Z]
 
 
-@nb.njit(cache=True, _nrt=False)
+@_jit.njit(cache=True, _nrt=False)
 def step(t, h, in_window, mj, legs, par, st, log, log_row):
     """One step of Fig. 5 for every leg (module docstring): planner -> controller ->
     saturation -> plant + soil -> sensed force back. ``log_row`` >= 0 writes that row of
@@ -714,14 +727,14 @@ KERNEL_STATE = ("contact", "plan", "force", "acc")
 Saved = namedtuple("Saved", ("qpos", "qvel", "act", *KERNEL_STATE))
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _copy(src, dst):
     a, b = src.reshape(src.size), dst.reshape(dst.size)
     for k in range(a.shape[0]):
         b[k] = a[k]
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def save(mj, st, sv):
     """The run's whole state (MuJoCo's and :data:`KERNEL_STATE`) into ``sv``."""
     _copy(mj.qpos, sv.qpos)
@@ -733,7 +746,7 @@ def save(mj, st, sv):
     _copy(st.acc, sv.acc)
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def restore(sv, mj, st):
     """The state saved by :func:`save` back (MuJoCo's kinematics must be recomputed)."""
     _copy(sv.qpos, mj.qpos)

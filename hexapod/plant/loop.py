@@ -39,9 +39,9 @@ from __future__ import annotations
 from collections import namedtuple
 
 import mujoco
-import numba as nb
 import numpy as np
 
+from hexapod import _jit
 from hexapod.plant import kernel as K
 from hexapod.plant.mjc import mj_step, mj_step1, mj_step2
 
@@ -96,7 +96,7 @@ _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 _BADCTRL = int(mujoco.mjtWarning.mjWARN_BADCTRL)
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def fine_needed(t, contact, lead, settle):
     """The contact rule of the module docstring, from the state the kernel stored."""
     n = contact.shape[0]
@@ -113,7 +113,7 @@ def fine_needed(t, contact, lead, settle):
     return False
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def approach_ticks(contact, fraction, accel, dt):
     """The longest step [ticks] in which no heel or toe above the ground descends by more
     than ``fraction`` of its height, at its present rate and (if downward) its acceleration
@@ -145,7 +145,7 @@ def approach_ticks(contact, fraction, accel, dt):
     return int(best)
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def since_touchdown(t, contact):
     """Time [s] since the latest touchdown of any heel or toe (inf before the first)."""
     n = contact.shape[0]
@@ -157,7 +157,7 @@ def since_touchdown(t, contact):
     return t - latest
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def _mean_hip_x(qpos, body_dofs, hip_x0):
     s = 0.0
     for i in range(body_dofs.shape[0]):
@@ -165,7 +165,7 @@ def _mean_hip_x(qpos, body_dofs, hip_x0):
     return s / body_dofs.shape[0]
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _diverged(warning, log, log_row, qvel, n, max_depth):
     """The state is lost: MuJoCo's warnings, and on a sample step a non-finite value or a
     point deeper than ``max_depth`` [m] in the row just logged."""
@@ -187,7 +187,7 @@ def _diverged(warning, log, log_row, qvel, n, max_depth):
     return bad
 
 
-@nb.njit(cache=True, _nrt=False, nogil=True)
+@_jit.njit(cache=True, _nrt=False, nogil=True)
 def run_steps(
     m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched, rule, marks, max_row,
     stp,
@@ -213,7 +213,7 @@ def run_steps(
                    rule, marks, max_row)  # fmt: skip
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _limit(tick, tps, w0, w1, end):
     """The next tick a step may not cross: a sample instant, a window end, the run's end."""
     limit = (tick // tps + 1) * tps
@@ -226,7 +226,7 @@ def _limit(tick, tps, w0, w1, end):
     return limit
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _sub_step(m_addr, d_addr, timestep, tick, nt, dt, w0, w1, mj, legs, par, st, log, log_row):
     """One physics step of ``nt`` ticks from ``tick`` (kernel between MuJoCo's two halves),
     then MuJoCo's kinematics at the step's end (``mj_step1``: the next step starts from it,
@@ -238,7 +238,7 @@ def _sub_step(m_addr, d_addr, timestep, tick, nt, dt, w0, w1, mj, legs, par, st,
     mj_step1(m_addr, d_addr)
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _event(z0, z1, push0, legs, st, site_xpos):
     """The first contact event within a sub-step, from the heights [m] and pushing flags at
     its two ends: -1 none; else the fraction [0, 1] of the sub-step at which it happened (a
@@ -261,13 +261,13 @@ def _event(z0, z1, push0, legs, st, site_xpos):
     return -1.0 if first > 1.0 else first
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _scaled(e, a, b, atol, rtol):
     """|e| against atol + rtol max(|a|, |b|)."""
     return abs(e) / (atol + rtol * max(abs(a), abs(b)))
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _doubling_norm(qpos, qvel, force, stp, atol_q, atol_v, atol_f, rtol):
     """The error norm of step doubling: the halves' end state against the whole step's."""
     err = 0.0
@@ -282,7 +282,7 @@ def _doubling_norm(qpos, qvel, force, stp, atol_q, atol_v, atol_f, rtol):
     return err
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _halves_norm(qvel, force, sv0, sv1, h1, h2, atol_q, atol_v, atol_f, rtol):
     """The error norm of the embedded estimate from the two halves (module docstring):
     positions: semi-implicit Euler against the trapezoidal rule over the two halves,
@@ -307,7 +307,7 @@ def _halves_norm(qvel, force, sv0, sv1, h1, h2, atol_q, atol_v, atol_f, rtol):
     return err
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _extrapolate(qpos, qvel, st, stp):
     """Local (Richardson) extrapolation of an accepted step: y = 2 y_halves - y_whole for
     MuJoCo's qpos and qvel and the force sensor's output (second order). The contact flags,
@@ -324,7 +324,7 @@ def _extrapolate(qpos, qvel, st, stp):
             st.force[i, c] = 2.0 * st.force[i, c] - stp.sensed[i, k]
 
 
-@nb.njit(cache=True, _nrt=False, nogil=True)
+@_jit.njit(cache=True, _nrt=False, nogil=True)
 def error_steps(
     m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched, rule, marks, max_row,
     stp,
@@ -511,7 +511,7 @@ def error_steps(
     clock[CK_ROW] = row
 
 
-@nb.njit(cache=True, _nrt=False, nogil=True)
+@_jit.njit(cache=True, _nrt=False, nogil=True)
 def rule_steps(
     m_addr, d_addr, timestep, warning, mj, legs, par, st, log, clock, sched, rule, marks, max_row
 ):
@@ -580,7 +580,7 @@ def rule_steps(
     clock[CK_ROW] = row
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def raw_steps(m_addr, d_addr, steps):
     """``steps`` calls of MuJoCo's own ``mj_step`` and nothing else: the benchmark's floor."""
     for _ in range(steps):

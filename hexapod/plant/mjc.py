@@ -13,87 +13,103 @@ The pointers must outlive the call: keep the Python ``MjModel`` / ``MjData`` ali
 from __future__ import annotations
 
 import ctypes
+import functools
 import glob
 import os
 
-import llvmlite.binding as llvm
 import mujoco
 import numpy as np
-from llvmlite import ir
-from numba import types
-from numba.extending import intrinsic
+
+from hexapod import _jit
 
 
-def _library() -> str:
+def library() -> str:
+    """The path of the ``libmujoco.so`` the ``mujoco`` package loads."""
     found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")))
     if not found:  # pragma: no cover - the wheel always ships it on Linux
         raise ImportError(f"libmujoco.so not found next to {mujoco.__file__}")
     return found[0]
 
 
-llvm.load_library_permanently(_library())
+@functools.cache
+def _intrinsics() -> dict:
+    """The numba intrinsics below, built when numba is loaded (:mod:`hexapod._jit`)."""
+    import llvmlite.binding as llvm
+    from llvmlite import ir
+    from numba import types
+    from numba.extending import intrinsic
 
-_PTR = ir.IntType(8).as_pointer()
+    llvm.load_library_permanently(library())
+    ptr = ir.IntType(8).as_pointer()
 
+    def codegen2(name: str):
+        def codegen(context, builder, signature, llargs):
+            fn = builder.module.globals.get(name)
+            if fn is None:
+                fn = ir.Function(builder.module, ir.FunctionType(ir.VoidType(), [ptr] * 2), name)
+            builder.call(fn, [builder.inttoptr(a, ptr) for a in llargs])
+            return context.get_dummy_value()
 
-def _codegen(name: str, nargs: int):
-    def codegen(context, builder, signature, llargs):
-        fn = builder.module.globals.get(name)
-        if fn is None:
-            fn = ir.Function(builder.module, ir.FunctionType(ir.VoidType(), [_PTR] * nargs), name)
-        builder.call(fn, [builder.inttoptr(a, _PTR) for a in llargs])
-        return context.get_dummy_value()
+        return codegen
 
-    return codegen
+    def c_function2(name: str):
+        """A numba intrinsic calling ``void name(void*, void*)``, pointers passed as integers."""
 
+        @intrinsic
+        def call(typingctx, a, b):
+            if not all(isinstance(x, types.Integer) for x in (a, b)):
+                return None
+            return types.void(a, b), codegen2(name)
 
-def _c_function2(name: str):
-    """A numba intrinsic calling ``void name(void*, void*)``, pointers passed as integers."""
+        return call
 
     @intrinsic
-    def call(typingctx, a, b):
-        if not all(isinstance(x, types.Integer) for x in (a, b)):
+    def call_law(typingctx, address, a, b, x, p, out):
+        if not isinstance(address, types.Integer):
             return None
-        return types.void(a, b), _codegen(name, 2)
+        for arr in (x, p, out):
+            if not (
+                isinstance(arr, types.Array) and arr.dtype == types.float64 and arr.layout == "C"
+            ):
+                return None
 
-    return call
+        def codegen(context, builder, signature, llargs):
+            dp = ir.DoubleType().as_pointer()
+            i64 = ir.IntType(64)
+            fnty = ir.FunctionType(ir.VoidType(), [i64, i64, dp, dp, dp])
+            fn = builder.inttoptr(llargs[0], fnty.as_pointer())
+            ints = [
+                context.cast(builder, llargs[k], signature.args[k], types.int64) for k in (1, 2)
+            ]
+            data = [
+                context.make_array(signature.args[k])(context, builder, llargs[k]).data
+                for k in (3, 4, 5)
+            ]
+            builder.call(fn, [*ints, *data])
+            return context.get_dummy_value()
+
+        return types.void(address, a, b, x, p, out), codegen
+
+    return {
+        "mj_step1": c_function2("mj_step1"),
+        "mj_step2": c_function2("mj_step2"),
+        "mj_step": c_function2("mj_step"),
+        "call_law": call_law,
+    }
 
 
 #: mj_step1(const mjModel* m, mjData* d)
-mj_step1 = _c_function2("mj_step1")
+mj_step1 = _jit.later(lambda: _intrinsics()["mj_step1"], "mj_step1")
 #: mj_step2(const mjModel* m, mjData* d)
-mj_step2 = _c_function2("mj_step2")
+mj_step2 = _jit.later(lambda: _intrinsics()["mj_step2"], "mj_step2")
 #: mj_step(const mjModel* m, mjData* d)
-mj_step = _c_function2("mj_step")
-
-
-@intrinsic
-def call_law(typingctx, address, a, b, x, p, out):
-    """Call the C function ``void law(int64 a, int64 b, double* x, double* p, double* out)``
-    at ``address`` (an integer: a :mod:`hexapod.laws` callback's ``.address``) with the data
-    of the float64 arrays x, p, out. Like the MuJoCo calls, nothing process-specific is
-    compiled in, so the kernel's cache stays valid whatever law is plugged in.
-    """
-    if not isinstance(address, types.Integer):
-        return None
-    for arr in (x, p, out):
-        if not (isinstance(arr, types.Array) and arr.dtype == types.float64 and arr.layout == "C"):
-            return None
-
-    def codegen(context, builder, signature, llargs):
-        dp = ir.DoubleType().as_pointer()
-        i64 = ir.IntType(64)
-        fnty = ir.FunctionType(ir.VoidType(), [i64, i64, dp, dp, dp])
-        fn = builder.inttoptr(llargs[0], fnty.as_pointer())
-        ints = [context.cast(builder, llargs[k], signature.args[k], types.int64) for k in (1, 2)]
-        data = [
-            context.make_array(signature.args[k])(context, builder, llargs[k]).data
-            for k in (3, 4, 5)
-        ]
-        builder.call(fn, [*ints, *data])
-        return context.get_dummy_value()
-
-    return types.void(address, a, b, x, p, out), codegen
+mj_step = _jit.later(lambda: _intrinsics()["mj_step"], "mj_step")
+#: call_law(address, a, b, x, p, out): the C function ``void law(int64 a, int64 b, double* x,
+#: double* p, double* out)`` at ``address`` (an integer: a :mod:`hexapod.laws` callback's
+#: ``.address``) with the data of the C-contiguous float64 arrays x, p, out. Like the MuJoCo
+#: calls, nothing process-specific is compiled in, so the kernel's cache stays valid
+#: whatever law is plugged in.
+call_law = _jit.later(lambda: _intrinsics()["call_law"], "call_law")
 
 
 _TIMESTEP_OFFSET: list[int] = []

@@ -15,11 +15,16 @@ from __future__ import annotations
 import types
 
 import mujoco
-from numba.core.registry import CPUDispatcher
 
-from hexapod.plant import kernel as K
-from hexapod.plant import loop
-from hexapod.plant import soil as S
+from hexapod import _jit
+
+_jit.load()  # the numba objects below are real dispatchers from here on
+
+from numba.core.registry import CPUDispatcher  # noqa: E402
+
+from hexapod.plant import kernel as K  # noqa: E402
+from hexapod.plant import loop  # noqa: E402
+from hexapod.plant import soil as S  # noqa: E402
 
 # The functions whose Python source runs: the path from the loop to the laws.
 _ON_PATH = {

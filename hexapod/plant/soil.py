@@ -33,9 +33,9 @@ Units: SI (m, N, N/m, Ns/m, s).
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from hexapod import _jit
 from hexapod.laws import GI_DEPTH, GI_H, GI_XREL, GO_AX, GO_AZ, GO_CX, GO_CZ, contact_law
 
 #: Indices into the soil-parameter vector.
@@ -64,7 +64,7 @@ def soil_params(scenario) -> np.ndarray:
     )
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def paper_soil_terms(x_rel, depth, h, p):
     """Eq. (10)-(11) as the scalars (a_x, a_z, c_x, c_z) of :func:`paper_soil` (what the
     compiled kernel calls: no arrays to pass)."""
@@ -79,7 +79,7 @@ def paper_soil_terms(x_rel, depth, h, p):
     return a_x, a_z, c_x, c_z
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 @contact_law(*SOIL_PARAMS)
 def paper_soil(leg, point, x, p, out):
     """Eq. (10)-(11) in the contract form of :mod:`hexapod.laws`, F = a - c v+ (``p`` the
@@ -120,7 +120,7 @@ I_XON = 4  # 2: heel / toe in the soil, 0/1 (input)
 NI = 6
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _cholesky(a, r0, c0, n):
     """In-place lower Cholesky factor of the SPD block a[r0:r0+n, c0:c0+n]."""
     for j in range(n):
@@ -135,7 +135,7 @@ def _cholesky(a, r0, c0, n):
             a[r0 + i, c0 + j] = s / a[r0 + j, c0 + j]
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _chol_solve(a, r0, c0, bc, n):
     """Solve (L L^T) x = b in place: L = a[r0:r0+n, c0:c0+n] (lower), b the column bc of
     the same rows, a[r0:r0+n, bc]."""
@@ -151,7 +151,7 @@ def _chol_solve(a, r0, c0, bc, n):
         a[r0 + i, bc] = s / a[r0 + i, c0 + i]
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _gauss_solve(a, r0, c0, bc, n):
     """Solve A x = b in place by elimination with partial pivoting: A = a[r0:r0+n, c0:c0+n],
     b the column bc of the same rows."""
@@ -180,7 +180,7 @@ def _gauss_solve(a, r0, c0, bc, n):
 _SETS = ((0, 1), (0, -1), (1, -1), (-1, -1))
 
 
-@nb.njit(cache=True, inline="always")
+@_jit.njit(cache=True, inline="always")
 def _solve_set(set_index, wk, iw, h):
     """Forces W_F (4) with x rows of the penetrating points and z rows of
     ``_SETS[set_index]``; ``wk``, ``iw`` the workspace (W_*, I_*)."""
@@ -209,7 +209,7 @@ def _solve_set(set_index, wk, iw, h):
     return nr
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def free_motion_work(wk):
     """No soil force: W_Y0 = M_eff^-1 f0 and W_YM = M_eff^-1 B = 0, where
     :func:`solve_leg_work` leaves them, so that v+ = v + h (y0 + Y F) holds either way."""
@@ -224,7 +224,7 @@ def free_motion_work(wk):
     _chol_solve(wk, lr, lc, W_Y0[1], 5)
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def solve_leg_work(wk, iw, h):
     """:func:`solve_leg` on the workspace ``wk`` (float) and ``iw`` (int) laid out as the
     W_* and I_* origins above: inputs M_eff, f0, v, J, B, a, c, curv, x_on; outputs F
@@ -286,7 +286,7 @@ def solve_leg_work(wk, iw, h):
     return fallback, 1
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def _load_workspace(m5, f0, v, jac, bmat, a, c, x_on, curv):
     """A fresh workspace holding one leg's problem (for the array-argument entry points)."""
     wk = np.zeros((NW_ROWS, NW_COLS))
@@ -308,7 +308,7 @@ def _load_workspace(m5, f0, v, jac, bmat, a, c, x_on, curv):
     return wk, iw
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def free_motion(m5, f0, lo, y0, ymat):
     """No soil force: y0 = M^-1 f0 and M^-1 B = 0 (ymat), where :func:`solve_leg_views`
     leaves them, so that v+ = v + h (y0 + Y F) holds either way; lo (5x5) scratch."""
@@ -326,7 +326,7 @@ def free_motion(m5, f0, lo, y0, ymat):
             ymat[i, k] = 0.0
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, curv, force, work, rows):
     """Implicit complementarity contact solve for one leg (module docstring).
 
@@ -348,7 +348,7 @@ def solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, curv, force, work, rows):
                            work[5:9, 4:8], work[5:9, 8], work[5:9, 9], rows)  # fmt: skip
 
 
-@nb.njit(cache=True)
+@_jit.njit(cache=True)
 def solve_leg_views(m5, f0, v, jac, bmat, a, c, x_on, h, curv, force, lo, y0, ymat, col, g,
                     sys, w, rhs, rows):  # fmt: skip
     """:func:`solve_leg` with its scratch as separate arrays: lo (5x5), y0 (5), ymat (5x4),
