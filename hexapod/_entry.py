@@ -6,10 +6,14 @@ interrupt at any moment after the interpreter has started gives one line, never 
 traceback.
 """
 
+import os
 import sys
 
 
 def main() -> int:
+    # the command never renders with MuJoCo (the recordings draw the robot): skip loading
+    # its OpenGL context (~0.1 s); an explicit MUJOCO_GL is left as it is
+    os.environ.setdefault("MUJOCO_GL", "disable")
     try:
         from hexapod import _signals
 

@@ -15,6 +15,7 @@ Heavy modules are imported inside the commands so that ``hexapod --help`` is ins
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -34,6 +35,7 @@ COMMANDS = (
     "optimize",
     "study",
     "bench",
+    "compile",
     "model",
 )
 
@@ -143,6 +145,12 @@ def _parser() -> argparse.ArgumentParser:
                      "ok, diverged, interrupted): their values become the CSV's 10 "
                      "digits")  # fmt: skip
 
+    comp = sub.add_parser(
+        "compile", help="compile the step loop and planner ahead (CI, containers, clusters)"
+    )
+    comp.add_argument("--force", action="store_true",
+                      help="compile again even if this machine's object exists")  # fmt: skip
+
     sub.add_parser("names", help="print every output's names, units and descriptions")
     sch = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sch.add_argument("--out", type=Path, help="write it to this file instead")
@@ -231,7 +239,6 @@ def _path_text(path: Path, limit: int = 120) -> str:
 def _out_problem(path: Path, folder: bool) -> str | None:
     """Why ``path`` cannot be an output folder (``folder``) or file, checked before any work
     is done (None: it can)."""
-    import os
 
     shown = _path_text(path)
     if len(os.fsencode(str(path))) > 4000 or any(len(os.fsencode(p)) > 255 for p in path.parts):
@@ -366,7 +373,8 @@ def cmd_run(args) -> int:
                              check_progress=check_progress)  # fmt: skip
     out = outcome.out
     if outcome.status == "io_error":
-        _error(f"{outcome.error}; timeseries.csv holds whole rows only")
+        series = "timeseries.csv" if scn.output.timeseries == "csv" else "timeseries.parquet"
+        _error(f"{outcome.error}; {series} holds whole rows only")
         return EXIT_IO
     if outcome.status == "diverged":
         _error(f"{outcome.error}\n  outputs up to that time are in {out}/")
@@ -381,10 +389,15 @@ def cmd_run(args) -> int:
         _error(f"interrupted{at}; outputs so far are in {out}/")
         return EXIT_INTERRUPTED
     m = outcome.metrics
+    from hexapod.progress import process_age_s
+
+    age = process_age_s()
+    command = f"; the whole command {age:.2f} s so far" if age is not None else ""
     print(
-        f"\n{scn.name}: {m['simulated_s']:g} s simulated in {m['wall_s']:.1f} s wall "
-        f"({m['real_time_factor']:.2f}x real time, the CSV rows written meanwhile included); "
-        f"metrics over t = [{m['window_s'][0]:g}, {m['window_s'][1]:g}] s"
+        f"\n{scn.name}: {m['simulated_s']:g} s simulated in {m['wall_s']:.2f} s "
+        f"(simulation {m['real_time_factor']:.2f}x real time, the time series written "
+        f"meanwhile included){command}; metrics over t = [{m['window_s'][0]:g}, "
+        f"{m['window_s'][1]:g}] s"
     )
     if scn.simulation.stepping == "error":
         print(f"  steps: {m['steps']} accepted ({m['fine_steps']} of one dt_s), "
@@ -571,9 +584,9 @@ def cmd_view(args) -> int:
     for rrd in rrds:
         if not _is_file(rrd):
             folder = rrd.parent
-            hint = (f"`hexapod recover {_path_text(folder)}` rebuilds it from timeseries.csv"
-                    if _is_file(folder / "timeseries.csv")
-                    else "run `hexapod run` (without --no-record) first")  # fmt: skip
+            found = [n for n in ("timeseries.parquet", "timeseries.csv") if _is_file(folder / n)]
+            hint = (f"`hexapod recover {_path_text(folder)}` rebuilds it from {found[0]}"
+                    if found else "run `hexapod run` (without --no-record) first")  # fmt: skip
             _error(f"no recording at {_path_text(rrd)}: {hint}")
             return EXIT_USAGE
     rrd = rrds[0]
@@ -588,11 +601,27 @@ def cmd_view(args) -> int:
 
 
 def cmd_recover(args) -> int:
+    from hexapod.observers.outputs import timeseries_file
     from hexapod.runner import recover
 
     samples, t, written = recover(args.run, force=args.force)
-    print(f"{args.run}: {' and '.join(written)} rewritten from timeseries.csv: {samples} "
+    source = timeseries_file(args.run).name
+    print(f"{args.run}: {' and '.join(written)} rewritten from {source}: {samples} "
           f"samples, t = 0 .. {t:g} s")  # fmt: skip
+    return EXIT_OK
+
+
+def cmd_compile(args) -> int:
+    """Build the native object (hexapod.native) that every later run loads."""
+    from hexapod import native
+
+    obj, _ = native.cache_paths()
+    if obj.is_file() and not args.force:
+        print(f"compiled already: {obj} (`hexapod compile --force` compiles it again)")
+        return EXIT_OK
+    t0 = time.perf_counter()
+    path = native.build(native.announce)
+    print(f"compiled in {time.perf_counter() - t0:.0f} s: {path}")
     return EXIT_OK
 
 
@@ -932,6 +961,7 @@ def _main(argv: list[str] | None) -> int:
         "validate": cmd_validate,
         "schema": cmd_schema,
         "names": cmd_names,
+        "compile": cmd_compile,
         "view": cmd_view,
         "recover": cmd_recover,
         "model": cmd_model,

@@ -168,12 +168,15 @@ def _source(specs: dict[str, list]) -> tuple[str, dict[str, str]]:
 
 
 def _versions() -> str:
-    import importlib.metadata as md
-
+    """The versions the object depends on (read without importing numba: its dist-info
+    folder's name; importlib.metadata scans every installed package, ~0.2 s)."""
+    import llvmlite
     import mujoco
 
-    versions = (md.version("numba"), md.version("llvmlite"), np.__version__, mujoco.__version__)
-    return "|".join([sys.version, *versions])
+    base = Path(importlib.util.find_spec("numba").origin).parent.parent
+    numba = sorted(p.name for p in base.glob("numba-*.dist-info")) or ["numba-unknown"]
+    return "|".join([sys.version, numba[-1], llvmlite.__version__, np.__version__,
+                     mujoco.__version__])  # fmt: skip
 
 
 def cache_paths() -> tuple[Path, Path]:
@@ -278,7 +281,24 @@ def _build(say) -> Path:
         tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
         tmp.write_bytes(data)
         os.replace(tmp, path)
+    _prune(obj_path.parent)
     return obj_path
+
+
+#: Compiled-code folders of other kernel sources kept beside the current one (a checkout
+#: that moves between versions recompiles less); older ones are removed when one is built.
+KEEP_FOLDERS = 3
+
+
+def _prune(folder: Path) -> None:
+    import shutil
+
+    if not folder.name.startswith("numba-"):
+        return  # a NUMBA_CACHE_DIR of the user's: not ours to tidy
+    others = sorted((p for p in folder.parent.glob("numba-*") if p.is_dir() and p != folder),
+                    key=lambda p: p.stat().st_mtime, reverse=True)  # fmt: skip
+    for old in others[KEEP_FOLDERS - 1 :]:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _pointer_intrinsic(intrinsic, types, dtype):

@@ -1,7 +1,8 @@
 """Run a scenario into an output folder, and check metrics against a baseline.
 
 ``run_to_dir`` is what ``hexapod run`` and ``hexapod compare`` do for each scenario: write
-``scenario.yaml`` first, stream ``timeseries.csv`` during the run and ``metrics.json`` at
+``scenario.yaml`` first, stream the time series (``timeseries.parquet`` or ``.csv``,
+``output.timeseries``) during the run and ``metrics.json`` at
 the end (also, with the status, when the run diverges or is interrupted).
 """
 
@@ -17,7 +18,14 @@ from pathlib import Path
 from typing import Any
 
 from hexapod import vocabulary as V
-from hexapod.observers.outputs import CsvSink, DiskGuard, write_metrics
+from hexapod.observers.outputs import (
+    DiskGuard,
+    ParquetSink,
+    read_timeseries,
+    timeseries_file,
+    timeseries_sink,
+    write_metrics,
+)
 from hexapod.scenario import Scenario
 
 try:
@@ -132,7 +140,7 @@ def _short_path(path: Path, limit: int = 120) -> str:
 
 def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True,
                claim: str = "exclusive", check_progress=None) -> RunOutcome:  # fmt: skip
-    """Simulate ``scenario`` writing scenario.yaml, timeseries.csv, metrics.json in ``out``,
+    """Simulate ``scenario`` writing scenario.yaml, the time series, metrics.json in ``out``,
     and the recordings run.rrd and run.mcap (``output.rerun``/``output.mcap``; ``record``
     False skips both).
 
@@ -148,9 +156,10 @@ def run_to_dir(scenario: Scenario, out: Path, progress=None, record: bool = True
     "exclusive", "fresh" or "overwrite"): ``out`` of the outcome is the folder used.
     Divergence and Ctrl-C are caught and reported in the outcome (metrics.json with the
     status and ``simulated_s``, the simulated time reached); so is an I/O failure (disk
-    full, read-only file system) while writing: status "io_error", timeseries.csv cut to
-    its last whole row, ``recordings_whole`` saying whether run.rrd/run.mcap were closed
-    whole. The folder is locked (:func:`hold_run_lock`) from its claim to the end.
+    full, read-only file system) while writing: status "io_error", the time series ended
+    at its last whole row (CSV) or row group (Parquet), ``recordings_whole`` saying whether
+    run.rrd/run.mcap were closed whole. The folder is locked (:func:`hold_run_lock`) from
+    its claim to the end.
     """
     from hexapod import _signals
     from hexapod.sim import Simulation
@@ -176,6 +185,7 @@ def _run_claimed(sim, scenario: Scenario, out: Path, marker, progress, record: b
     from hexapod.sim import SimulationDiverged
 
     sinks: list = []
+    series = None
     held = contextlib.ExitStack()  # the run lock, released on every way out
     try:
         with marker:
@@ -183,7 +193,8 @@ def _run_claimed(sim, scenario: Scenario, out: Path, marker, progress, record: b
         # locked once written and closed: on NFS (fcntl-style locks) closing another
         # handle of the file would drop the lock, on SMB writing through one would fail
         held.enter_context(hold_run_lock(out, wait=True))  # `hexapod recover` refuses
-        sinks += [DiskGuard(out), CsvSink(out / "timeseries.csv")]
+        series = timeseries_sink(out, scenario.output.timeseries)
+        sinks += [DiskGuard(out), series]
         if record and scenario.output.rerun:
             from hexapod.observers.recording import RerunSink
 
@@ -194,7 +205,7 @@ def _run_claimed(sim, scenario: Scenario, out: Path, marker, progress, record: b
             sinks.append(McapSink(out / "run.mcap"))
         try:
             _signals.immediate()  # from here the run loop sees signals between its chunks
-            result = sim.run(sinks, progress)
+            result = sim.run(sinks, progress, keep=False)  # the samples go to files
         except SimulationDiverged as err:
             metrics = {"status": "diverged", "error": str(err), "simulated_s": err.t}
             write_metrics(out / "metrics.json", metrics)
@@ -215,7 +226,7 @@ def _run_claimed(sim, scenario: Scenario, out: Path, marker, progress, record: b
         _shut(sinks, abort=False)
         t = getattr(err, "t", None)  # a SimulationInterrupted from the run loop has it
         if t is None:  # outside the loop: the time of the last sample written (0 if none)
-            t = _last_sample_time(out / "timeseries.csv")
+            t = _last_sample_time(series)
         metrics = {"status": "interrupted", "simulated_s": t}
         write_metrics(out / "metrics.json", metrics)
         return RunOutcome(out, "interrupted", metrics, "interrupted")
@@ -244,9 +255,14 @@ def _shut(sinks: list, abort: bool) -> None:
             pass
 
 
-def _last_sample_time(csv: Path, window: int = 1 << 20) -> float:
-    """t [s] of the last whole row of a ``timeseries.csv`` (from its last ``window``
-    bytes), 0 if none."""
+def _last_sample_time(series, window: int = 1 << 20) -> float:
+    """t [s] of the last sample the time-series sink wrote (a CSV: its last whole row, from
+    its last ``window`` bytes), 0 if none."""
+    if series is None:
+        return 0.0
+    if isinstance(series, ParquetSink):
+        return series.last_t
+    csv = series.path if hasattr(series, "path") else Path(series)
     try:
         with csv.open("rb") as fh:
             size = fh.seek(0, 2)
@@ -410,28 +426,38 @@ RECOVERABLE = ("killed", "io_error", "error")
 RECORDINGS = ("run.rrd", "run.mcap")
 
 
+def _series_words(out: Path) -> str:
+    """How the recordings would be rebuilt: from which file, at what precision."""
+    found = timeseries_file(out)
+    if found is not None and found.suffix == ".parquet":
+        return "timeseries.parquet (full precision)"
+    return "timeseries.csv (10 significant digits)"
+
+
 def _recover_refusal(out: Path, metrics: Any) -> str | None:
     """Why :func:`recover` must not rewrite the recordings of ``out`` without ``force``
     (None: it may)."""
+    source = _series_words(out)
     if not isinstance(metrics, dict):
         return (f"{_short_path(out)}/metrics.json cannot be read as a run's metrics, so "
                 "whether run.rrd and run.mcap were closed whole is not known; give --force "
-                "to rebuild them from timeseries.csv (10 significant digits) anyway")  # fmt: skip
+                f"to rebuild them from {source} anyway")  # fmt: skip
     status = metrics.get("status")
     if status in RECOVERABLE and not (status == "io_error" and metrics.get("recordings_whole")):
         return None
     shown = json.dumps(status) if isinstance(status, str) else repr(status)
     return (f"{_short_path(out)}/ ended (metrics.json: status {shown[:40]}): its run.rrd "
             "and run.mcap were closed whole at full precision; recover would replace them "
-            "with ones rebuilt from timeseries.csv (10 significant digits): give --force to "
-            "do it anyway")  # fmt: skip
+            f"with ones rebuilt from {source}: give --force to do it anyway")  # fmt: skip
 
 
 def recover(out: Path, force: bool = False) -> tuple[int, float, list[str]]:
     """Rewrite ``run.rrd`` and ``run.mcap`` of a run folder whole, from its
-    ``scenario.yaml`` and ``timeseries.csv`` (after a hard kill, SIGKILL or power loss,
-    the recordings have no footer and miss their last seconds; the CSV is flushed every
-    250 samples). The values are the CSV's (10 significant digits). ``metrics.json`` is
+    ``scenario.yaml`` and its time series (after a hard kill, SIGKILL or power loss, the
+    recordings have no footer and miss their last seconds; a CSV is flushed every 250
+    samples and keeps every whole row, a Parquet file written to its end reads whole, one
+    killed before its footer cannot be read: a ValueError says so). The values are the
+    time series' (a CSV's: 10 significant digits). ``metrics.json`` is
     written with status "killed" if the run left none. Returns (samples, last t [s], the
     recordings written).
 
@@ -448,8 +474,10 @@ def recover(out: Path, force: bool = False) -> tuple[int, float, list[str]]:
     if not (out / "scenario.yaml").is_file():
         raise ValueError(f"{out}: no scenario.yaml, not a run folder of `hexapod run`")
     with hold_run_lock(out):  # refused while a run (or another recover) writes the folder
-        if not (out / "timeseries.csv").is_file():
-            raise ValueError(f"{out}: no timeseries.csv, not a run folder of `hexapod run`")
+        series = timeseries_file(out)
+        if series is None:
+            raise ValueError(f"{out}: no timeseries.parquet or timeseries.csv, not a run "
+                             "folder of `hexapod run`")  # fmt: skip
         metrics_path = out / "metrics.json"
         metrics = None
         if metrics_path.is_file():
@@ -466,9 +494,12 @@ def recover(out: Path, force: bool = False) -> tuple[int, float, list[str]]:
                 raise ValueError(refusal)
         scenario = load_scenario(out / "scenario.yaml")
         columns = timeseries_columns(scenario.robot.legs)
-        found, data = read_complete_rows(out / "timeseries.csv", len(columns))
+        if series.suffix == ".parquet":
+            found, data = read_timeseries(series)
+        else:
+            found, data = read_complete_rows(series, len(columns))
         if found != columns:
-            raise ValueError(f"{out / 'timeseries.csv'}: its columns are not this version's")
+            raise ValueError(f"{series}: its columns are not this version's")
         if not metrics_path.is_file():
             t = float(data[-1, 0]) if len(data) else 0.0
             write_metrics(metrics_path, {"status": "killed", "simulated_s": t})

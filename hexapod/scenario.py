@@ -439,6 +439,12 @@ class Output(_Section):
         description="sample rate of the 3D scene in the recordings [Hz] (plots and channels "
         "use rate_hz); must divide rate_hz",
     )  # fmt: skip
+    timeseries: Literal["parquet", "csv"] = Field(
+        "parquet",
+        description="the time-series file: timeseries.parquet (typed float64 columns, "
+        "compressed; pandas.read_parquet, polars.read_parquet, MATLAB parquetread) or "
+        "timeseries.csv (10 significant digits; every whole row survives a hard kill)",
+    )
     rerun: bool = Field(True, description="write run.rrd (Rerun viewer) with `hexapod run`")
     mcap: bool = Field(True, description="write run.mcap (Foxglove, Lichtblick) with `hexapod run`")
 

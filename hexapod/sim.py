@@ -196,12 +196,19 @@ class Simulation:
                 qpos[dofs], qvel[dofs] = plan[:, 8 + k - 2], plan[:, 11 + k - 2]
         return qpos, qvel
 
-    def run(self, sinks: list[Sink] = (), progress=None) -> SimResult:
+    def run(self, sinks: list[Sink] = (), progress=None, keep: bool = True) -> SimResult:
         """Simulate ``simulation.duration_s``; observers get the timeseries in chunks.
+
+        ``keep``: the result holds every sample (``data``); False: none (its ``data`` has
+        no rows), so that memory does not grow with the walk when the observers write the
+        samples to files (``hexapod run``): the indices come from the kernel's running sums.
 
         ``progress(fraction, t)`` is called about a hundred times. Raises
         :class:`SimulationDiverged` (after handing the observers every row so far).
         """
+        from hexapod.progress import process_age_s
+
+        before_run = process_age_s()
         scn, m, d = self.scenario, self.model, self.data
         n = scn.robot.legs
         sim = scn.simulation
@@ -279,7 +286,7 @@ class Simulation:
                     self._check(t, warning, chunk[max(row - 1, 0)], d.qvel)
                     raise SimulationDiverged(t, "the step loop flagged the state")
                 if row == CHUNK_SAMPLES:
-                    self._flush(chunk, row, samples, sinks, shift)
+                    self._flush(chunk, row, samples if keep else None, sinks, shift)
                     clock[loop.CK_ROW] = 0
                 if stop:
                     raise SimulationInterrupted(float(clock[loop.CK_TICK] * dt))
@@ -295,8 +302,8 @@ class Simulation:
         wall = time.perf_counter() - wall0
         if math.isnan(marks[1]):
             marks[1] = float(np.mean(self.hip_x0 + d.qpos[self.ix[:, kernel.IX_DOF]]))
-        self._flush(chunk, int(clock[loop.CK_ROW]), samples, sinks, shift)
-        self._flush(shift.finish(st.acc), 1, samples, sinks)
+        self._flush(chunk, int(clock[loop.CK_ROW]), samples if keep else None, sinks, shift)
+        self._flush(shift.finish(st.acc), 1, samples if keep else None, sinks)
         data = np.concatenate(samples) if samples else np.zeros((0, len(columns)))
         result = SimResult(scn, columns, data)
         if error is None:
@@ -314,8 +321,12 @@ class Simulation:
             )  # fmt: skip
             if self.self_consistent is not None:
                 result.metrics["max_penetration_iteration"] = self.self_consistent
+        closing0 = time.perf_counter()
         for s in sinks:
             s.close(result.metrics if error is None else None)
+        if error is None:
+            result.metrics["before_run_s"] = math.nan if before_run is None else before_run
+            result.metrics["closing_s"] = time.perf_counter() - closing0
         if error is not None:
             if isinstance(error, SimulationDiverged):
                 error.result = result
@@ -358,7 +369,8 @@ class Simulation:
             block = chunk[:rows].copy() if shift is None else shift.push(chunk[:rows])
             if not block.shape[0]:
                 return
-            samples.append(block)
+            if samples is not None:
+                samples.append(block)
             for s in sinks:
                 s.write(block)
 

@@ -267,8 +267,12 @@ _INDEX_LIST = [
           base_unit="us", fmt=".3g"),
     Index("us_per_evaluation", "wall time per evaluation", "", "wall time per step evaluation",
           base_unit="us", fmt=".3g"),
-    Index("wall_s", "wall time", "", "wall time of the simulation loop (the observers' writes "
-          "in the main thread included: the CSV rows)", fmt=".3g"),
+    Index("wall_s", "wall time", "", "wall time of the simulation loop (the observers' work "
+          "in the main thread included: handing the rows over, a CSV's writes)", fmt=".3g"),
+    Index("before_run_s", "time before the run", "", "wall time from the process's start to "
+          "the run's (interpreter, imports, validation, the model's build)", fmt=".3g"),
+    Index("closing_s", "closing time", "", "wall time after the last step until every output "
+          "was closed (the writer threads' last rows, the files' footers)", fmt=".3g"),
     Index("real_time_factor", "real-time factor", "", "simulated / wall time", fmt=".3g"),
     Index("startup_s", "start-up time", "", "wall time to load the compiled step loop before "
           "the first step (the first run after an install or upgrade compiles it, ~80 s)",
@@ -351,7 +355,15 @@ PER_LEG = {
 INDICES: dict[str, Index] = {ix.key: ix for ix in _INDEX_LIST}
 #: Indices that depend on the machine, not the physics (left out of comparisons).
 MACHINE_DEPENDENT = frozenset(
-    {"wall_s", "real_time_factor", "us_per_step", "us_per_evaluation", "startup_s"}
+    {
+        "wall_s",
+        "real_time_factor",
+        "us_per_step",
+        "us_per_evaluation",
+        "startup_s",
+        "before_run_s",
+        "closing_s",
+    }
 )
 #: Indices that count (integers in tables and parquet files).
 COUNTS = frozenset(

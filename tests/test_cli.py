@@ -40,11 +40,35 @@ def test_run_writes_scenario_metrics_and_timeseries(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "ok" and metrics["simulated_s"] == pytest.approx(0.05)
     assert metrics["fine_steps"] < metrics["steps"] < 5000  # adaptive: 1e-4 s away from contact
-    columns, data = read_timeseries(out / "timeseries.csv")
+    assert not (out / "timeseries.csv").exists()  # the default: Parquet
+    columns, data = read_timeseries(out / "timeseries.parquet")
     assert columns == timeseries_columns(6)
     assert columns[:4] == ("t_s", "L1.hip.x_m", "L1.hip.z_m", "L1.hip.x_des_m")
     assert data.shape == (50, len(columns))  # duration x rate samples
     np.testing.assert_allclose(data[:, 0], np.arange(50) * 1e-3, atol=1e-12)
+
+
+def test_timeseries_parquet_and_csv_hold_the_same_samples(tmp_path):
+    """output.timeseries: csv writes the same samples to 10 significant digits; the Parquet
+    file carries the resolved scenario; pandas reads both with the same names."""
+    import pyarrow.parquet as pq
+
+    a, b = tmp_path / "parquet", tmp_path / "csv"
+    assert main(["run", *SHORT, "--quiet", "--no-record", "--out", str(a)]) == 0
+    assert main(["run", *SHORT, "--quiet", "--no-record", "--out", str(b),
+                 "--set", "output.timeseries=csv"]) == 0  # fmt: skip
+    assert not (b / "timeseries.parquet").exists()
+    ca, da = read_timeseries(a / "timeseries.parquet")
+    cb, db = read_timeseries(b / "timeseries.csv")
+    assert ca == cb and da.shape == db.shape == (50, len(ca))
+    np.testing.assert_allclose(db, da, rtol=1e-9, atol=1e-300)
+    assert not np.array_equal(db, da)  # the CSV's 10 digits are not the full doubles
+    meta = pq.read_metadata(a / "timeseries.parquet").metadata
+    embedded = yaml.safe_load(meta[b"hexapod.scenario"].decode())
+    assert embedded == yaml.safe_load((a / "scenario.yaml").read_text())
+    pd = pytest.importorskip("pandas")
+    df = pd.read_parquet(a / "timeseries.parquet")
+    assert tuple(df.columns) == ca and np.array_equal(df.to_numpy(), da, equal_nan=True)
 
 
 def test_timeseries_columns_hold_what_their_names_say(tmp_path):
@@ -54,9 +78,9 @@ def test_timeseries_columns_hold_what_their_names_say(tmp_path):
 
     out = tmp_path / "run"
     assert main(["run", *SHORT, "--quiet", "--no-record", "--out", str(out)]) == 0
-    columns, data = read_timeseries(out / "timeseries.csv")
+    columns, data = read_timeseries(out / "timeseries.parquet")
     pd = pytest.importorskip("pandas")  # as a pandas user reads it: the same names
-    df = pd.read_csv(out / "timeseries.csv")
+    df = pd.read_parquet(out / "timeseries.parquet")
     assert tuple(df.columns) == columns and np.array_equal(df.to_numpy(), data, equal_nan=True)
     col = lambda name: data[:, columns.index(name)]  # noqa: E731
     for leg in (1, 4):
@@ -124,7 +148,7 @@ def test_divergence_is_named_and_keeps_the_outputs(tmp_path):
     assert "diverged at t =" in out.stderr and "Traceback" not in out.stderr
     metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert metrics["status"] == "diverged"
-    columns, data = read_timeseries(tmp_path / "r" / "timeseries.csv")
+    columns, data = read_timeseries(tmp_path / "r" / "timeseries.parquet")
     assert data.shape[0] >= 1 and data[:, 0].max() <= metrics["simulated_s"]
 
 

@@ -31,7 +31,7 @@ def test_comparison_writes_table_csv_figures_and_runs(paper_comparison):
     out = cmp.out
     assert cmp.ok and cmp.names == ["paper_motor_ankle", "paper_passive_ankle"]
     for name in cmp.names:
-        for f in ("scenario.yaml", "metrics.json", "timeseries.csv"):
+        for f in ("scenario.yaml", "metrics.json", "timeseries.parquet"):
             assert (out / name / f).is_file()
     for png in ("torques.png", "hip_errors.png", "power.png"):
         data = (out / png).read_bytes()
@@ -84,7 +84,7 @@ def test_figure_artists_show_the_window_limits_and_interval_means(paper_comparis
                 for o in paper_comparison.outcomes]  # fmt: skip
     cmp = dataclasses.replace(paper_comparison, outcomes=outcomes)
     cmp_mod._figures(cmp, paper_scenarios())
-    cols, data = read_timeseries(cmp.outcomes[0].out / "timeseries.csv")
+    cols, data = read_timeseries(cmp.outcomes[0].out / "timeseries.parquet")
     fig = figs["torques"]
     for k, ax in enumerate(fig.axes):
         (span,) = ax.patches  # the one window shared by both runs
@@ -207,7 +207,7 @@ def test_sigterm_ends_the_runs_in_flight_cleanly(tmp_path, terminate_after):
     out = tmp_path / "c"
     a, b = ROOT / "scenarios" / "paper_motor_ankle.yaml", ROOT / "scenarios" / "plain_pd.yaml"
     args = ["compare", str(a), str(b), "--set", "simulation.duration_s=60", "--out", str(out),
-            "--workers", "2", "--quiet"]  # fmt: skip
+            "--set", "output.timeseries=csv", "--workers", "2", "--quiet"]  # fmt: skip
     # both runs in flight (the second worker may start later than the first)
     terminate_after(args, [out / n / "timeseries.csv" for n in ("paper_motor_ankle", "plain_pd")],
                     600)  # fmt: skip

@@ -579,6 +579,18 @@ def _csv_whole_rows(path: Path) -> int:
     return len(lines) - 2
 
 
+def _series_rows(folder: Path) -> int:
+    """The samples of a run folder's time series: a Parquet file must read whole (an
+    interrupted or stopped run closes it), a CSV must hold whole rows only; 0 if none."""
+    from hexapod.observers.outputs import read_timeseries
+
+    if (folder / "timeseries.parquet").exists():
+        return read_timeseries(folder / "timeseries.parquet")[1].shape[0]
+    if (folder / "timeseries.csv").exists():
+        return _csv_whole_rows(folder / "timeseries.csv")
+    return 0
+
+
 @pytest.mark.parametrize("sig,delay", [(signal.SIGINT, 0.4), (signal.SIGTERM, 1.2),
                                        (signal.SIGINT, 2.5)])  # fmt: skip
 def test_interrupt_at_startup_or_in_the_run(tmp_path, sig, delay):
@@ -599,8 +611,7 @@ def test_interrupt_at_startup_or_in_the_run(tmp_path, sig, delay):
         assert metrics["status"] == ("interrupted" if code == 130 else "ok")
         assert 0 <= metrics["simulated_s"] <= 1.0
         load_scenario(out / "scenario.yaml")
-        if (out / "timeseries.csv").exists():
-            _csv_whole_rows(out / "timeseries.csv")
+        _series_rows(out)
 
 
 def test_two_runs_racing_for_one_folder(tmp_path):
@@ -613,7 +624,7 @@ def test_two_runs_racing_for_one_folder(tmp_path):
     assert "already holds a run" in loser and "Traceback" not in loser
     metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert metrics["status"] == "ok"
-    assert _csv_whole_rows(tmp_path / "r" / "timeseries.csv") == 50
+    assert _series_rows(tmp_path / "r") == 50
 
 
 def test_runs_started_together_without_out_get_their_own_folders(tmp_path):
@@ -622,7 +633,7 @@ def test_runs_started_together_without_out_get_their_own_folders(tmp_path):
     folders = sorted((tmp_path / "runs").iterdir())
     assert len(folders) == 2
     for f in folders:
-        assert _csv_whole_rows(f / "timeseries.csv") == 50
+        assert _series_rows(f) == 50
 
 
 def _tmpfs(path: Path, size: str) -> bool:
@@ -645,20 +656,20 @@ def test_a_full_disk_is_exit_4_with_whole_outputs(tmp_path, filler_mib):
     p = None
     try:
         (disk / "filler").write_bytes(b"\0" * int(filler_mib * 2**20))
-        p = _popen(["run", "--set", "simulation.duration_s=1", "--quiet", "--out",
+        # 3 s: the recordings' blocks of 1000 samples fill the disk in the run
+        p = _popen(["run", "--set", "simulation.duration_s=3", "--quiet", "--out",
                     str(disk / "r")], tmp_path)  # fmt: skip
         _, err = p.communicate(timeout=120)
         assert p.returncode == 4, err
         assert "Traceback" not in err
         last = err.strip().splitlines()[-1]
         assert last.startswith("hexapod: error: I/O error while writing the outputs")
-        assert "the disk is nearly full" in last and "timeseries.csv holds whole rows" in last
+        assert "the disk is nearly full" in last and "timeseries.parquet holds whole rows" in last
         out = disk / "r"
         assert json.loads((out / "metrics.json").read_text())["status"] == "io_error"
-        csv = out / "timeseries.csv"
-        rows = _csv_whole_rows(csv) if csv.exists() else 0
+        rows = _series_rows(out)
         if filler_mib < 10:  # stopped in the run: some rows, recordings closed whole
-            assert 0 < rows < 1000
+            assert 0 < rows < 3000
             assert "run.rrd and run.mcap were closed whole and open" in last
             assert json.loads((out / "metrics.json").read_text())["recordings_whole"] is True
             assert sum(c.num_rows for c in RrdReader(out / "run.rrd").stream()) > 0

@@ -118,7 +118,7 @@ def test_no_static_component_shadows_time_varying_data(run_dir):
 
 
 def test_leg_strips_are_the_forward_kinematics_of_the_logged_angles(run_dir):
-    columns, data = read_timeseries(run_dir / "timeseries.csv")
+    columns, data = read_timeseries(run_dir / "timeseries.parquet")
     col = columns.index
     rob = Scenario().robot
     l1, l2, l3 = rob.thigh_length_m, rob.shank_length_m, rob.foot_length_m
@@ -160,7 +160,7 @@ def test_two_runs_are_two_recordings(tmp_path):
 
 
 def test_rerun_values_are_the_csv_values(run_dir):
-    columns, data = read_timeseries(run_dir / "timeseries.csv")
+    columns, data = read_timeseries(run_dir / "timeseries.parquet")
     col = columns.index
     ent = _rrd(run_dir / "run.rrd")
     q = np.array(_column(ent["/plots/angles/L2"]["chunks"], "scalars"))
@@ -228,7 +228,7 @@ def test_interval_means_give_the_integral_means_of_the_metrics(run_dir):
     """Sampled forces miss the touchdown spikes; their interval means, averaged over the
     window's rows, are the integrals of metrics.json divided by the window (CSV, .rrd and
     MCAP alike)."""
-    columns, data = read_timeseries(run_dir / "timeseries.csv")
+    columns, data = read_timeseries(run_dir / "timeseries.parquet")
     metrics = json.loads((run_dir / "metrics.json").read_text())
     t0, t1 = metrics["window_s"]
     w = (data[:, 0] >= t0 - 1e-9) & (data[:, 0] < t1 - 1e-9)
@@ -287,7 +287,7 @@ def test_mcap_channels_schemas_counts_and_values(run_dir):
     assert counts["/robot"] == counts["/scenario"] == counts["/metrics"] == 1
     leg = _decoder(topics["/joints"][0]).DESCRIPTOR.fields_by_name["L1"].message_type
     assert [f.name for f in leg.fields] == ["hip", "knee", "ankle"]
-    columns, data = read_timeseries(run_dir / "timeseries.csv")
+    columns, data = read_timeseries(run_dir / "timeseries.parquet")
     for k in (0, 123, SAMPLES - 1):
         log_time, body = messages["/joints"][k]
         assert log_time == round(data[k, 0] * 1e9) and body.t_s == pytest.approx(
@@ -324,7 +324,7 @@ def _apply(frames, child, point=(0.0, 0.0, 0.0)):
 
 
 def test_chaining_tf_gives_the_logged_heel_and_toe(run_dir):
-    columns, data = read_timeseries(run_dir / "timeseries.csv")
+    columns, data = read_timeseries(run_dir / "timeseries.parquet")
     y = hip_layout(6, 1.0, 0.3)[:, 1]
     samples = (0, 11, SCENE - 1)
     for k, msg in zip(samples, _frame_transforms(run_dir / "run.mcap", samples), strict=True):
@@ -339,7 +339,7 @@ def test_chaining_tf_gives_the_logged_heel_and_toe(run_dir):
 
 
 def test_contact_markers_are_at_the_logged_heel_and_toe(run_dir):
-    columns, data = read_timeseries(run_dir / "timeseries.csv")
+    columns, data = read_timeseries(run_dir / "timeseries.parquet")
     col = columns.index
     _, _, _, messages = _mcap(run_dir / "run.mcap", ("/contacts",))
     assert len(messages["/contacts"]) == SCENE
@@ -426,10 +426,10 @@ def test_mcap_json_stays_valid_with_non_finite_values(tmp_path):
     assert _strict_json(messages["/scenario"][0][1])["name"] == scn.name
 
 
-def test_no_record_writes_only_csv_and_json(tmp_path):
+def test_no_record_writes_only_the_time_series_and_json(tmp_path):
     assert main(["run", *SHORT, "--quiet", "--no-record", "--out", str(tmp_path)]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "metrics.json", "scenario.yaml", "timeseries.csv"]  # fmt: skip
+        "metrics.json", "scenario.yaml", "timeseries.parquet"]  # fmt: skip
 
 
 def test_a_run_stopped_half_way_leaves_readable_recordings(tmp_path):
@@ -440,17 +440,17 @@ def test_a_run_stopped_half_way_leaves_readable_recordings(tmp_path):
          "--set", "simulation.dt_s=2e-5", "--quiet", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
     )  # fmt: skip
-    csv = out / "timeseries.csv"
+    mcap = out / "run.mcap"
     deadline = time.time() + 240
     while time.time() < deadline:  # wait until a good part of the run is on disk
-        if csv.is_file() and csv.stat().st_size > 1_500_000:
+        if mcap.is_file() and mcap.stat().st_size > 800_000:
             break
         time.sleep(0.2)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err.decode()
     assert b"interrupted" in err and b"Traceback" not in err
-    columns, data = read_timeseries(csv)
+    columns, data = read_timeseries(out / "timeseries.parquet")  # closed whole
     n = data.shape[0]
     assert 250 <= n < 6000
     ent = _rrd(out / "run.rrd")
@@ -495,7 +495,8 @@ def test_recover_rewrites_the_recordings_of_a_run_killed_hard(tmp_path, capsys):
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "hexapod.cli", "run", "--set", "simulation.duration_s=6",
-         "--set", "simulation.dt_s=2e-5", "--quiet", "--out", str(out)],
+         "--set", "simulation.dt_s=2e-5", "--set", "output.timeseries=csv", "--quiet",
+         "--out", str(out)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     csv = out / "timeseries.csv"
@@ -524,9 +525,9 @@ def test_recover_rewrites_the_recordings_of_a_run_killed_hard(tmp_path, capsys):
 def test_recordings_written_in_many_blocks_hold_every_sample(tmp_path, monkeypatch):
     """The sinks hand rows over in blocks (FLUSH_ROWS, FLUSH_EVERY_S); the scene samples and
     the counts do not depend on where the blocks are cut."""
-    from hexapod.observers import recording
+    from hexapod.observers import outputs
 
-    monkeypatch.setattr(recording, "FLUSH_ROWS", 7)
+    monkeypatch.setattr(outputs, "FLUSH_ROWS", 7)
     assert main(["run", *SHORT, "--quiet", "--out", str(tmp_path)]) == 0
     ent = _rrd(tmp_path / "run.rrd")
     assert ent["/plots/power"]["rows"] == SAMPLES and len(ent["/plots/power"]["chunks"]) > 1

@@ -162,7 +162,7 @@ def test_an_interrupted_run_reports_the_simulated_time_reached(tmp_path):
     assert outcome.status == "interrupted"
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics == outcome.metrics and metrics["status"] == "interrupted"
-    _, data = read_timeseries(out / "timeseries.csv")
+    _, data = read_timeseries(out / "timeseries.parquet")  # closed whole by the interrupt
     # the loop stopped after the last sample logged, less than a sample period (1 ms) later
     # (the time of that sample is what an interrupt outside the loop reports)
     last = data[-1, 0]
@@ -183,10 +183,48 @@ def test_an_interrupt_before_the_first_step_reports_zero(tmp_path, monkeypatch):
         "status": "interrupted", "simulated_s": 0.0}  # fmt: skip
 
 
+@pytest.fixture(scope="module")
+def finished_csv_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("recover") / "run"
+    assert run_to_dir(_scenario("output.timeseries=csv"), out).status == "ok"
+    return out
+
+
 @pytest.mark.parametrize("window", [1 << 20, 4000, 7000])  # the whole file, or 1 or 2 rows
-def test_the_time_of_the_last_sample_is_read_from_the_end_of_the_csv(finished_run, window):
-    _, data = read_timeseries(finished_run / "timeseries.csv")
-    assert runner._last_sample_time(finished_run / "timeseries.csv", window) == data[-1, 0]
+def test_the_time_of_the_last_sample_is_read_from_the_end_of_the_csv(finished_csv_run, window):
+    _, data = read_timeseries(finished_csv_run / "timeseries.csv")
+    assert runner._last_sample_time(finished_csv_run / "timeseries.csv", window) == data[-1, 0]
+
+
+def test_a_hard_killed_csv_run_is_recovered_from_its_whole_rows(finished_csv_run, tmp_path,
+                                                                capsys):  # fmt: skip
+    """SIGKILL mid-write: no metrics.json, the CSV's last row torn; recover rebuilds the
+    recordings from the whole rows and says the source."""
+    out = tmp_path / "run"
+    shutil.copytree(finished_csv_run, out)
+    (out / "metrics.json").unlink()
+    csv = out / "timeseries.csv"
+    text = csv.read_bytes()
+    csv.write_bytes(text[: len(text) - 37])  # the last row cut short
+    _, whole = read_timeseries(finished_csv_run / "timeseries.csv")
+    assert main(["recover", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert f"from timeseries.csv: {whole.shape[0] - 1} samples" in said
+    assert json.loads((out / "metrics.json").read_text())["status"] == "killed"
+
+
+def test_a_parquet_file_without_its_footer_is_named_not_read(run_copy, capsys):
+    """A Parquet run killed hard leaves the file without its footer: recover says so and
+    what keeps rows through a hard kill (exit 2, no traceback), and changes nothing."""
+    (run_copy / "metrics.json").unlink()
+    series = run_copy / "timeseries.parquet"
+    series.write_bytes(series.read_bytes()[:-4096])
+    before = _files(run_copy)
+    assert main(["recover", str(run_copy)]) == 2
+    err = capsys.readouterr().err
+    assert "timeseries.parquet cannot be read as Parquet" in err and "killed hard" in err
+    assert "output.timeseries: csv" in err and "Traceback" not in err
+    assert _files(run_copy) == before
 
 
 def test_a_run_without_recordings_is_rebuilt_without_force(run_copy, capsys):
@@ -198,7 +236,7 @@ def test_a_run_without_recordings_is_rebuilt_without_force(run_copy, capsys):
     assert main(["view", str(run_copy)]) == 2
     assert f"hexapod recover {run_copy}" in capsys.readouterr().err
     assert main(["recover", str(run_copy)]) == 0
-    assert "run.rrd rewritten from timeseries.csv" in capsys.readouterr().out
+    assert "run.rrd rewritten from timeseries.parquet" in capsys.readouterr().out
     assert (run_copy / "run.rrd").stat().st_size > 0
     assert (run_copy / "run.mcap").read_bytes() == mcap  # the whole one untouched
     (run_copy / "run.rrd").unlink()
@@ -244,7 +282,7 @@ def test_an_unexpected_exception_closes_the_run_and_says_so(tmp_path, monkeypatc
     monkeypatch.setattr(CsvSink, "write", failing)
     out = tmp_path / "r"
     with pytest.raises(RuntimeError, match="a bug in a sink"):
-        run_to_dir(_scenario("simulation.duration_s=1.0"), out)
+        run_to_dir(_scenario("simulation.duration_s=1.0", "output.timeseries=csv"), out)
     assert not [t for t in threading.enumerate() if t.name.startswith("hexapod-")]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics == {"status": "error", "error": "RuntimeError: a bug in a sink"}

@@ -1,7 +1,13 @@
-"""Run outputs: ``scenario.yaml``, ``timeseries.csv`` (streamed) and ``metrics.json``.
+"""Run outputs: ``scenario.yaml``, the time series (streamed) and ``metrics.json``.
 
-The CSV is written chunk by chunk while the run goes, so a run that stops early (divergence,
-Ctrl-C) leaves a readable file holding every sample up to that moment.
+The time series (``output.timeseries``) is ``timeseries.parquet`` (default: typed float64
+columns, zstd-compressed, one row group per ``PARQUET_ROW_GROUP`` samples, encoded in a
+writer thread while the simulation runs) or ``timeseries.csv`` (10 significant digits,
+flushed every chunk of 250 samples). Either is written chunk by chunk while the run goes,
+so a run that stops early (divergence, Ctrl-C, SIGTERM, a full disk) leaves a readable file
+holding every sample up to that moment. After a hard kill (SIGKILL, power loss) the CSV
+still holds every whole row; the Parquet file lacks its footer and cannot be read (choose
+``csv`` where that matters). :func:`read_timeseries` reads both.
 """
 
 from __future__ import annotations
@@ -10,12 +16,126 @@ import errno
 import json
 import math
 import os
+import threading
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 CSV_FORMAT = "%.10g"
+FLUSH_EVERY_S = 2.0  # rows wait at most this long for their writer [s of wall time]
+FLUSH_ROWS = 1000  # ... or are sent once this many wait (Rerun: ~10 ms of CPU per block)
+
+
+class Buffered:
+    """A sink whose encoding and writing run in a writer thread of its own.
+
+    :meth:`start` only starts the thread: it imports the writer's library and logs the
+    static data (:meth:`_open`) while the simulation runs. :meth:`write` queues the rows
+    (the caller's blocks are not copied: they are not changed after); the thread hands
+    them to :meth:`_send` in blocks of ``block_rows`` (at most ``FLUSH_ROWS``) rows, or
+    all that waits once it has waited ``FLUSH_EVERY_S`` of wall time (one call per entity
+    per block is what costs, not the number of rows), and the rest at :meth:`close`, which
+    waits for the thread and ends the file (:meth:`_finish`). The compiled step loop runs
+    without the GIL, so the thread works (on another core, if one is free) while the next
+    rows are simulated. An error of the thread (an I/O error) is raised in the caller at
+    its next :meth:`write` or at :meth:`close`.
+    """
+
+    _thread: threading.Thread | None = None
+    #: a block is sent as soon as this many rows wait (or FLUSH_ROWS, if fewer): larger
+    #: blocks cost less, smaller ones leave less to do after the last step
+    block_rows = FLUSH_ROWS
+
+    def start(self, columns, scenario) -> None:
+        self._cv = threading.Condition()
+        self._blocks: list[np.ndarray] = []
+        self._waiting = 0
+        self._closing = False
+        self._aborted = False
+        self._metrics = None
+        self._error: BaseException | None = None
+        name = f"hexapod-{type(self).__name__}"
+        self._thread = threading.Thread(
+            target=self._work, args=(columns, scenario), name=name, daemon=True
+        )
+        self._thread.start()
+
+    def write(self, rows: np.ndarray) -> None:
+        if self._error is not None:
+            raise self._error
+        with self._cv:
+            self._blocks.append(rows)
+            self._waiting += rows.shape[0]
+            if self._waiting >= self._block():
+                self._cv.notify()
+
+    def close(self, metrics) -> None:
+        """Send what waits, end the file (``metrics``: the run's, None if unfinished) and
+        wait for the writer thread. Closing twice is harmless."""
+        if self._thread is None:
+            return
+        with self._cv:
+            self._closing, self._metrics = True, metrics
+            self._cv.notify()
+        self._thread.join()  # (a Ctrl-C here leaves the thread for a second close)
+        self._thread = None
+        if self._error is not None:
+            raise self._error
+
+    def _stop(self) -> None:
+        """Drop what waits and stop the writer thread, waiting for it at most 2 s."""
+        if self._thread is None:
+            return
+        with self._cv:
+            self._closing = self._aborted = True
+            self._blocks, self._waiting = [], 0
+            self._cv.notify()
+        self._thread.join(timeout=2.0)
+        self._thread = None
+
+    def _work(self, columns, scenario) -> None:
+        try:
+            self._open(columns, scenario)
+            closing = False
+            while not closing:
+                block = self._block()
+                with self._cv:
+                    due = self._cv.wait_for(lambda: self._closing or self._waiting >= self._block(),
+                                            timeout=FLUSH_EVERY_S)  # fmt: skip
+                    blocks, self._blocks, self._waiting = self._blocks, [], 0
+                    closing = self._closing
+                if not blocks:
+                    continue
+                rows = np.concatenate(blocks) if len(blocks) > 1 else blocks[0]
+                # whole blocks (cut where the run's rows reach multiples of ``block``, however
+                # they came); the rest waits for more, unless this is the end or it waited
+                # FLUSH_EVERY_S
+                end = rows.shape[0] if closing or not due else rows.shape[0] // block * block
+                for k in range(0, end, block):
+                    if self._aborted:
+                        break
+                    self._send(rows[k : min(k + block, end)])
+                if end < rows.shape[0]:
+                    with self._cv:
+                        self._blocks.insert(0, rows[end:])
+                        self._waiting += rows.shape[0] - end
+            if not self._aborted:
+                self._finish(self._metrics)
+        except BaseException as err:  # handed to the caller (write, close)
+            self._error = err
+
+    def _block(self) -> int:
+        return min(self.block_rows, FLUSH_ROWS)
+
+    def _open(self, columns, scenario) -> None:
+        raise NotImplementedError
+
+    def _send(self, rows: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _finish(self, metrics) -> None:
+        raise NotImplementedError
 
 
 class CsvSink:
@@ -134,9 +254,106 @@ def write_atomic(path: Path, text: str) -> None:
         raise
 
 
+#: The time-series file of each ``output.timeseries`` format.
+TIMESERIES_FILES = {"parquet": "timeseries.parquet", "csv": "timeseries.csv"}
+#: Samples per Parquet row group (bounded memory; larger groups encode faster).
+PARQUET_ROW_GROUP = 4096
+#: The Parquet writer's settings (measured in docs/bench.md "end to end": no dictionary for
+#: float columns, light zstd).
+PARQUET_OPTIONS = {"compression": "zstd", "compression_level": 1, "use_dictionary": False}
+
+
+def timeseries_file(folder: Path) -> Path | None:
+    """The time-series file of a run folder (Parquet or CSV), None if it has none."""
+    for name in TIMESERIES_FILES.values():
+        if (Path(folder) / name).is_file():
+            return Path(folder) / name
+    return None
+
+
+def timeseries_sink(folder: Path, fmt: str):
+    """The sink writing ``fmt`` (``output.timeseries``) into ``folder``."""
+    path = Path(folder) / TIMESERIES_FILES[fmt]
+    return ParquetSink(path) if fmt == "parquet" else CsvSink(path)
+
+
+class ParquetSink(Buffered):
+    """Streams the time series to a Parquet file: one float64 column per channel (the
+    names of :func:`hexapod.sim.timeseries_columns`, SI units), the resolved scenario in the
+    file's metadata (``hexapod.scenario``, YAML). pyarrow is imported and the rows encoded in
+    the writer thread (:class:`Buffered`), while the simulation runs."""
+
+    block_rows = PARQUET_ROW_GROUP
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.rows = 0  # written to the file
+        self.last_t = 0.0  # t [s] of the last row written
+        self._writer = None
+
+    def _block(self) -> int:
+        return self.block_rows
+
+    def _open(self, columns, scenario) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        from hexapod import __version__
+
+        meta = {"hexapod.version": __version__, "hexapod.scenario": scenario.resolved().to_yaml()}
+        self._schema = pa.schema([(c, pa.float64()) for c in columns], metadata=meta)
+        self._pa = pa
+        self._writer = pq.ParquetWriter(self.path, self._schema, **PARQUET_OPTIONS)
+
+    def _send(self, rows: np.ndarray) -> None:
+        pa = self._pa
+        cols = np.ascontiguousarray(rows.T)  # one contiguous float64 run per column
+        # zero-copy views of the columns (pa.array's first numpy conversion alone costs
+        # about 0.25 s per process)
+        arrays = [pa.Array.from_buffers(pa.float64(), rows.shape[0], [None, pa.py_buffer(c)])
+                  for c in cols]  # fmt: skip
+        table = pa.Table.from_arrays(arrays, schema=self._schema)
+        self._writer.write_table(table, row_group_size=rows.shape[0])
+        self.rows += rows.shape[0]
+        self.last_t = float(rows[-1, 0])
+
+    def _finish(self, metrics) -> None:
+        self._close_writer()
+
+    def _close_writer(self) -> None:
+        if self._writer is not None:
+            writer, self._writer = self._writer, None
+            writer.close()  # the footer: from here the file reads
+
+    def abort(self) -> None:
+        """After a failed write: stop the thread, then end the file with the row groups
+        written (its footer), if the disk still takes it."""
+        self._stop()
+        try:
+            self._close_writer()
+        except Exception:
+            pass
+
+
 def read_timeseries(path: Path) -> tuple[tuple[str, ...], np.ndarray]:
-    """Read a ``timeseries.csv`` back: (columns, data)."""
+    """Read a ``timeseries.parquet`` or ``timeseries.csv`` back: (columns, data), data a
+    float64 array (samples, columns)."""
     path = Path(path)
+    if path.suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        try:
+            table = pq.read_table(path)
+        except Exception as err:  # pyarrow.ArrowInvalid: no footer (a hard kill), not Parquet
+            raise ValueError(
+                f"{path} cannot be read as Parquet ({err}); a run killed hard (SIGKILL, power "
+                "loss) leaves it without its footer: its rows are lost. Runs whose rows must "
+                "survive a hard kill write CSV (output.timeseries: csv)"
+            ) from None
+        data = np.column_stack([c.to_numpy() for c in table.columns]) if table.num_columns else None
+        if data is None or not table.num_rows:
+            data = np.zeros((0, table.num_columns))
+        return tuple(table.column_names), np.asarray(data, dtype=float)
     with path.open() as fh:
         columns = tuple(fh.readline().strip().split(","))
     data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)

@@ -3,7 +3,7 @@
 Both are observers of the timeseries (:class:`hexapod.sim.Sink`): they receive the same
 rows as ``timeseries.csv`` (same samples, same SI units; time is simulated time) chunk by
 chunk while the run goes. Each sink encodes and writes in a writer thread of its own
-(:class:`_Buffered`), in blocks of rows (``block_rows``; rows wait at most ``FLUSH_EVERY_S``
+(:class:`Buffered`), in blocks of rows (``block_rows``; rows wait at most ``FLUSH_EVERY_S``
 of wall time), while the compiled step loop simulates the next rows without the GIL; so an
 interrupted or diverged run leaves a recording that opens and holds everything up to that
 moment. What costs is the number of calls per block, not the rows: Rerun gets one
@@ -39,7 +39,6 @@ lateral offset (``robot.lateral_offset_m``, drawing only: the model is planar).
 from __future__ import annotations
 
 import json
-import threading
 import time
 import uuid
 from collections import deque
@@ -49,14 +48,12 @@ from pathlib import Path
 import numpy as np
 
 from hexapod import vocabulary as V
-from hexapod.observers.outputs import _jsonable
+from hexapod.observers.outputs import Buffered, _jsonable
 from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout
 
 JOINTS = ("hip", "knee", "ankle")
 ARROW_M_PER_N = 2e-3  # ground-reaction arrow length per newton [m/N]
 VIEW_SPAN_M = 6.0  # the 3D views' default framing: at most this much of the walk [m]
-FLUSH_EVERY_S = 2.0  # rows wait at most this long for their writer [s of wall time]
-FLUSH_ROWS = 1000  # ... or are sent once this many wait (Rerun: ~10 ms of CPU per block)
 PUSH_RGBA = (40, 200, 80, 255)
 FREE_RGBA = (150, 150, 150, 255)
 # One colour per joint and per foot point (Okabe-Ito, readable on the viewer's dark
@@ -130,117 +127,6 @@ class _Geometry:
         forces = np.stack([f_heel, f_toe], axis=2).reshape(rows.shape[0], 2 * self.n, 3)
         push = np.stack([rows[:, c("heel.contact")], rows[:, c("toe.contact")]], axis=2)
         return pts, forces, push.reshape(rows.shape[0], 2 * self.n) > 0.5
-
-
-class _Buffered:
-    """A sink whose encoding and writing run in a writer thread of its own.
-
-    :meth:`start` only starts the thread: it imports the writer's library and logs the
-    static data (:meth:`_open`) while the simulation runs. :meth:`write` queues the rows
-    (the caller's blocks are not copied: they are not changed after); the thread hands
-    them to :meth:`_send` in blocks of ``block_rows`` (at most ``FLUSH_ROWS``) rows, or
-    all that waits once it has waited ``FLUSH_EVERY_S`` of wall time (one call per entity
-    per block is what costs, not the number of rows), and the rest at :meth:`close`, which
-    waits for the thread and ends the file (:meth:`_finish`). The compiled step loop runs
-    without the GIL, so the thread works (on another core, if one is free) while the next
-    rows are simulated. An error of the thread (an I/O error) is raised in the caller at
-    its next :meth:`write` or at :meth:`close`.
-    """
-
-    _thread: threading.Thread | None = None
-    #: a block is sent as soon as this many rows wait (or FLUSH_ROWS, if fewer): larger
-    #: blocks cost less, smaller ones leave less to do after the last step
-    block_rows = FLUSH_ROWS
-
-    def start(self, columns, scenario) -> None:
-        self._cv = threading.Condition()
-        self._blocks: list[np.ndarray] = []
-        self._waiting = 0
-        self._closing = False
-        self._aborted = False
-        self._metrics = None
-        self._error: BaseException | None = None
-        name = f"hexapod-{type(self).__name__}"
-        self._thread = threading.Thread(
-            target=self._work, args=(columns, scenario), name=name, daemon=True
-        )
-        self._thread.start()
-
-    def write(self, rows: np.ndarray) -> None:
-        if self._error is not None:
-            raise self._error
-        with self._cv:
-            self._blocks.append(rows)
-            self._waiting += rows.shape[0]
-            if self._waiting >= self._block():
-                self._cv.notify()
-
-    def close(self, metrics) -> None:
-        """Send what waits, end the file (``metrics``: the run's, None if unfinished) and
-        wait for the writer thread. Closing twice is harmless."""
-        if self._thread is None:
-            return
-        with self._cv:
-            self._closing, self._metrics = True, metrics
-            self._cv.notify()
-        self._thread.join()  # (a Ctrl-C here leaves the thread for a second close)
-        self._thread = None
-        if self._error is not None:
-            raise self._error
-
-    def _stop(self) -> None:
-        """Drop what waits and stop the writer thread, waiting for it at most 2 s."""
-        if self._thread is None:
-            return
-        with self._cv:
-            self._closing = self._aborted = True
-            self._blocks, self._waiting = [], 0
-            self._cv.notify()
-        self._thread.join(timeout=2.0)
-        self._thread = None
-
-    def _work(self, columns, scenario) -> None:
-        try:
-            self._open(columns, scenario)
-            closing = False
-            while not closing:
-                block = self._block()
-                with self._cv:
-                    due = self._cv.wait_for(lambda: self._closing or self._waiting >= self._block(),
-                                            timeout=FLUSH_EVERY_S)  # fmt: skip
-                    blocks, self._blocks, self._waiting = self._blocks, [], 0
-                    closing = self._closing
-                if not blocks:
-                    continue
-                rows = np.concatenate(blocks) if len(blocks) > 1 else blocks[0]
-                # whole blocks (cut where the run's rows reach multiples of ``block``, however
-                # they came); the rest waits for more, unless this is the end or it waited
-                # FLUSH_EVERY_S
-                end = rows.shape[0] if closing or not due else rows.shape[0] // block * block
-                for k in range(0, end, block):
-                    if self._aborted:
-                        break
-                    self._send(rows[k : min(k + block, end)])
-                if end < rows.shape[0]:
-                    with self._cv:
-                        self._blocks.insert(0, rows[end:])
-                        self._waiting += rows.shape[0] - end
-            if not self._aborted:
-                self._finish(self._metrics)
-        except BaseException as err:  # handed to the caller (write, close)
-            self._error = err
-
-    def _block(self) -> int:
-        return min(self.block_rows, FLUSH_ROWS)
-
-    def _open(self, columns, scenario) -> None:
-        raise NotImplementedError
-
-    def _send(self, rows: np.ndarray) -> None:
-        raise NotImplementedError
-
-    def _finish(self, metrics) -> None:
-        raise NotImplementedError
 
 
 def _planned_toe_paths(scenario, rate_hz: float) -> np.ndarray:
@@ -420,7 +306,7 @@ def _series_styles(n: int):
     return out
 
 
-class RerunSink(_Buffered):
+class RerunSink(Buffered):
     """Streams the run to ``path`` (.rrd) for the Rerun viewer.
 
     Static data (logged once, ``static=True``) only for what never changes: the ground,
@@ -859,7 +745,7 @@ def foxglove_layout(legs: int) -> dict:
     }  # fmt: skip
 
 
-class McapSink(_Buffered):
+class McapSink(Buffered):
     """Streams the run to ``path`` (.mcap) for Foxglove and Lichtblick, and writes the
     layout ``foxglove_layout.json`` beside it."""
 

@@ -43,7 +43,7 @@ import numpy as np
 
 from hexapod import _jit
 from hexapod.plant import kernel as K
-from hexapod.plant.mjc import mj_step, mj_step1, mj_step2
+from hexapod.plant.mjc import mj_kinematics, mj_step, mj_step1, mj_step2
 
 # clock (int64): where the loop is. CK_STEPS: accepted steps; CK_FINE: of them one tick
 # long; CK_IMPACT: steps shortened by the rules' impact or approach rule, or (error
@@ -227,15 +227,20 @@ def _limit(tick, tps, w0, w1, end):
 
 
 @_jit.njit(cache=True, inline="always")
-def _sub_step(m_addr, d_addr, timestep, tick, nt, dt, w0, w1, mj, legs, par, st, log, log_row):
+def _sub_step(m_addr, d_addr, timestep, tick, nt, dt, w0, w1, mj, legs, par, st, log, log_row,
+              full=True):  # fmt: skip
     """One physics step of ``nt`` ticks from ``tick`` (kernel between MuJoCo's two halves),
-    then MuJoCo's kinematics at the step's end (``mj_step1``: the next step starts from it,
-    and the contact events are read off it)."""
+    then MuJoCo at the step's end: ``full``, its whole first half (``mj_step1``: the next
+    step starts from it); else the positions alone (``mj_kinematics``: the contact events
+    are read off the sites), for a state that is restored or extrapolated next."""
     h = nt * dt
     timestep[0] = h
     K.step(tick * dt, h, w0 <= tick < w1, mj, legs, par, st, log, log_row)
     mj_step2(m_addr, d_addr)
-    mj_step1(m_addr, d_addr)
+    if full:
+        mj_step1(m_addr, d_addr)
+    else:
+        mj_kinematics(m_addr, d_addr)
 
 
 @_jit.njit(cache=True, inline="always")
@@ -442,8 +447,10 @@ def error_steps(
                       log_row)  # fmt: skip
             ev1 = _event(z_a, z_b, sv0.contact[:, :, K.ST_PUSH], legs, st, site_xpos)
             K.save(mj, st, sv1)  # the middle (and its pushing flags)
+            # its end's kinematics only: the step is then rejected (restored), kept with the
+            # extrapolation (recomputed) or kept as it is (mj_step1 below)
             _sub_step(m_addr, d_addr, timestep, tick + n1, n2, dt, w0, w1, mj, legs, par, st,
-                      log, -1)  # fmt: skip
+                      log, -1, False)  # fmt: skip
             clock[CK_EVALS] += 2
             ev2 = _event(z_b, z_c, sv1.contact[:, :, K.ST_PUSH], legs, st, site_xpos)
             if doubling:
@@ -479,6 +486,8 @@ def error_steps(
                 cap = max(1, int(ev2 * n2))
             elif rich:  # Richardson: 2 (halves) - (whole), second order
                 _extrapolate(qpos, qvel, st, stp)
+                mj_step1(m_addr, d_addr)
+            else:  # the halves' end as it is
                 mj_step1(m_addr, d_addr)
         # accepted: ``used`` ticks
         clock[CK_STEPS] += 1

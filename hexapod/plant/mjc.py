@@ -94,6 +94,7 @@ def _intrinsics() -> dict:
         "mj_step1": c_function2("mj_step1"),
         "mj_step2": c_function2("mj_step2"),
         "mj_step": c_function2("mj_step"),
+        "mj_kinematics": c_function2("mj_kinematics"),
         "call_law": call_law,
     }
 
@@ -104,6 +105,8 @@ mj_step1 = _jit.later(lambda: _intrinsics()["mj_step1"], "mj_step1")
 mj_step2 = _jit.later(lambda: _intrinsics()["mj_step2"], "mj_step2")
 #: mj_step(const mjModel* m, mjData* d)
 mj_step = _jit.later(lambda: _intrinsics()["mj_step"], "mj_step")
+#: mj_kinematics(const mjModel* m, mjData* d): positions and orientations only (sites)
+mj_kinematics = _jit.later(lambda: _intrinsics()["mj_kinematics"], "mj_kinematics")
 #: call_law(address, a, b, x, p, out): the C function ``void law(int64 a, int64 b, double* x,
 #: double* p, double* out)`` at ``address`` (an integer: a :mod:`hexapod.laws` callback's
 #: ``.address``) with the data of the C-contiguous float64 arrays x, p, out. Like the MuJoCo

@@ -84,6 +84,7 @@ def python_run_steps(model: mujoco.MjModel, data: mujoco.MjData, laws: dict[int,
     overrides = {
         "mj_step1": lambda m_addr, d_addr: mujoco.mj_step1(model, data),
         "mj_step2": lambda m_addr, d_addr: mujoco.mj_step2(model, data),
+        "mj_kinematics": lambda m_addr, d_addr: mujoco.mj_kinematics(model, data),
         "call_law": call_law,
     }
     return _python(loop.run_steps, overrides, {})

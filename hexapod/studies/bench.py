@@ -333,6 +333,134 @@ def memory_section(durations: tuple[float, ...]) -> dict[str, Any]:
     return out
 
 
+def _process(args: list[str], cwd: Path) -> tuple[float, int, str]:
+    """Run ``python -m hexapod ARGS`` (or ``python ARGS`` when ARGS start with ``-c``):
+    (wall s of the whole process, peak RSS bytes, stderr). Raises on a non-zero exit."""
+    cmd = [sys.executable, *args] if args[0] == "-c" else [sys.executable, "-m", "hexapod", *args]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    w0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env=env)  # fmt: skip
+    _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak memory
+    wall = time.perf_counter() - w0
+    err = proc.stderr.read().decode(errors="replace")
+    proc.stderr.close()
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode:
+        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}: {err[-2000:]}")
+    return wall, usage.ru_maxrss * 1024, err
+
+
+#: The commands of the "end to end" section: (label, arguments; ``{out}`` a fresh folder).
+END_TO_END = (
+    ("python -c pass (the interpreter)", ["-c", "pass"]),
+    ("import hexapod.cli", ["-c", "import hexapod.cli"]),
+    ("hexapod validate (the default scenario)", ["validate", "{scenario}"]),
+    ("hexapod run --no-record (Parquet)", ["run", "--no-record", "--quiet", "--out", "{out}"]),
+    ("hexapod run --no-record (CSV)", ["run", "--no-record", "--quiet", "--out", "{out}",
+                                       "--set", "output.timeseries=csv"]),
+    ("hexapod run (Parquet + run.rrd + run.mcap)", ["run", "--quiet", "--out", "{out}"]),
+)  # fmt: skip
+
+
+def end_to_end_section(duration: float, repeats: int, workdir: Path,
+                       memory_durations: tuple[float, ...]) -> dict[str, Any]:  # fmt: skip
+    """Whole processes as a user runs them: each command of :data:`END_TO_END` ``repeats``
+    times, the commands interleaved, each in a fresh process and folder (warm caches: one
+    run of each first, not counted). Per command: the median wall time of the process and
+    peak RSS; for the runs, from their metrics.json, the median time before the run
+    (interpreter, imports, validation, the model), the simulation loop's wall time and
+    real-time factor (what the run prints), and the closing (the writers' last rows). The
+    time-series writers' own CPU is measured in this process on the same walk's samples,
+    against the simulation's CPU (no outputs). Memory: :func:`run_memory` at
+    ``memory_durations``."""
+    from hexapod.observers.outputs import timeseries_sink
+    from hexapod.sim import Simulation
+
+    scenario_file = workdir / "e2e.yaml"
+    scenario_file.write_text(_scenario([f"simulation.duration_s={duration}"]).to_yaml())
+    rows: dict[str, dict[str, list]] = {label: {} for label, _ in END_TO_END}
+    count = 0
+    for r in range(repeats + 1):
+        for label, args in END_TO_END:
+            count += 1
+            out = workdir / f"e2e-{count}"
+            argv = [a.format(out=out, scenario=scenario_file) for a in args]
+            if argv[0] == "run":
+                argv += ["--set", f"simulation.duration_s={duration}"]
+            wall, rss, _ = _process(argv, workdir)
+            if r == 0:
+                continue  # the warm-up round
+            got = rows[label]
+            got.setdefault("wall_s", []).append(wall)
+            got.setdefault("peak_rss_bytes", []).append(rss)
+            if (out / "metrics.json").is_file():
+                m = json.loads((out / "metrics.json").read_text())
+                for key in ("before_run_s", "startup_s", "wall_s", "closing_s",
+                            "real_time_factor"):  # fmt: skip
+                    got.setdefault(f"run.{key}", []).append(m[key])
+            shutil.rmtree(out, ignore_errors=True)
+    section: dict[str, Any] = {"duration_s": duration, "repeats": repeats, "commands": {}}
+    for label, got in rows.items():
+        section["commands"][label] = {k: statistics.median(v) for k, v in got.items()}
+        section["commands"][label]["wall_s_samples"] = got["wall_s"]
+    # the writers alone, on this walk's samples, against the simulation's own CPU
+    scn = _scenario([f"simulation.duration_s={duration}"])
+    sim = Simulation(scn)
+    c0 = time.process_time()
+    res = sim.run()
+    sim_cpu = time.process_time() - c0
+    writers = {}
+    for fmt in ("parquet", "csv"):
+        cpus = []
+        for k in range(3):
+            folder = workdir / f"writer-{fmt}-{k}"
+            folder.mkdir()
+            sink = timeseries_sink(folder, fmt)
+            c0 = time.process_time()
+            sink.start(res.columns, scn)
+            for i in range(0, res.data.shape[0], 250):  # as the run hands them over
+                sink.write(res.data[i : i + 250])
+            sink.close(res.metrics)
+            cpus.append(time.process_time() - c0)
+            size = next(folder.iterdir()).stat().st_size
+            shutil.rmtree(folder, ignore_errors=True)
+        cpu = statistics.median(cpus)
+        writers[fmt] = {"cpu_s": cpu, "fraction_of_simulation_cpu": cpu / sim_cpu,
+                        "file_bytes": size}  # fmt: skip
+    section["simulation_cpu_s"] = sim_cpu
+    section["writers"] = writers
+    section["memory"] = run_memory(memory_durations, workdir)
+    return section
+
+
+def run_memory(durations: tuple[float, ...], workdir: Path) -> dict[str, Any]:
+    """Peak resident memory of ``hexapod run`` (a fresh process each) for each walk
+    duration, without and with the recordings: flat when nothing grows with the walk."""
+    out = {}
+    for duration in durations:
+        for record in (False, True):
+            folder = workdir / f"memory-{duration:g}-{int(record)}"
+            args = ["run", "--quiet", "--out", str(folder),
+                    "--set", f"simulation.duration_s={duration}"]  # fmt: skip
+            if not record:
+                args.insert(1, "--no-record")
+            wall, rss, _ = _process(args, workdir)
+            m = json.loads((folder / "metrics.json").read_text())
+            shutil.rmtree(folder, ignore_errors=True)
+            out[f"{duration:g}{' recorded' if record else ''}"] = {
+                "duration_s": duration, "recordings": record, "peak_rss_bytes": rss,
+                "wall_s": wall, "steps": m["steps"],
+                "samples": round(duration * _scenario([]).output.rate_hz),
+            }  # fmt: skip
+    for record in (False, True):
+        rows = [r for r in out.values() if r["recordings"] == record]
+        first = min(rows, key=lambda r: r["duration_s"])
+        for r in rows:
+            r["rss_vs_shortest"] = r["peak_rss_bytes"] / first["peak_rss_bytes"] - 1.0
+    return out
+
+
 def perturbed(overrides: list[str], which: str, scenario=None) -> list[str]:
     """``overrides`` with one of the PERTURBATIONS applied to the scenario they make (or to
     ``scenario``, the one they make from a file: :mod:`hexapod.studies.paper`)."""
@@ -937,6 +1065,7 @@ def markdown(report: dict[str, Any]) -> str:
         lines.append(f"| {r['duration_s']:g} | {r['steps']} | {r['samples']} | "
                      f"{r['peak_rss_bytes'] / 1e6:.1f} | {r['samples_bytes'] / 1e6:.1f} | "
                      f"{r['rss_less_samples_bytes'] / 1e6:.1f} |")  # fmt: skip
+    lines += end_to_end_markdown(report.get("end_to_end"))
     tols = ", ".join(f"{V.index(k).label} {100 * tol:g} %" for k, _, tol in INDICES)
     lines += ["", "## Convergence: accuracy against speed", "",
               f"Each index's relative error against a fixed {REFERENCE_DT:g} s step; **bold** "
@@ -984,7 +1113,54 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-SECTIONS = ("per_step", "realtime", "recordings", "legs", "memory", "convergence", "sample")
+def end_to_end_markdown(sec: dict[str, Any] | None) -> list[str]:
+    """The "end to end" section's lines (none for a report without it)."""
+    if not sec:
+        return []
+    lines = ["", "## End to end", "",
+             f"Whole processes as a user runs them, the default walk ({sec['duration_s']:g} s "
+             f"simulated), warm caches; median of {sec['repeats']} runs, the commands "
+             "interleaved. *Before the run*: the interpreter, imports, validation and the "
+             "model (metrics.json `before_run_s`); *simulation*: the step loop's wall time "
+             "with the outputs written meanwhile (`wall_s`), and the real-time factor the run "
+             "prints; *closing*: the writers' last rows and footers (`closing_s`).", "",
+             "| command | wall [s] | before the run [s] | simulation [s] | real-time factor "
+             "| closing [s] | peak RSS [MB] |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for label, r in sec["commands"].items():
+        if "run.wall_s" in r:
+            cells = (f"{r['run.before_run_s']:.2f} | {r['run.wall_s']:.2f} | "
+                     f"{r['run.real_time_factor']:.1f}x | {r['run.closing_s']:.2f}")  # fmt: skip
+        else:
+            cells = " | | | "
+        lines.append(f"| `{label}` | **{r['wall_s']:.2f}** | {cells} | "
+                     f"{r['peak_rss_bytes'] / 1e6:.0f} |")  # fmt: skip
+    lines += ["", "The time-series writers alone on this walk's samples (CPU, all threads), "
+              f"against the simulation's own CPU ({sec['simulation_cpu_s']:.2f} s, no "
+              "outputs):", "", "| format | CPU [s] | of the simulation's CPU | file [MB] |",
+              "|---|---|---|---|"]  # fmt: skip
+    for fmt, w in sec["writers"].items():
+        lines.append(f"| {fmt} | {w['cpu_s']:.3f} | {100 * w['fraction_of_simulation_cpu']:.1f} % "
+                     f"| {w['file_bytes'] / 1e6:.1f} |")  # fmt: skip
+    lines += ["", "Peak resident memory of `hexapod run` by walk length (a fresh process each):",
+              "", "| simulated [s] | recordings | samples | peak RSS [MB] | vs the shortest |",
+              "|---|---|---|---|---|"]  # fmt: skip
+    for r in sec["memory"].values():
+        lines.append(f"| {r['duration_s']:g} | {'yes' if r['recordings'] else 'no'} | "
+                     f"{r['samples']} | {r['peak_rss_bytes'] / 1e6:.0f} | "
+                     f"{100 * r['rss_vs_shortest']:+.1f} % |")  # fmt: skip
+    return lines
+
+
+SECTIONS = (
+    "per_step",
+    "realtime",
+    "recordings",
+    "legs",
+    "memory",
+    "end_to_end",
+    "convergence",
+    "sample",
+)
 #: The layout of bench.json's sections: ``--only`` refuses a report of another format. A
 #: section added later (recordings, sample) is optional in a report of the format it came
 #: in with (:func:`markdown` renders a report without it), so adding one needs no new
@@ -1010,14 +1186,16 @@ def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
     say = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
     if quick:
         sizes = {"per_step": 0.004, "realtime": 0.05, "recordings": (0.01, 0.02), "legs": 0.002,
-                 "memory": (0.05, 0.1), "repeats": 1}  # fmt: skip
+                 "memory": (0.05, 0.1), "repeats": 1,
+                 "end_to_end": (0.05, 1, (0.05, 0.1))}  # fmt: skip
         cases = {c: CONVERGENCE_CASES[c] for c in ("motor ankle", "passive ankle")}
         durations = dict.fromkeys(cases, 0.01)
         schemes = tuple(s for s in SCHEMES if s[0] in ("default", "fixed 2e-5"))
         count, sample_s, sample_dt = QUICK_SAMPLE
     else:
         sizes = {"per_step": 0.2, "realtime": 4.0, "recordings": (0.5, 4.0), "legs": 0.05,
-                 "memory": (10.0, 60.0), "repeats": repeats}  # fmt: skip
+                 "memory": (10.0, 60.0), "repeats": repeats,
+                 "end_to_end": (4.0, 7, (10.0, 600.0))}  # fmt: skip
         cases, durations, schemes = CONVERGENCE_CASES, None, SCHEMES
         count, sample_s, sample_dt = SAMPLE_COUNT, SAMPLE_DURATION_S, SAMPLE_REFERENCE_DT
     count = count if sample_count is None else sample_count
@@ -1046,6 +1224,9 @@ def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
                        lambda: recordings_section(sizes["recordings"], sizes["repeats"], work)),
         "legs": ("legs ...", lambda: legs_section(sizes["legs"])),
         "memory": ("memory ...", lambda: memory_section(sizes["memory"])),
+        "end_to_end": ("end to end: whole commands, writers, memory ...",
+                       lambda: end_to_end_section(*sizes["end_to_end"][:2], work,
+                                                  sizes["end_to_end"][2])),
         "convergence": ("convergence: accuracy against speed ...",
                         lambda: convergence_section(workers, cases, schemes, durations,
                                                     progress)),

@@ -208,13 +208,13 @@ def _figures(cmp: Comparison, scns) -> list[Path]:
     limits and the metrics window of each run (metrics.json ``window_s``), the legend
     below the axes."""
     from hexapod.observers import figures as fg
-    from hexapod.observers.outputs import read_timeseries
+    from hexapod.observers.outputs import read_timeseries, timeseries_file
 
     plt = fg.pyplot()
     series = []
     for k, (name, o) in enumerate(zip(cmp.names, cmp.outcomes, strict=True)):
-        if (o.out / "timeseries.csv").is_file():
-            cols, data = read_timeseries(o.out / "timeseries.csv")
+        if (found := timeseries_file(o.out)) is not None:
+            cols, data = read_timeseries(found)
             d = {c: data[:, j] for j, c in enumerate(cols)}
             legs = sorted({c.split(".")[0] for c in cols if c.startswith("L")})
             d["power_mean_W"] = sum(d[f"{leg}.motors.power_mean_W"] for leg in legs)
