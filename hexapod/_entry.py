@@ -14,6 +14,8 @@ def main() -> int:
     # the command never renders with MuJoCo (the recordings draw the robot): skip loading
     # its OpenGL context (~0.1 s); an explicit MUJOCO_GL is left as it is
     os.environ.setdefault("MUJOCO_GL", "disable")
+    # nor multi-threaded BLAS: its idle threads spin on the core the writer threads use
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     try:
         from hexapod import _signals
 

@@ -66,9 +66,13 @@ def test_timeseries_parquet_and_csv_hold_the_same_samples(tmp_path):
     meta = pq.read_metadata(a / "timeseries.parquet").metadata
     embedded = yaml.safe_load(meta[b"hexapod.scenario"].decode())
     assert embedded == yaml.safe_load((a / "scenario.yaml").read_text())
+    schema = pq.read_schema(a / "timeseries.parquet")
+    assert schema.field("L3.toe.fz_N").metadata[b"unit"] == b"N"
+    assert schema.field("L1.hip.q_rad").metadata[b"unit"] == b"rad"
     pd = pytest.importorskip("pandas")
     df = pd.read_parquet(a / "timeseries.parquet")
     assert tuple(df.columns) == ca and np.array_equal(df.to_numpy(), da, equal_nan=True)
+    assert df.attrs["units"]["L2.heel.depth_m"] == "m" and df.attrs["units"]["t_s"] == "s"
 
 
 def test_timeseries_columns_hold_what_their_names_say(tmp_path):

@@ -37,7 +37,10 @@ def test_every_metric_has_an_index_and_counts_stay_integers():
                                                          "relative_difference": 0.0,
                                                          "tolerance": 0.01, "within": True}},
                         "cpu_s": 0.5}  # fmt: skip
+    # what Simulation.run adds once the observers have closed: the process's timings
+    m["before_run_s"], m["closing_s"] = 0.4, 0.05
     flat = V.flatten(m)
+    assert {"before_run_s", "closing_s"} <= V.MACHINE_DEPENDENT
     assert flat["convergence.within"] is True and flat["convergence.worst_ratio"] == 0.2
     assert [k for k in flat if k.startswith("convergence")] == list(V.CONVERGENCE_COLUMNS)
     assert flat["max_penetration_iteration.iterations"] == 5

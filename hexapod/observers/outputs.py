@@ -299,9 +299,19 @@ class ParquetSink(Buffered):
         import pyarrow.parquet as pq
 
         from hexapod import __version__
+        from hexapod import vocabulary as V
 
-        meta = {"hexapod.version": __version__, "hexapod.scenario": scenario.resolved().to_yaml()}
-        self._schema = pa.schema([(c, pa.float64()) for c in columns], metadata=meta)
+        fields, units = [], {}
+        for c in columns:  # each column's unit and description, from the vocabulary
+            ch = V.channel(c)
+            units[c] = V.unit_of(c)
+            meta = {"unit": units[c], "description": f"{ch.description} ({ch.sampling})"}
+            fields.append(pa.field(c, pa.float64(), metadata=meta))
+        meta = {"hexapod.version": __version__, "hexapod.scenario": scenario.resolved().to_yaml(),
+                "hexapod.units": json.dumps(units),
+                # pandas restores it as DataFrame.attrs: df.attrs["units"][column]
+                "PANDAS_ATTRS": json.dumps({"units": units})}  # fmt: skip
+        self._schema = pa.schema(fields, metadata=meta)
         self._pa = pa
         self._writer = pq.ParquetWriter(self.path, self._schema, **PARQUET_OPTIONS)
 

@@ -5,7 +5,7 @@ Measured in one process, side by side, on the default scenario (sections of the 
 1. **per step at the same timestep** (``simulation.dt_s``, fixed): (1) the floor, MuJoCo's
    own ``mj_step`` on the same compiled model in a compiled loop with nothing else computed;
    (2) the full simulation, no outputs written; (3) a run without recordings (``hexapod run
-   --no-record``: scenario.yaml, timeseries.csv, metrics.json); (4) a run with recordings
+   --no-record``: scenario.yaml, the time series, metrics.json); (4) a run with recordings
    (Rerun + MCAP as well), against (3); (5) as (2) with the built-in control and contact
    laws called as user laws (the same walk through the C callbacks of :mod:`hexapod.laws`:
    what a user law costs). CPU time (``time.process_time``: all threads, so the recorders'
@@ -18,6 +18,14 @@ Measured in one process, side by side, on the default scenario (sections of the 
 4. **scaling**: per-step cost and floor for n = 4, 6, 8, 12 legs.
 5. **memory**: peak resident memory of a 10 s and a 60 s run in a fresh process, against the
    size of the logged samples (the rest must not grow with simulated time).
+5b. **end to end** (``--only end_to_end``): whole processes as a user runs them, the
+   medians of 7 interleaved runs of each command (the interpreter alone, ``import
+   hexapod.cli``, ``hexapod validate``, ``hexapod run --no-record`` with the Parquet and the
+   CSV time series, ``hexapod run`` with the recordings): wall time and peak RSS of the
+   process, and from each run's metrics.json the time before the run, the simulation loop's
+   wall time and printed real-time factor, and the closing; the time-series writers' own
+   CPU against the simulation's; peak RSS of ``hexapod run`` by walk length (10 s, 600 s),
+   with and without the recordings.
 6. **convergence**: for both paper cases, two configurations no test tunes (EPFC gait with
    the motor ankle, heel walking with the passive ankle) and the ideal force sensor, each
    index at the default numerics and at fixed 2e-5, 1e-5 and 1e-6 s steps against a fixed
@@ -135,7 +143,7 @@ def floor_cpu_s(scenario, steps: int) -> float:
 def full_cpu_s(scenario, record: bool | None, workdir: Path | None = None) -> tuple[float, int]:
     """CPU seconds and physics steps of a whole run: ``record`` None: no outputs at all
     (``Simulation.run``); False: a run without recordings (``run_to_dir``: scenario.yaml,
-    timeseries.csv, metrics.json, as ``hexapod run --no-record``); True: with the
+    the time series, metrics.json, as ``hexapod run --no-record``); True: with the
     recordings the scenario asks for (run.rrd, run.mcap)."""
     return _timed_run(scenario, record, workdir)[0::2]
 
@@ -157,7 +165,7 @@ def _timed_run(scenario, record: bool | None, workdir: Path | None = None):
 
 def per_step_section(duration: float, repeats: int, workdir: Path) -> dict[str, Any]:
     """Rows (1)-(5) of the report at one fixed step: the floor, the simulation without
-    outputs, a run without recordings (its CSV, metrics, scenario), with them, and the
+    outputs, a run without recordings (its time series, metrics, scenario), with them, and the
     built-in laws as user laws; CPU time, medians of interleaved repeats."""
     fixed = _scenario([f"simulation.duration_s={duration}", *FIXED])
     recorded = _scenario([f"simulation.duration_s={duration}", *FIXED,
@@ -198,7 +206,7 @@ def per_step_section(duration: float, repeats: int, workdir: Path) -> dict[str, 
 def recordings_section(durations: tuple[float, float], repeats: int, workdir: Path
                        ) -> dict[str, Any]:  # fmt: skip
     """What the recordings (run.rrd + run.mcap) cost at the default settings (the adaptive
-    step), against a run without them (``--no-record``: scenario.yaml, timeseries.csv,
+    step), against a run without them (``--no-record``: scenario.yaml, the time series,
     metrics.json written all the same): CPU (every thread) and wall time of ``run_to_dir``
     in one process, medians of interleaved repeats, for a short and a long walk. From the
     two, the cost per recorded run and per sample (a straight line through both: the
@@ -888,7 +896,7 @@ def recordings_markdown(sec: dict[str, Any] | None) -> list[str]:
         return []
     lines = ["", "## Recordings, default settings", "",
              "The default scenario (adaptive step, 1 kHz samples) without recordings "
-             "(`--no-record`: scenario.yaml, timeseries.csv, metrics.json) and with them "
+             "(`--no-record`: scenario.yaml, the time series, metrics.json) and with them "
              f"(run.rrd + run.mcap as well), in one process, {sec['statistic']}. CPU counts "
              "every thread (the writer threads, Rerun's own); wall is what the run takes.",
              "", "| walk [s] | samples | repeats | CPU off / on [s] | CPU ratio | "
@@ -1010,7 +1018,7 @@ def markdown(report: dict[str, Any]) -> str:
         f"| (1) floor: `mj_step` alone, compiled loop | {ps['floor_us_per_step']:.2f} | 1 |",
         f"| (2) full simulation, no outputs written | {ps['full_us_per_step']:.2f} | "
         f"{ps['ratio_full_floor']:.2f} x (1) |",
-        f"| (3) a run without recordings (`--no-record`: CSV, metrics, scenario) | "
+        f"| (3) a run without recordings (`--no-record`: time series, metrics, scenario) | "
         f"{ps['outputs_us_per_step']:.2f} | {ps['ratio_outputs_full']:.3f} x (2) |",
         f"| (4) a run with recordings (Rerun + MCAP as well) | {ps['recorded_us_per_step']:.2f} "
         f"| **{ps['ratio_recorded_outputs']:.3f} x (3)** |",
