@@ -91,3 +91,34 @@ def test_a_default_run_imports_no_numba(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "numba imported: False" in out.stdout
     assert (tmp_path / "r" / "metrics.json").is_file()
+
+
+def test_a_missing_object_is_announced_before_it_is_built(tmp_path, monkeypatch, capsys):
+    """The first run says that it compiles, where it caches, before the compile starts."""
+    from hexapod import native_build
+
+    obj, meta = tmp_path / "numba-x" / "native-k.o", tmp_path / "numba-x" / "native-k.json"
+    monkeypatch.setattr(native, "cache_paths", lambda: (obj, meta))
+    monkeypatch.setattr(native, "_state", {"native": None, "tried": False, "building": False})
+    order = []
+
+    def fake_build(say):
+        say(obj.parent)
+        order.append(capsys.readouterr().err)  # what was printed before the compile
+        raise native.NativeError("stop here")
+
+    monkeypatch.setattr(native_build, "build", fake_build)
+    with pytest.raises(native.NativeError, match="stop here"):
+        native.get()
+    assert "compiling the step loop once" in order[0] and str(obj.parent) in order[0]
+    assert "hexapod compile" in order[0]
+
+
+def test_hexapod_compile_reports_the_object(capsys):
+    from hexapod.cli import main
+
+    native.get()  # built (or loaded) already
+    assert main(["compile"]) == 0
+    out = capsys.readouterr().out
+    obj, _ = native.cache_paths()
+    assert out.startswith("compiled already: ") and str(obj) in out

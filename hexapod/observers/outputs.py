@@ -256,8 +256,10 @@ def write_atomic(path: Path, text: str) -> None:
 
 #: The time-series file of each ``output.timeseries`` format.
 TIMESERIES_FILES = {"parquet": "timeseries.parquet", "csv": "timeseries.csv"}
-#: Samples per Parquet row group (bounded memory; larger groups encode faster).
-PARQUET_ROW_GROUP = 4096
+#: Samples per Parquet row group: the one buffer the writer holds (290 columns of float64:
+#: 19 MB for the hexapod), and the footer's metadata grows by one group's (about 0.2 MB)
+#: per group written (a 600 s walk: 73 groups); larger groups encode faster.
+PARQUET_ROW_GROUP = 8192
 #: The Parquet writer's settings (measured in docs/bench.md "end to end": no dictionary for
 #: float columns, light zstd).
 PARQUET_OPTIONS = {"compression": "zstd", "compression_level": 1, "use_dictionary": False}
@@ -283,16 +285,13 @@ class ParquetSink(Buffered):
     file's metadata (``hexapod.scenario``, YAML). pyarrow is imported and the rows encoded in
     the writer thread (:class:`Buffered`), while the simulation runs."""
 
-    block_rows = PARQUET_ROW_GROUP
-
     def __init__(self, path: Path):
         self.path = Path(path)
         self.rows = 0  # written to the file
         self.last_t = 0.0  # t [s] of the last row written
         self._writer = None
-
-    def _block(self) -> int:
-        return self.block_rows
+        self._buf: np.ndarray | None = None  # (columns, PARQUET_ROW_GROUP): the next group
+        self._fill = 0
 
     def _open(self, columns, scenario) -> None:
         import pyarrow as pa
@@ -313,21 +312,38 @@ class ParquetSink(Buffered):
                 "PANDAS_ATTRS": json.dumps({"units": units})}  # fmt: skip
         self._schema = pa.schema(fields, metadata=meta)
         self._pa = pa
+        # column-major: a row group's columns are contiguous slices of it (zero copy)
+        self._buf = np.empty((len(columns), PARQUET_ROW_GROUP))
         self._writer = pq.ParquetWriter(self.path, self._schema, **PARQUET_OPTIONS)
 
     def _send(self, rows: np.ndarray) -> None:
-        pa = self._pa
-        cols = np.ascontiguousarray(rows.T)  # one contiguous float64 run per column
+        """Rows into the row group being filled (transposed once); a full one is written."""
+        done = 0
+        while done < rows.shape[0]:
+            take = min(rows.shape[0] - done, PARQUET_ROW_GROUP - self._fill)
+            self._buf[:, self._fill : self._fill + take] = rows[done : done + take].T
+            self._fill += take
+            done += take
+            if self._fill == PARQUET_ROW_GROUP:
+                self._write_group()
+
+    def _write_group(self) -> None:
+        n, pa = self._fill, self._pa
+        if not n:
+            return
         # zero-copy views of the columns (pa.array's first numpy conversion alone costs
-        # about 0.25 s per process)
-        arrays = [pa.Array.from_buffers(pa.float64(), rows.shape[0], [None, pa.py_buffer(c)])
-                  for c in cols]  # fmt: skip
-        table = pa.Table.from_arrays(arrays, schema=self._schema)
-        self._writer.write_table(table, row_group_size=rows.shape[0])
-        self.rows += rows.shape[0]
-        self.last_t = float(rows[-1, 0])
+        # about 0.25 s per process); encoded before write_table returns, so the buffer is
+        # free to take the next group
+        arrays = [pa.Array.from_buffers(pa.float64(), n, [None, pa.py_buffer(c)])
+                  for c in self._buf[:, :n]]  # fmt: skip
+        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self._schema),
+                                 row_group_size=n)  # fmt: skip
+        self.rows += n
+        self.last_t = float(self._buf[0, n - 1])
+        self._fill = 0
 
     def _finish(self, metrics) -> None:
+        self._write_group()
         self._close_writer()
 
     def _close_writer(self) -> None:

@@ -341,22 +341,34 @@ def memory_section(durations: tuple[float, ...]) -> dict[str, Any]:
     return out
 
 
+#: Runs a command and reports its wall time and peak RSS: a child forked from this small
+#: process, so that the peak it reports is the command's own (a child forked from the
+#: bench's large process is charged the bench's pages until its exec).
+_SPAWN = """
+import json, os, subprocess, sys, time
+cmd, cwd = json.loads(sys.argv[1]), sys.argv[2]
+t0 = time.perf_counter()
+proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.DEVNULL)
+_, status, usage = os.wait4(proc.pid, 0)
+print(json.dumps({"wall_s": time.perf_counter() - t0, "code": os.waitstatus_to_exitcode(status),
+                  "peak_rss_bytes": usage.ru_maxrss * 1024}))
+"""
+
+
 def _process(args: list[str], cwd: Path) -> tuple[float, int, str]:
     """Run ``python -m hexapod ARGS`` (or ``python ARGS`` when ARGS start with ``-c``):
-    (wall s of the whole process, peak RSS bytes, stderr). Raises on a non-zero exit."""
+    (wall s of the whole process, its peak RSS bytes, stderr). Raises on a non-zero exit."""
     cmd = [sys.executable, *args] if args[0] == "-c" else [sys.executable, "-m", "hexapod", *args]
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    w0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            env=env)  # fmt: skip
-    _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak memory
-    wall = time.perf_counter() - w0
-    err = proc.stderr.read().decode(errors="replace")
-    proc.stderr.close()
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode:
-        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}: {err[-2000:]}")
-    return wall, usage.ru_maxrss * 1024, err
+    out = subprocess.run([sys.executable, "-c", _SPAWN, json.dumps(cmd), str(cwd)],
+                         capture_output=True, text=True, env=env)  # fmt: skip
+    try:
+        got = json.loads(out.stdout.strip().splitlines()[-1])
+    except (IndexError, json.JSONDecodeError):
+        got = {"code": out.returncode}
+    if got["code"]:
+        raise RuntimeError(f"{' '.join(cmd)} exited {got['code']}: {out.stderr[-2000:]}")
+    return got["wall_s"], got["peak_rss_bytes"], out.stderr
 
 
 #: The commands of the "end to end" section: (label, arguments; ``{out}`` a fresh folder).
