@@ -248,24 +248,22 @@ def test_validate_checks_sweep_and_optimisation_files_as_their_commands_do(tmp_p
     assert "did you mean 'ground'?" in out.stderr
 
 
-def test_a_parquet_time_series_of_several_row_groups_holds_every_sample(tmp_path):
-    """9000 samples: a full row group (PARQUET_ROW_GROUP) and a partial one, in order,
-    equal to the CSV's samples to its 10 digits."""
+def test_a_parquet_time_series_of_several_row_groups_holds_every_sample(tmp_path, monkeypatch):
+    """More samples than a row group holds (PARQUET_ROW_GROUP, made smaller here): full
+    groups and a partial one, in order, equal to the CSV's samples to its 10 digits."""
     import pyarrow.parquet as pq
 
-    from hexapod.observers.outputs import PARQUET_ROW_GROUP
+    from hexapod.observers import outputs
 
+    monkeypatch.setattr(outputs, "PARQUET_ROW_GROUP", 4096)
     common = ["--set", "simulation.duration_s=0.9", "--set", "output.rate_hz=10000",
               "--set", "output.scene_rate_hz=100", "--quiet", "--no-record"]  # fmt: skip
     assert main(["run", *common, "--out", str(tmp_path / "p")]) == 0
     assert main(["run", *common, "--out", str(tmp_path / "c"),
                  "--set", "output.timeseries=csv"]) == 0  # fmt: skip
     meta = pq.read_metadata(tmp_path / "p" / "timeseries.parquet")
-    assert meta.num_rows == 9000 and PARQUET_ROW_GROUP < 9000
-    assert [meta.row_group(k).num_rows for k in range(meta.num_row_groups)] == [
-        PARQUET_ROW_GROUP,
-        9000 - PARQUET_ROW_GROUP,
-    ]
+    assert meta.num_rows == 9000
+    assert [meta.row_group(k).num_rows for k in range(meta.num_row_groups)] == [4096, 4096, 808]
     _, p = read_timeseries(tmp_path / "p" / "timeseries.parquet")
     _, c = read_timeseries(tmp_path / "c" / "timeseries.csv")
     np.testing.assert_allclose(p[:, 0], np.arange(9000) * 1e-4, atol=1e-12)

@@ -257,9 +257,11 @@ def write_atomic(path: Path, text: str) -> None:
 #: The time-series file of each ``output.timeseries`` format.
 TIMESERIES_FILES = {"parquet": "timeseries.parquet", "csv": "timeseries.csv"}
 #: Samples per Parquet row group: the one buffer the writer holds (290 columns of float64:
-#: 19 MB for the hexapod), and the footer's metadata grows by one group's (about 0.2 MB)
-#: per group written (a 600 s walk: 73 groups); larger groups encode faster.
-PARQUET_ROW_GROUP = 8192
+#: 38 MB for the hexapod). The footer's metadata, held until the file is closed, grows by
+#: about 0.2 MB per group written, twice that while the footer is written (a 600 s walk at
+#: 1 kHz: 37 groups; docs/bench.md "end to end", memory by walk length). Larger groups
+#: encode faster and grow less, smaller ones hold less.
+PARQUET_ROW_GROUP = 16384
 #: The Parquet writer's settings (measured in docs/bench.md "end to end": no dictionary for
 #: float columns, light zstd).
 PARQUET_OPTIONS = {"compression": "zstd", "compression_level": 1, "use_dictionary": False}

@@ -426,10 +426,13 @@ def end_to_end_section(duration: float, repeats: int, workdir: Path,
         section["commands"][label]["wall_s_samples"] = got["wall_s"]
     # the writers alone, on this walk's samples, against the simulation's own CPU
     scn = _scenario([f"simulation.duration_s={duration}"])
-    sim = Simulation(scn)
-    c0 = time.process_time()
-    res = sim.run()
-    sim_cpu = time.process_time() - c0
+    sim_cpus = []
+    for _ in range(3):
+        sim = Simulation(scn)
+        c0 = time.process_time()
+        res = sim.run()
+        sim_cpus.append(time.process_time() - c0)
+    sim_cpu = statistics.median(sim_cpus)
     writers = {}
     for fmt in ("parquet", "csv"):
         cpus = []
