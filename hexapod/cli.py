@@ -207,7 +207,7 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--quiet", action="store_true", help="no progress bar")
     bench.add_argument(
         "--only", default="", help="comma-separated sections to rerun (per_step, realtime, "
-        "recordings, legs, memory, convergence, sample), keeping the others of "
+        "recordings, legs, memory, end_to_end, convergence, sample), keeping the others of "
         "OUT/bench.json",
     )  # fmt: skip
     bench.add_argument("--sample-seed", type=int, default=None,

@@ -1,7 +1,7 @@
 """Run outputs: ``scenario.yaml``, the time series (streamed) and ``metrics.json``.
 
 The time series (``output.timeseries``) is ``timeseries.parquet`` (default: typed float64
-columns, zstd-compressed, one row group per ``PARQUET_ROW_GROUP`` samples, encoded in a
+columns, Snappy-compressed, one row group per ``PARQUET_ROW_GROUP`` samples, encoded in a
 writer thread while the simulation runs) or ``timeseries.csv`` (10 significant digits,
 flushed every chunk of 250 samples). Either is written chunk by chunk while the run goes,
 so a run that stops early (divergence, Ctrl-C, SIGTERM, a full disk) leaves a readable file
@@ -262,9 +262,10 @@ TIMESERIES_FILES = {"parquet": "timeseries.parquet", "csv": "timeseries.csv"}
 #: 1 kHz: 37 groups; docs/bench.md "end to end", memory by walk length). Larger groups
 #: encode faster and grow less, smaller ones hold less.
 PARQUET_ROW_GROUP = 16384
-#: The Parquet writer's settings (measured in docs/bench.md "end to end": no dictionary for
-#: float columns, light zstd).
-PARQUET_OPTIONS = {"compression": "zstd", "compression_level": 1, "use_dictionary": False}
+#: The Parquet writer's settings (docs/bench.md "end to end"): no dictionary for float
+#: columns; Snappy, the codec every Parquet reader has (MATLAB's, Spark's), about as fast as
+#: LZ4 and 17 % cheaper in CPU than zstd level 1 for 12 % more bytes.
+PARQUET_OPTIONS = {"compression": "snappy", "use_dictionary": False}
 
 
 def timeseries_file(folder: Path) -> Path | None:
