@@ -215,7 +215,13 @@ class Simulation:
         columns = timeseries_columns(n)
         st = kernel.new_state(n)
         chunk = np.zeros((CHUNK_SAMPLES, len(columns)))
-        samples: list[np.ndarray] = []
+        # the samples, kept: filled in place (a list of blocks concatenated at the end would
+        # hold them twice); the rows of the run, and the held-back last one
+        kept = (
+            _Kept(np.empty((-(-scn.steps // scn.steps_per_sample) + 1, len(columns))))
+            if keep
+            else None
+        )
         shift = IntervalMeans(n)
         for s in sinks:
             s.start(columns, scn)
@@ -286,7 +292,7 @@ class Simulation:
                     self._check(t, warning, chunk[max(row - 1, 0)], d.qvel)
                     raise SimulationDiverged(t, "the step loop flagged the state")
                 if row == CHUNK_SAMPLES:
-                    self._flush(chunk, row, samples if keep else None, sinks, shift)
+                    self._flush(chunk, row, kept, sinks, shift)
                     clock[loop.CK_ROW] = 0
                 if stop:
                     raise SimulationInterrupted(float(clock[loop.CK_TICK] * dt))
@@ -302,9 +308,9 @@ class Simulation:
         wall = time.perf_counter() - wall0
         if math.isnan(marks[1]):
             marks[1] = float(np.mean(self.hip_x0 + d.qpos[self.ix[:, kernel.IX_DOF]]))
-        self._flush(chunk, int(clock[loop.CK_ROW]), samples if keep else None, sinks, shift)
-        self._flush(shift.finish(st.acc), 1, samples if keep else None, sinks)
-        data = np.concatenate(samples) if samples else np.zeros((0, len(columns)))
+        self._flush(chunk, int(clock[loop.CK_ROW]), kept, sinks, shift)
+        self._flush(shift.finish(st.acc), 1, kept, sinks)
+        data = kept.data[: kept.rows] if kept is not None else np.zeros((0, len(columns)))
         result = SimResult(scn, columns, data)
         if error is None:
             if progress is not None:
@@ -370,7 +376,7 @@ class Simulation:
             if not block.shape[0]:
                 return
             if samples is not None:
-                samples.append(block)
+                samples.add(block)
             for s in sinks:
                 s.write(block)
 
@@ -391,6 +397,17 @@ class Simulation:
             raise SimulationDiverged(
                 t, f"a foot is {depths.max():.3f} m deep in the soil (limit {MAX_DEPTH_M} m): "
                 "the soil cannot carry the robot; check ground parameters and dt")  # fmt: skip
+
+
+class _Kept:
+    """The samples a run keeps, filled in place into ``data``."""
+
+    def __init__(self, data: np.ndarray):
+        self.data, self.rows = data, 0
+
+    def add(self, block: np.ndarray) -> None:
+        self.data[self.rows : self.rows + block.shape[0]] = block
+        self.rows += block.shape[0]
 
 
 @dataclass(frozen=True)

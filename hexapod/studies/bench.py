@@ -317,12 +317,15 @@ def legs_section(duration: float) -> dict[str, Any]:
     return out
 
 
+# the peak is the process's own (VmHWM): getrusage also counts the pages of the parent it
+# was forked from, until its exec
 _MEMORY_CHILD = """
-import json, resource, sys
+import json, sys
 from hexapod.scenario import scenario_from_dict
 from hexapod.sim import simulate
 res = simulate(scenario_from_dict({}, sys.argv[1:]))
-print(json.dumps({"peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1]
+print(json.dumps({"peak_rss_bytes": int(hwm) * 1024,
                   "samples_bytes": res.data.nbytes, "samples": res.data.shape[0],
                   "steps": res.metrics["steps"]}))
 """
