@@ -25,6 +25,10 @@ import numpy as np
 CSV_FORMAT = "%.10g"
 FLUSH_EVERY_S = 2.0  # rows wait at most this long for their writer [s of wall time]
 FLUSH_ROWS = 1000  # ... or are sent once this many wait (Rerun: ~10 ms of CPU per block)
+#: A writer thread that falls behind makes :meth:`Buffered.write` wait once this many rows
+#: wait for it: the rows in memory stay bounded (about 2.3 kB each for the hexapod) however
+#: long the walk, and the run goes at its slowest writer's pace, as it would end anyway.
+BACKLOG_ROWS = 8 * FLUSH_ROWS
 
 
 class Buffered:
@@ -38,8 +42,9 @@ class Buffered:
     per block is what costs, not the number of rows), and the rest at :meth:`close`, which
     waits for the thread and ends the file (:meth:`_finish`). The compiled step loop runs
     without the GIL, so the thread works (on another core, if one is free) while the next
-    rows are simulated. An error of the thread (an I/O error) is raised in the caller at
-    its next :meth:`write` or at :meth:`close`.
+    rows are simulated. A thread that falls behind by ``BACKLOG_ROWS`` rows makes
+    :meth:`write` wait for it (bounded memory). An error of the thread (an I/O error) is
+    raised in the caller at its next :meth:`write` or at :meth:`close`.
     """
 
     _thread: threading.Thread | None = None
@@ -68,7 +73,10 @@ class Buffered:
             self._blocks.append(rows)
             self._waiting += rows.shape[0]
             if self._waiting >= self._block():
-                self._cv.notify()
+                self._cv.notify_all()
+            while (self._waiting > BACKLOG_ROWS and self._error is None
+                   and self._thread is not None and self._thread.is_alive()):  # fmt: skip
+                self._cv.wait(timeout=1.0)  # the writer takes the rows and says so
 
     def close(self, metrics) -> None:
         """Send what waits, end the file (``metrics``: the run's, None if unfinished) and
@@ -77,7 +85,7 @@ class Buffered:
             return
         with self._cv:
             self._closing, self._metrics = True, metrics
-            self._cv.notify()
+            self._cv.notify_all()
         self._thread.join()  # (a Ctrl-C here leaves the thread for a second close)
         self._thread = None
         if self._error is not None:
@@ -90,7 +98,7 @@ class Buffered:
         with self._cv:
             self._closing = self._aborted = True
             self._blocks, self._waiting = [], 0
-            self._cv.notify()
+            self._cv.notify_all()
         self._thread.join(timeout=2.0)
         self._thread = None
 
@@ -105,6 +113,7 @@ class Buffered:
                                             timeout=FLUSH_EVERY_S)  # fmt: skip
                     blocks, self._blocks, self._waiting = self._blocks, [], 0
                     closing = self._closing
+                    self._cv.notify_all()  # a write waiting on the backlog goes on
                 if not blocks:
                     continue
                 rows = np.concatenate(blocks) if len(blocks) > 1 else blocks[0]
