@@ -324,19 +324,22 @@ class ParquetSink(Buffered):
                 "PANDAS_ATTRS": json.dumps({"units": units})}  # fmt: skip
         self._schema = pa.schema(fields, metadata=meta)
         self._pa = pa
-        # column-major: a row group's columns are contiguous slices of it (zero copy)
-        self._buf = np.empty((len(columns), PARQUET_ROW_GROUP))
+        # column-major: a row group's columns are contiguous slices of it (zero copy); no
+        # longer than the run (a short walk touches no more memory than its samples)
+        samples = -(-scenario.steps // scenario.steps_per_sample) + 1
+        self._group = min(PARQUET_ROW_GROUP, samples)
+        self._buf = np.empty((len(columns), self._group))
         self._writer = pq.ParquetWriter(self.path, self._schema, **PARQUET_OPTIONS)
 
     def _send(self, rows: np.ndarray) -> None:
         """Rows into the row group being filled (transposed once); a full one is written."""
         done = 0
         while done < rows.shape[0]:
-            take = min(rows.shape[0] - done, PARQUET_ROW_GROUP - self._fill)
+            take = min(rows.shape[0] - done, self._group - self._fill)
             self._buf[:, self._fill : self._fill + take] = rows[done : done + take].T
             self._fill += take
             done += take
-            if self._fill == PARQUET_ROW_GROUP:
+            if self._fill == self._group:
                 self._write_group()
 
     def _write_group(self) -> None:
