@@ -182,7 +182,7 @@ def _run_claimed(sim, scenario: Scenario, out: Path, marker, progress, record: b
                  check_progress=None):  # fmt: skip
     """The body of :func:`run_to_dir`, ``out`` claimed and locked."""
     from hexapod import _signals
-    from hexapod.sim import SimulationDiverged
+    from hexapod.sim import SimulationDiverged, mujoco_log
 
     sinks: list = []
     series = None
@@ -193,6 +193,8 @@ def _run_claimed(sim, scenario: Scenario, out: Path, marker, progress, record: b
         # locked once written and closed: on NFS (fcntl-style locks) closing another
         # handle of the file would drop the lock, on SMB writing through one would fail
         held.enter_context(hold_run_lock(out, wait=True))  # `hexapod recover` refuses
+        mujoco_log(out / "MUJOCO_LOG.TXT")  # MuJoCo's own warnings, beside the run's
+        held.callback(mujoco_log, None)
         series = timeseries_sink(out, scenario.output.timeseries)
         sinks += [DiskGuard(out), series]
         if record and scenario.output.rerun:

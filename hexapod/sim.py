@@ -40,6 +40,24 @@ SAMPLES_PER_CALL = 25  # rows per call of the compiled loop (Ctrl-C latency)
 MAX_DEPTH_M = 0.05  # a point this deep in the soil means the run has diverged
 
 
+def mujoco_log(path=None) -> None:
+    """Where MuJoCo writes its own warning log: ``path`` (a run's folder), or no file.
+
+    MuJoCo appends every warning to ``MUJOCO_LOG.TXT`` in the working folder unless told
+    otherwise; hexapod reads the warnings from ``MjData.warning`` and reports them in its
+    own words, so the file goes to the run's folder (``hexapod run``) or nowhere (the
+    Python API, the tests). The console copy MuJoCo prints is kept. Process-wide.
+    """
+    config = mujoco.MjLogConfig.get()
+    config.logto_file = path is not None
+    if path is not None:
+        config.logfile = str(path)
+    config.set()
+
+
+mujoco_log(None)  # nothing in the caller's working folder
+
+
 class SimulationDiverged(RuntimeError):
     """The integration blew up. ``t`` is the simulated time [s] at detection."""
 

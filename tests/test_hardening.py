@@ -748,3 +748,23 @@ def test_validate_into_a_closed_pipe(tmp_path):
     err = p.stderr.read().decode()
     assert p.wait(timeout=120) in (0, 141)
     assert "Traceback" not in err and "BrokenPipe" not in err
+
+
+def test_mujoco_log_goes_to_the_run_folder_never_the_working_folder(tmp_path, monkeypatch):
+    """MuJoCo writes its warnings to MUJOCO_LOG.TXT in the working folder by default."""
+    from hexapod.runner import run_to_dir
+    from hexapod.sim import SimulationDiverged, simulate
+
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    stiff = ["robot.body_stiffness_x_N_m=1e12", "simulation.dt_s=1e-4",
+             "simulation.duration_s=0.2"]  # fmt: skip  (diverges at once, MuJoCo warns)
+    outcome = run_to_dir(load_scenario(None, stiff), tmp_path / "r", record=False)
+    assert outcome.status == "diverged"
+    log = (tmp_path / "r" / "MUJOCO_LOG.TXT").read_text()
+    assert "WARNING" in log and "unstable" in log
+    with pytest.raises(SimulationDiverged):  # the API: no log file at all
+        simulate(load_scenario(None, stiff))
+    assert list(work.iterdir()) == []
+    assert (tmp_path / "r" / "MUJOCO_LOG.TXT").read_text() == log  # the run's log closed

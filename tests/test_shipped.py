@@ -61,3 +61,43 @@ def test_schema_rejects_a_typo():
         jsonschema.validate({"locomotion": {"dutyfactor": 0.5}}, json_schema())
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate({"ankle": {"mode": "spring"}}, json_schema())
+
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED_STUDIES = sorted([*(ROOT / "sweeps").glob("*.yaml"),
+                          *(ROOT / "optimizations").glob("*.yaml")])  # fmt: skip
+
+
+def test_every_file_the_readme_names_is_shipped():
+    import re
+
+    text = (ROOT / "README.md").read_text()
+    named = set(
+        re.findall(r"\b((?:scenarios|sweeps|optimizations|examples)/[\w./-]*\.(?:yaml|py))", text)
+    )
+    assert len(named) >= 5  # the pattern still finds the README's files
+    missing = sorted(p for p in named if not (ROOT / p).is_file())
+    assert not missing, f"the README names files that are not shipped: {missing}"
+
+
+def test_the_readme_yaml_examples_are_the_shipped_files():
+    """A README block headed ``# e.g. <file>`` shows that file's settings."""
+    import re
+
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```yaml\n# e\.g\. (\S+?):[^\n]*\n(.*?)```", text, re.S)
+    assert blocks
+    for name, body in blocks:
+        assert yaml.safe_load(body) == yaml.safe_load((ROOT / name).read_text()), name
+
+
+@pytest.mark.parametrize("path", SHIPPED_STUDIES, ids=lambda p: p.stem)
+def test_shipped_study_files_load(path):
+    from hexapod.studies.optimize import load_optimization
+    from hexapod.studies.sweep import expand, load_sweep
+
+    if path.parent.name == "sweeps":
+        runs = expand(load_sweep(path))
+        assert len(runs) >= 2 and len({r.key for r in runs}) == len(runs)
+    else:
+        assert load_optimization(path).variables

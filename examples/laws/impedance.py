@@ -1,5 +1,6 @@
-"""A controller that is not the paper's: a phase-scheduled impedance law with full load
-feedforward.
+"""A controller that is not the paper's: a phase-scheduled impedance law with feedforward
+of the sensed ground load (``load_gain`` 0.9 in impedance.yaml; 1, the whole load, does not
+walk: see below).
 
 In transfer the leg tracks its cycloid stiffly; in support it is compliant
 (``support_scale`` times the transfer stiffness and damping) and carries the body through
