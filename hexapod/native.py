@@ -22,6 +22,7 @@ Inputs and outputs are those of the entry points: :func:`hexapod.plant.loop.run_
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import glob
 import hashlib
@@ -287,7 +288,9 @@ def get(build_if_missing: bool = True, say=None) -> Native | None:
         if not (obj_path.is_file() and meta_path.is_file()):
             if not build_if_missing:
                 return None
-            build(say if say is not None else announce)
+            with _build_lock(obj_path.parent):  # one compile at a time per folder
+                if not (obj_path.is_file() and meta_path.is_file()):  # or another's
+                    build(say if say is not None else announce)
         try:
             meta = json.loads(meta_path.read_text())
             if meta.get("entries") != list(ENTRIES):
@@ -296,6 +299,29 @@ def get(build_if_missing: bool = True, say=None) -> Native | None:
         finally:
             _state["tried"] = True
         return _state["native"]
+
+
+@contextlib.contextmanager
+def _build_lock(folder: Path):
+    """Hold ``folder``'s build lock: processes started together on a fresh install (a
+    sweep's workers, parallel tests) compile once, the others wait for that object."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: each process may compile (the writes are atomic)
+        yield
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / "build.lock", "a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            print(f"hexapod: waiting for another process compiling the step loop in {folder}/",
+                  file=sys.stderr, flush=True)  # fmt: skip
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def announce(folder: Path) -> None:

@@ -758,8 +758,9 @@ def test_mujoco_log_goes_to_the_run_folder_never_the_working_folder(tmp_path, mo
     work = tmp_path / "work"
     work.mkdir()
     monkeypatch.chdir(work)
+    # diverges at once, MuJoCo warns
     stiff = ["robot.body_stiffness_x_N_m=1e12", "simulation.dt_s=1e-4",
-             "simulation.duration_s=0.2"]  # fmt: skip  (diverges at once, MuJoCo warns)
+             "simulation.duration_s=0.2"]  # fmt: skip
     outcome = run_to_dir(load_scenario(None, stiff), tmp_path / "r", record=False)
     assert outcome.status == "diverged"
     log = (tmp_path / "r" / "MUJOCO_LOG.TXT").read_text()

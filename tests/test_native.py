@@ -114,6 +114,38 @@ def test_a_missing_object_is_announced_before_it_is_built(tmp_path, monkeypatch,
     assert "hexapod compile" in order[0]
 
 
+def test_processes_started_together_compile_once(tmp_path, monkeypatch, capsys):
+    """A second process finding the build lock held waits, then loads the other's object
+    instead of compiling again (a sweep's workers on a fresh install)."""
+    import threading
+
+    from hexapod import native_build
+
+    obj, meta = tmp_path / "numba-x" / "native-k.o", tmp_path / "numba-x" / "native-k.json"
+    monkeypatch.setattr(native, "cache_paths", lambda: (obj, meta))
+    monkeypatch.setattr(native, "_state", {"native": None, "tried": False, "building": False})
+    builds, loaded = [], []
+    monkeypatch.setattr(native_build, "build", lambda say: builds.append(1))
+    monkeypatch.setattr(native, "Native", lambda path, m: loaded.append((path, m)) or "obj")
+    holding, release = threading.Event(), threading.Event()
+
+    def other_process():  # holds the lock, writes the object, lets go
+        with native._build_lock(obj.parent):
+            holding.set()
+            release.wait(10)
+            obj.write_bytes(b"o")
+            meta.write_text(json.dumps({"entries": list(native.ENTRIES)}))
+
+    t = threading.Thread(target=other_process)
+    t.start()
+    holding.wait(10)
+    threading.Timer(0.3, release.set).start()
+    assert native.get() == "obj"
+    t.join()
+    assert builds == [] and loaded[0][0] == obj
+    assert "waiting for another process compiling the step loop" in capsys.readouterr().err
+
+
 def test_hexapod_compile_reports_the_object(capsys):
     from hexapod.cli import main
 
