@@ -57,6 +57,34 @@ class _Parser(argparse.ArgumentParser):
         self.print_usage(sys.stderr)
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message[:500]}\n")
 
+    def parse_args(self, args=None, namespace=None):
+        """Arguments a command does not know are its error, printed with its usage and the
+        nearest of its options (argparse leaves them to the top-level parser)."""
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            command = (self.commands or {}).get(getattr(ns, "command", None), self)
+            command.error(unrecognized_message(extras, command))
+        return ns
+
+    #: The parsers of the subcommands, by name (set by :func:`_parser`).
+    commands: dict | None = None
+
+
+def unrecognized_message(extras: list[str], parser: argparse.ArgumentParser) -> str:
+    """'unrecognized arguments: --sett; did you mean --set?' (the parser's nearest option)."""
+    import difflib
+
+    shown = " ".join(extras)
+    msg = f"unrecognized arguments: {shown[:200]}" + ("..." if len(shown) > 200 else "")
+    options = [o for o in parser._option_string_actions if o.startswith("--")]
+    for extra in extras:
+        if extra.startswith("-"):
+            near = difflib.get_close_matches(extra.split("=", 1)[0], options, n=1, cutoff=0.6)
+            if near:
+                msg += f"; did you mean {near[0]}?"
+                break
+    return msg
+
 
 SET_HELP = "override a scenario value, e.g. simulation.duration_s=2 (repeatable)"
 
@@ -89,6 +117,7 @@ def _parser() -> argparse.ArgumentParser:
         )  # fmt: skip
         overrides(q)
 
+    p.commands = sub.choices
     run = sub.add_parser("run", help="simulate a scenario and write its outputs")
     scenario_args(run)
     run.add_argument("--out", type=Path, help="output folder (default runs/<name>-<time>/)")

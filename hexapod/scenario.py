@@ -17,6 +17,7 @@ import math
 import re
 import types
 import typing
+import unicodedata
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -44,9 +45,16 @@ from hexapod.safeyaml import (
 GaitName = Literal[GAITS]  # the gait names of hexapod.planner.gaits
 #: A joint gain of the controller (Kp_j [N m/rad] or Kd_j [N m s/rad]).
 Gain = Annotated[float, Field(ge=0, le=1e7)]
-#: Names label a run and name its folder: a slug, so they never make a path or markup.
-NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+#: Names label a run and name its folder, its recordings and its tables: letters and digits
+#: of any script (a letter's combining marks with it) and '_', '.', '-', starting with a
+#: letter or digit, so that a name never makes a path, markup, a control or layout
+#: character (:func:`name_problem`). Read in Unicode's composed form (NFC), at most
+#: NAME_MAX characters and NAME_MAX_BYTES bytes of UTF-8 (a folder name, 255 bytes, holds
+#: it with a time stamp and a counter). NAME_PATTERN states it for JSON Schema (ECMA 262).
+NAME_PATTERN = r"^[\p{L}\p{Nd}][\p{L}\p{M}\p{Nd}_.-]*$"
 NAME_MAX = 64
+NAME_MAX_BYTES = 192
+NAME_RULE = "letters, digits (of any script), '_', '.', '-', starting with a letter or digit"
 #: The cost check made before a run starts (Scenario._consistent): at most this many base
 #: steps duration_s / dt_s, and at most this much memory for the timeseries kept in memory
 #: (duration_s x rate_hz samples of COLUMNS_PER_LEG x legs + 2 columns, 8 bytes each).
@@ -456,9 +464,11 @@ class Scenario(_Section):
         "paper_motor_ankle",
         min_length=1,
         max_length=NAME_MAX,
-        pattern=NAME_PATTERN,
-        description="label of the run and the name of its output folder: letters, digits, "
-        "'_', '.', '-', starting with a letter or digit (a file's own name is slugged)",
+        json_schema_extra={"pattern": NAME_PATTERN},
+        description="label of the run and the name of its output folder: letters and digits "
+        "of any script, '_', '.', '-', starting with a letter or digit, at most "
+        f"{NAME_MAX} characters and {NAME_MAX_BYTES} bytes of UTF-8 (a file's own name is "
+        "slugged)",
     )
     robot: Robot = Robot()
     locomotion: Locomotion = Locomotion()
@@ -467,6 +477,16 @@ class Scenario(_Section):
     ankle: Ankle = Ankle()
     simulation: Simulation = Simulation()
     output: Output = Output()
+
+    @field_validator("name", mode="before")
+    @classmethod
+    def _name(cls, name: Any) -> Any:
+        if not isinstance(name, str):
+            return name  # pydantic says it must be a string
+        name = unicodedata.normalize("NFC", name)
+        if problem := name_problem(name):
+            raise ValueError(problem)
+        return name
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
@@ -698,6 +718,44 @@ def allowed_keys(loc: tuple) -> list[str]:
     return keys + ["base"] if not loc else keys
 
 
+class Renamed(typing.NamedTuple):
+    """A scenario key renamed or removed since the first release (b1bb64b, 2026-12-14)."""
+
+    new: str | None  # the dotted path it became (None: removed)
+    values: dict[str, str]  # old value -> new value (empty: the values carry over)
+    commit: str
+    date: str
+    note: str = ""  # what to write instead, for a key removed or changed in meaning
+
+
+#: Every scenario key renamed or removed since the first release, by its old dotted path
+#: (found in ``git log -p`` of hexapod/scenario.py and scenarios/). An old key is refused
+#: with what it became (:func:`renamed_message`), never silently accepted.
+RENAMED_KEYS: dict[str, Renamed] = {
+    "control.mode": Renamed(
+        "control.law", {"cascade": "cascade", "pd": "pd"}, "dec09d5", "2026-12-15"
+    ),
+}
+
+
+def renamed_message(path: str, value: Any = NOT_ECHOED) -> str | None:
+    """'renamed to control.law (mode: pd -> law: pd)' for an old key (``value`` its value
+    in the file, if known), None for a key that was never renamed or removed."""
+    old = RENAMED_KEYS.get(re.sub(r"\[\d+\]$", "", str(path)))
+    if old is None:
+        return None
+    when = f"on {old.date} ({old.commit})"
+    if old.new is None:
+        return f"removed {when}" + (f": {old.note}" if old.note else "")
+    key, new_key = str(path).rsplit(".", 1)[-1], old.new.rsplit(".", 1)[-1]
+    pairs = list(old.values.items())
+    if isinstance(value, str) and value in old.values:
+        pairs = [(value, old.values[value])]
+    shown = ", ".join(f"{key}: {a} -> {new_key}: {b}" for a, b in pairs)
+    return (f"renamed to {old.new}" + (f" ({shown})" if shown else "") + f", {when}"
+            + (f"; {old.note}" if old.note else ""))  # fmt: skip
+
+
 def unknown_key_message(key: str, allowed: list[str]) -> str:
     """'unknown key 'x'; allowed: a, b, c; did you mean 'b'?' (difflib's nearest match)."""
     msg = f"unknown key {clip(repr(key), 60)}"
@@ -776,10 +834,9 @@ def _problems(err: ValidationError) -> list[tuple[str, Any, str]]:
         msg = e["msg"].removeprefix("Value error, ")
         value = e.get("input")
         if e["type"] == "extra_forbidden":
-            msg, value = unknown_key_message(str(loc[-1]), allowed_keys(loc[:-1])), NOT_ECHOED
-        elif e["type"] == "string_pattern_mismatch" and loc == ("name",):
-            msg = ("must be a slug: letters, digits, '_', '.', '-', starting with a letter or "
-                   f"digit, at most {NAME_MAX} characters")  # fmt: skip
+            renamed = renamed_message(path, value)
+            msg = renamed or unknown_key_message(str(loc[-1]), allowed_keys(loc[:-1]))
+            value = NOT_ECHOED
         elif e["type"] == "missing" and loc and isinstance(loc[-1], int):  # a short tuple
             ann, _ = _field_at(loc[:-1])
             count = len(typing.get_args(ann))
@@ -849,6 +906,42 @@ def set_path(tree: dict, path: str, value: Any) -> None:
         node[last] = seq
     else:
         node[last] = value
+
+
+def _tree_paths(node: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    """Every (dotted path, value) of a scenario dict, sections included."""
+    out: list[tuple[str, Any]] = []
+    if isinstance(node, dict):
+        for k, v in node.items():
+            out.append((prefix + str(k), v))
+            out += _tree_paths(v, f"{prefix}{k}.")
+    return out
+
+
+def no_field_message(path: str, tree: dict) -> str:
+    """Why :func:`set_path` found no field at ``path`` in the resolved scenario ``tree``: a
+    key renamed or removed (:data:`RENAMED_KEYS`), an index out of range (the list's
+    length), a field that is not a list, or no such field (with the nearest path)."""
+    if renamed := renamed_message(path):
+        return renamed
+    m = INDEXED_PATH.match(path)
+    field = m["path"] if m else path
+    paths = _tree_paths(tree)
+    value = dict(paths).get(field, NOT_ECHOED)
+    if m and isinstance(value, list):
+        return (f"index {m['i']} out of range: {field} has {len(value)} elements "
+                f"({field}[0] .. {field}[{len(value) - 1}])")  # fmt: skip
+    lists = [p for p, v in paths if isinstance(v, list)]
+    if m and value is not NOT_ECHOED:
+        return (f"{field} is not a list (section.key[i] indexes a list field: "
+                f"{', '.join(lists)}); set it whole: {field}=VALUE")  # fmt: skip
+    if m:
+        msg = "no such list field (section.key[i], i from 0)"
+        near = difflib.get_close_matches(field, lists, n=1, cutoff=0.6)
+        return msg + (f"; did you mean {near[0] + '[' + m['i'] + ']'!r}?" if near else "")
+    msg = "no such scenario field (see `hexapod schema`)"
+    near = difflib.get_close_matches(field, [p for p, _ in paths], n=1, cutoff=0.6)
+    return msg + (f"; did you mean {near[0]!r}?" if near else "")
 
 
 def _set_dotted(tree: dict, dotted: str, value: Any) -> None:
@@ -924,8 +1017,7 @@ def scenario_from_dict(
                 try:
                     set_path(resolved, key, value)
                 except KeyError:
-                    problems.append((key, value, "no such list field or index out of range "
-                                     "(section.key[i], i from 0)"))  # fmt: skip
+                    problems.append((key, value, no_field_message(key, resolved)))
             scenario = Scenario.model_validate(resolved)
     except ValidationError as err:
         raise ScenarioError(problems + _problems(err), source) from None
@@ -956,9 +1048,55 @@ SCENARIO_SUFFIXES = (".yaml", ".yml")
 MAX_BASE_CHAIN = 16
 
 
+def _name_char(ch: str) -> bool:
+    """A character a name may hold after its first: a letter, a combining mark, a decimal
+    digit (any script), '_', '.' or '-'."""
+    return ch in "_.-" or unicodedata.category(ch)[0] in "LM" or unicodedata.category(ch) == "Nd"
+
+
+def _name_start(ch: str) -> bool:
+    return unicodedata.category(ch)[0] == "L" or unicodedata.category(ch) == "Nd"
+
+
+def name_problem(name: str, max_chars: int = NAME_MAX) -> str | None:
+    """What is wrong with ``name`` as a name (:data:`NAME_PATTERN`), or None; ``name`` in
+    composed form (NFC), as the scenario reads it. ``max_chars``: a shorter limit for the
+    names that runs are named after (a sweep's <name>-<index>)."""
+    rule = f"must be a slug: {NAME_RULE}"
+    limits = f"at most {max_chars} characters and {NAME_MAX_BYTES} bytes of UTF-8"
+    if not name:
+        return f"{rule}; empty"
+    bad = next((ch for ch in name if not _name_char(ch)), None)
+    if bad is not None:
+        return f"{rule}; {_char_text(bad)} is none of these"
+    if not _name_start(name[0]):
+        return f"{rule}; it starts with {_char_text(name[0])}"
+    if len(name) > max_chars or len(name.encode("utf-8")) > NAME_MAX_BYTES:
+        return (f"{rule}, {limits}; it has {len(name)} characters, "
+                f"{len(name.encode('utf-8'))} bytes")  # fmt: skip
+    return None
+
+
+def _char_text(ch: str) -> str:
+    """A character as an error shows it: printable ones quoted, others by code point."""
+    name = unicodedata.name(ch, "")
+    if ch.isprintable() and not ch.isspace():
+        return f"{ch!r}" + (f" ({name})" if ord(ch) > 127 and name else "")
+    return f"U+{ord(ch):04X}" + (f" ({name})" if name else "")
+
+
 def slug(text: str) -> str:
-    """``text`` as a scenario name (NAME_PATTERN): other characters become '_'."""
-    out = re.sub(r"[^A-Za-z0-9_.-]+", "_", text).lstrip("._-")[:NAME_MAX]
+    """``text`` as a scenario name (:func:`name_problem`): other characters become '_'."""
+    text = unicodedata.normalize("NFC", text)
+    out = ""
+    for ch in text:  # a run of other characters becomes one '_'
+        out += ch if _name_char(ch) else ("" if out.endswith("\0") else "\0")
+    out = out.replace("\0", "_")
+    while out and not _name_start(out[0]):
+        out = out[1:]
+    out = out[:NAME_MAX]
+    while len(out.encode("utf-8")) > NAME_MAX_BYTES:
+        out = out[:-1]
     return out or "scenario"
 
 
@@ -974,6 +1112,29 @@ def _is_dir(path: Path) -> bool:
         return path.is_dir()
     except OSError:
         return False
+
+
+#: The folder of the shipped scenarios, relative to the working directory.
+SCENARIOS_FOLDER = Path("scenarios")
+
+
+def nearest_scenario_files(path: Path, n: int = 3) -> list[str]:
+    """The scenario files nearest in name to a missing ``path`` (difflib), from its own
+    folder and :data:`SCENARIOS_FOLDER`, as paths to write (at most ``n``)."""
+    found: dict[str, Path] = {}
+    for folder in (path.parent, SCENARIOS_FOLDER):
+        try:
+            files = sorted(folder.iterdir())[:1000] if _is_dir(folder) else []
+        except OSError:
+            files = []
+        for f in files:
+            if f.suffix.lower() in SCENARIO_SUFFIXES and _is_file(f):
+                found.setdefault(str(f), f)
+    names: dict[str, list[str]] = {}  # compared by stem: the suffixes alike would count
+    for text, f in found.items():
+        names.setdefault(f.stem, []).append(text)
+    near = difflib.get_close_matches(path.stem, list(names), n=n, cutoff=0.6)
+    return [text for name in near for text in names[name]][:n]
 
 
 def read_scenario_tree(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
@@ -1022,6 +1183,8 @@ def _read_tree(path: Path, chain: tuple[tuple[Path, str], ...],
                             parent_label)  # fmt: skip
     if not _is_file(path):
         why = "a folder, not a scenario file" if _is_dir(path) else "no such scenario file"
+        if not _is_dir(path) and (near := nearest_scenario_files(path)):
+            why += f"; nearest: {', '.join(near)}"
         raise ScenarioError([(what, str(path), why)], parent_label)
     if path.resolve() in [p for p, _ in chain]:
         raise ScenarioError([("base", str(path), "circular base: a file inherits from itself")],
@@ -1071,7 +1234,7 @@ def load_scenario(
 
     The file may name a ``base:`` scenario to inherit from; a problem is reported under the
     name of the file that holds the value (:class:`ScenarioError` ``sources``). Without a
-    ``name`` the scenario is named after the file (slugged: see :data:`NAME_PATTERN`).
+    ``name`` the scenario is named after the file (slugged: see :func:`slug`).
     """
     if path is None:
         return scenario_from_dict({}, overrides, "(default)", check_plan)

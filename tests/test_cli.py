@@ -13,7 +13,7 @@ import yaml
 from hexapod.cli import main
 from hexapod.observers.outputs import read_timeseries
 from hexapod.plant.model import build_mjcf
-from hexapod.scenario import load_scenario
+from hexapod.scenario import ScenarioError, load_scenario, scenario_from_dict
 from hexapod.sim import timeseries_columns
 from tests.conftest import scenario
 
@@ -268,3 +268,53 @@ def test_a_parquet_time_series_of_several_row_groups_holds_every_sample(tmp_path
     _, c = read_timeseries(tmp_path / "c" / "timeseries.csv")
     np.testing.assert_allclose(p[:, 0], np.arange(9000) * 1e-4, atol=1e-12)
     np.testing.assert_allclose(c, p, rtol=1e-9, atol=1e-300)
+
+
+def test_an_unknown_option_of_a_command_prints_its_usage_and_the_nearest(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--sett", "simulation.duration_s=1"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: hexapod run [-h] [--set SECTION.KEY=VALUE]")
+    assert err.rstrip().endswith(
+        "hexapod run: error: unrecognized arguments: --sett; did you mean --set?"
+    )
+
+
+def test_a_unicode_name_runs_end_to_end(tmp_path, monkeypatch):
+    """Letters are letters (issue 25, 13): the run folder, scenario.yaml, the Parquet file's
+    scenario and the recording carry the name as written; its decomposed spelling (macOS
+    file names) is read in composed form."""
+    import pyarrow.parquet as pq
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", *SHORT, "--quiet", "--set", "name=marcha_ra\u0301pida"]) == 0
+    (out,) = (tmp_path / "runs").iterdir()
+    assert out.name.startswith("marcha_rápida-") and len(out.name) == len("marcha_rápida-") + 15
+    assert load_scenario(out / "scenario.yaml").name == "marcha_rápida"
+    meta = pq.read_metadata(out / "timeseries.parquet").metadata
+    assert yaml.safe_load(meta[b"hexapod.scenario"].decode())["name"] == "marcha_rápida"
+    from rerun.chunk import RrdReader
+
+    names = [row[0] for ch in RrdReader(out / "run.rrd").stream()
+             if str(ch.entity_path) == "/__properties"
+             and "RecordingInfo:name" in (rb := ch.to_record_batch()).schema.names
+             for row in rb.column("RecordingInfo:name").to_pylist()]  # fmt: skip
+    assert len(names) == 1 and names[0].startswith("marcha_rápida 2")  # the recording's name
+    assert main(["model", "--set", "name=Ωμέγα", "--out", str(tmp_path / "m.xml")]) == 0
+
+
+@pytest.mark.parametrize(("name", "why"), [
+    ("a/b", "'/' is none of these"),
+    ("a b", "U+0020 (SPACE) is none of these"),
+    ("x\u202etxt", "U+202E (RIGHT-TO-LEFT OVERRIDE) is none of these"),
+    ("a\tb", "U+0009 is none of these"),
+    ("_x", "it starts with '_'"),
+    ("日" * 65, "at most 64 characters"),
+])  # fmt: skip
+def test_a_name_that_a_folder_cannot_hold_is_refused(name, why):
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict({"name": name})
+    ((path, _, msg),) = err.value.problems
+    assert path == "name" and msg.startswith("must be a slug: letters, digits (of any script)")
+    assert why in msg

@@ -18,6 +18,7 @@ import socket
 import subprocess
 import sys
 import time
+import unicodedata
 from pathlib import Path
 
 import pytest
@@ -29,7 +30,7 @@ from pydantic import BaseModel
 from hexapod import safeyaml
 from hexapod.cli import main
 from hexapod.runner import FolderTaken, claim_folder
-from hexapod.scenario import NAME_PATTERN, Scenario, load_scenario, slug
+from hexapod.scenario import NAME_PATTERN, Scenario, load_scenario, name_problem, slug
 from hexapod.studies import backend as bk
 from hexapod.studies import sweep as sw
 
@@ -127,7 +128,7 @@ CASES = [
     ("ground_law_missing_file", {}, ["run", "--set", "ground.law=nothere.py:f"],
      ["ground.law", "no such file", "built-ins: 'paper'"]),
     ("old_control_mode", {}, ["run", "--set", "control.mode=pd"],
-     ["control.mode", "allowed: law, law_params, kp"]),
+     ["control.mode", "renamed to control.law (mode: pd -> law: pd)"]),
     ("law_params_nan", {}, ["run", "--set", "control.law_params={a: .nan}"],
      ["control.law_params.a", "finite"]),
     ("ankle_mode", {}, ["run", "--set", "ankle.mode=spring"],
@@ -445,7 +446,8 @@ def test_random_names_never_leave_the_output_root(tmp_path, capsys, name):
         scn = load_scenario(tmp_path / "p.yaml")
         root = (tmp_path / "runs").resolve()
         assert (root / f"{scn.name}-20260101-000000").resolve().parent == root
-        assert scn.name == name
+        assert scn.name == unicodedata.normalize("NFC", name)  # the composed form
+        assert len(f"{scn.name}-20260101-000000-99".encode()) <= 255  # one folder name
     else:
         assert "name" in err
 
@@ -454,9 +456,8 @@ def test_random_names_never_leave_the_output_root(tmp_path, capsys, name):
 @given(stem=st.text(min_size=1, max_size=80))
 def test_file_names_are_slugged(stem):
     name = slug(stem)
-    import re
-
-    assert re.match(NAME_PATTERN, name) and len(name) <= 64
+    assert name_problem(name) is None and len(name) <= 64
+    assert Scenario(name=name).name == name
     assert Path("runs", name).resolve().parent == Path("runs").resolve()
 
 

@@ -69,7 +69,11 @@ def test_set_takes_the_sweep_files_indexed_paths():
     """``--set control.kp[0]=7000`` (one setter for --set, sweeps and optimisations)."""
     s = scenario_from_dict({}, ["control.kp[0]=7000", "control.kd[2]=3"])
     assert s.control.kp == (7000.0, 500.0, 100.0) and s.control.kd == (60.0, 40.0, 3.0)
-    with pytest.raises(ScenarioError, match=r"control\.kp\[3\]: no such list field"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"control\.kp\[3\]: index 3 out of range: "
+        r"control\.kp has 3 elements \(control\.kp\[0\] \.\. control\.kp\[2\]\)",
+    ):
         scenario_from_dict({}, ["control.kp[3]=1"])
     with pytest.raises(ScenarioError, match=r"control\.kp\[0\]: .*greater than or equal to 0"):
         scenario_from_dict({}, ["control.kp[0]=-1"])
@@ -84,3 +88,17 @@ def test_resolved_scenario_writes_out_the_soil_and_delta_max_with_the_same_physi
     assert r.max_penetration_m == s.max_penetration_m
     keep = scenario_from_dict({}, ["ground.max_penetration_m=self_consistent"]).resolved()
     assert keep.ground.max_penetration_m == "self_consistent"
+
+
+def test_an_indexed_path_that_misses_says_why_and_suggests():
+    """A typo in the list's name gets the nearest list field; a plain field is not a list."""
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict({}, ["control.kpp[0]=7000", "control.kd[7]=1", "robot.legs[0]=2"])
+    got = {p: m for p, _, m in err.value.problems}
+    assert got["control.kpp[0]"] == (
+        "no such list field (section.key[i], i from 0); did you mean 'control.kp[0]'?"
+    )
+    assert got["control.kd[7]"].startswith("index 7 out of range: control.kd has 3 elements")
+    assert got["robot.legs[0]"].startswith(
+        "robot.legs is not a list (section.key[i] indexes a list field: control.kp, control.kd)"
+    )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -304,3 +305,57 @@ def test_out_of_reach_gives_the_distance_the_bound_and_the_excess():
                   r"\|L_i1 - L_i2\| = ([\d.]+) m, the nearest", _reach_message(over))  # fmt: skip
     d, below, bound = map(float, m.groups())
     assert bound == 0.8 and d == pytest.approx(bound - below, abs=1e-4) and d < 0.8
+
+
+def test_a_renamed_key_is_refused_with_its_new_name_and_value(tmp_path):
+    """Scenario files of the first release (control.mode) name what the key became."""
+    got = _problems(tmp_path, "control:\n  mode: pd\n")
+    assert got["control.mode"][1] == (
+        "renamed to control.law (mode: pd -> law: pd), on 2026-12-15 (dec09d5)"
+    )
+    with pytest.raises(ScenarioError) as err:  # --set, a value the table does not know
+        scenario_from_dict({}, ["control.mode=fast"])
+    assert err.value.problems[0][2].startswith(
+        "renamed to control.law (mode: cascade -> law: cascade, mode: pd -> law: pd)"
+    )
+    # a sweep's or an optimisation's parameter path says it too
+    sweep = tmp_path / "sw.yaml"
+    sweep.write_text("grid:\n  control.mode: [pd, cascade]\n")
+    from hexapod.studies.sweep import SweepError, load_sweep
+
+    with pytest.raises(SweepError, match=r"control\.mode: renamed to control\.law"):
+        load_sweep(sweep)
+
+
+def test_the_rename_table_maps_old_keys_to_fields_that_exist():
+    from hexapod.scenario import RENAMED_KEYS, allowed_keys
+
+    for old, r in RENAMED_KEYS.items():
+        section, key = old.rsplit(".", 1) if "." in old else ("", old)
+        loc = tuple(section.split(".")) if section else ()
+        assert key not in allowed_keys(loc), old  # still refused, never silently accepted
+        if r.new is not None:
+            new_section, new_key = r.new.rsplit(".", 1)
+            assert new_key in allowed_keys(tuple(new_section.split("."))), r.new
+            for value in r.values.values():  # the translated values are valid
+                scenario_from_dict({new_section: {new_key: value}})
+
+
+def test_a_missing_scenario_file_names_the_nearest_ones(tmp_path, monkeypatch):
+    (tmp_path / "soft_ground_2.yaml").write_text("{}\n")
+    monkeypatch.chdir(tmp_path.parent)  # no scenarios/ folder here: the file's own folder
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(tmp_path / "soft_grund_2.yaml")
+    assert err.value.problems[0][2] == (
+        f"no such scenario file; nearest: {tmp_path / 'soft_ground_2.yaml'}"
+    )
+    shipped = tmp_path / "scenarios"
+    shipped.mkdir()
+    (shipped / "gait_wave.yaml").write_text("{}\n")
+    (shipped / "plain_pd.yaml").write_text("{}\n")
+    monkeypatch.chdir(tmp_path)  # and scenarios/ of the working directory
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("elsewhere/gait_wav.yml")
+    assert err.value.problems[0][2] == (
+        f"no such scenario file; nearest: {Path('scenarios') / 'gait_wave.yaml'}"
+    )

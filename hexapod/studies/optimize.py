@@ -59,6 +59,7 @@ import json
 import math
 import re
 import time
+import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -70,11 +71,12 @@ from hexapod import vocabulary as V
 from hexapod.observers.figures import styled as _styled
 from hexapod.scenario import (
     NAME_MAX,
-    NAME_PATTERN,
+    NAME_RULE,
     NOT_ECHOED,
     SCENARIO_SUFFIXES,
     Scenario,
     format_problems,
+    name_problem,
     plan_problems,
     slug,
     unknown_key_message,
@@ -324,11 +326,11 @@ def optimization_from_dict(data, folder: Path = Path("."), source: str = "(optim
                              unknown_key_message(str(key), sorted(_SECTIONS))))  # fmt: skip
     name = data.get("name", default_name)
     # the name names the output folder and the runs (<name>-best): a slug
-    if not (isinstance(name, str) and len(name) <= NAME_MAX - 5
-            and re.match(NAME_PATTERN, name)):  # fmt: skip
-        problems.append(("name", name, "must be a slug: letters, digits, '_', '.', '-', "
-                         f"starting with a letter or digit, at most {NAME_MAX - 5} "
-                         "characters"))  # fmt: skip
+    if isinstance(name, str):
+        name = unicodedata.normalize("NFC", name)
+    if problem := (name_problem(name, NAME_MAX - 5) if isinstance(name, str)
+                   else "must be a slug: " + NAME_RULE):  # fmt: skip
+        problems.append(("name", name, problem))
         name = default_name
     base = data.get("base")
     if base is not None and (not isinstance(base, str)

@@ -40,13 +40,13 @@ and the plots are written at the end, and after an interruption from the rows so
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import itertools
 import json
 import math
 import os
 import re
+import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,7 +59,7 @@ from hexapod.observers.figures import styled as _styled
 from hexapod.safeyaml import DuplicateKeyError, YamlLimitError, read_yaml_file
 from hexapod.scenario import (
     NAME_MAX,
-    NAME_PATTERN,
+    NAME_RULE,
     NOT_ECHOED,
     SCENARIO_SUFFIXES,
     Scenario,
@@ -67,6 +67,8 @@ from hexapod.scenario import (
     field_info,
     format_problems,
     load_scenario,
+    name_problem,
+    no_field_message,
     plan_problems,
     scenario_from_dict,
     slug,
@@ -296,11 +298,11 @@ def sweep_from_dict(data, folder: Path = Path("."), source: str = "(sweep)",
                 (str(key), NOT_ECHOED, unknown_key_message(str(key), sorted(_SECTIONS)))
             )
     name = data.get("name", default_name)
-    if not (isinstance(name, str) and len(name) <= SWEEP_NAME_MAX
-            and re.match(NAME_PATTERN, name)):  # fmt: skip
-        problems.append(("name", name, "must be a slug: letters, digits, '_', '.', '-', "
-                         f"starting with a letter or digit, at most {SWEEP_NAME_MAX} "
-                         "characters (the runs are named <name>-<index>)"))  # fmt: skip
+    if isinstance(name, str):
+        name = unicodedata.normalize("NFC", name)
+    if problem := (name_problem(name, SWEEP_NAME_MAX) if isinstance(name, str)
+                   else "must be a slug: " + NAME_RULE):  # fmt: skip
+        problems.append(("name", name, problem + " (the runs are named <name>-<index>)"))
         name = default_name[:SWEEP_NAME_MAX]
     base = data.get("base")
     base_path = None
@@ -467,19 +469,9 @@ def _with_checks(runs: list[Run], sweep: Sweep, problems: list) -> list[Run]:
 
 
 def _no_field(path: str, tree: dict) -> str:
-    """'no such scenario field', with the nearest dotted path of the scenario (difflib)."""
-    paths: list[str] = []
-
-    def walk(node, prefix):
-        for k, v in node.items():
-            paths.append(prefix + k)
-            if isinstance(v, dict):
-                walk(v, f"{prefix}{k}.")
-
-    walk(tree, "")
-    msg = "no such scenario field (see `hexapod schema`)"
-    near = difflib.get_close_matches(path, paths, n=1, cutoff=0.6)
-    return msg + (f"; did you mean {near[0]!r}?" if near else "")
+    """'no such scenario field' with the nearest dotted path, a renamed key's new name, or a
+    list's length (:func:`hexapod.scenario.no_field_message`)."""
+    return no_field_message(path, tree)
 
 
 # -- the sweep ----------------------------------------------------------------------------
