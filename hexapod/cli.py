@@ -597,10 +597,28 @@ def cmd_validate(args) -> int:
             continue
         print(
             f"{f}: ok ({scn.name}: {scn.robot.legs} legs, {scn.locomotion.gait}, "
-            f"ankle {scn.ankle.mode}, control {scn.control.law}, "
-            f"{scn.simulation.duration_s:g} s)"
+            f"ankle {scn.ankle.mode}, control law {law_text(scn.control.law)}, "
+            f"contact law {law_text(scn.ground.law)}, {scn.simulation.duration_s:g} s)"
         )
     return EXIT_USAGE if bad else EXIT_OK
+
+
+def law_text(ref: str) -> str:
+    """A law as a summary names it: a built-in by name, a user law by its reference, a file's
+    path relative to the working directory when it is below it (the scenario loader made it
+    absolute)."""
+    from hexapod import laws
+
+    if ref in laws.BUILTIN_CONTROL + laws.BUILTIN_CONTACT:
+        return ref
+    file, sep, attr = ref.rpartition(":")
+    if sep and file.endswith(".py"):
+        try:
+            file = str(Path(file).relative_to(Path.cwd()))
+        except ValueError:
+            pass
+        return f"{file}:{attr} (user)"
+    return f"{ref} (user)"
 
 
 def cmd_view(args) -> int:

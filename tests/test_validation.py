@@ -359,3 +359,17 @@ def test_a_missing_scenario_file_names_the_nearest_ones(tmp_path, monkeypatch):
     assert err.value.problems[0][2] == (
         f"no such scenario file; nearest: {Path('scenarios') / 'gait_wave.yaml'}"
     )
+
+
+def test_validate_names_the_control_and_the_contact_law(tmp_path, monkeypatch, capsys):
+    """A custom ground law is named as the control law is (issue 25, 6c)."""
+    from hexapod.cli import main
+
+    repo = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(repo)
+    files = ["examples/laws/hunt_crossley.yaml", "examples/laws/impedance.yaml"]
+    assert main(["validate", *files]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert ("control law cascade, contact law examples/laws/hunt_crossley.py:law (user), 4 s)"
+            in lines[0])  # fmt: skip
+    assert "control law examples/laws/impedance.py:law (user), contact law paper, 4 s)" in lines[1]
