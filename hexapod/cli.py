@@ -164,6 +164,13 @@ def _parser() -> argparse.ArgumentParser:
     view = sub.add_parser("view", help="open runs' recordings in the Rerun viewer")
     view.add_argument("run", type=Path, nargs="+",
                       help="run folder (or its run.rrd); several open side by side")  # fmt: skip
+    view.add_argument("--web", action="store_true",
+                      help="serve the recordings to a web browser (Rerun's web viewer) instead "
+                      "of opening a window: for a machine without a display (SSH, container); "
+                      "prints the address to open")  # fmt: skip
+    view.add_argument("--web-port", type=int, metavar="PORT",
+                      help=f"--web: the web viewer's HTTP port (default {WEB_PORT}, or a free "
+                      "one if it is taken)")  # fmt: skip
 
     rec = sub.add_parser(
         "recover", help="rewrite a hard-killed run's run.rrd / run.mcap from its CSV"
@@ -621,30 +628,139 @@ def law_text(ref: str) -> str:
     return f"{ref} (user)"
 
 
+#: The ports `hexapod view --web` tries first (Rerun's defaults): the web viewer's HTTP port
+#: and the gRPC port that serves it the recordings; a taken one is replaced by a free one.
+WEB_PORT, GRPC_PORT = 9090, 9876
+#: The files whose presence makes a folder a run's (for `hexapod view`'s suggestions).
+RUN_FILES = ("scenario.yaml", "metrics.json", "run.rrd")
+
+
+def _run_folders(parent: Path) -> list[Path]:
+    """The sub-folders of ``parent`` that hold a run (:data:`RUN_FILES`), at most 10000."""
+    from hexapod.scenario import _is_dir, _is_file
+
+    try:
+        subs = [p for _, p in zip(range(10_000), parent.iterdir(), strict=False) if _is_dir(p)]
+    except OSError:
+        return []
+    return [p for p in subs if any(_is_file(p / f) for f in RUN_FILES)]
+
+
+def no_run_message(folder: Path) -> str:
+    """'no run folder X; nearest run folders: ...' for a run folder that does not exist (the
+    nearest by name among the siblings that hold a run, else the latest of them)."""
+    import difflib
+
+    parent = folder.parent
+    runs = _run_folders(parent)
+    msg = f"no run folder {_path_text(folder)}"
+    if not runs:
+        gone = "does not exist either" if not parent.is_dir() else "holds no run"
+        return msg + (f" ({_path_text(parent)}/ {gone})" if str(parent) != "." else "")
+    by_name = {p.name: p for p in runs}
+    near = difflib.get_close_matches(folder.name, list(by_name), n=3, cutoff=0.5)
+    if near:
+        return msg + "; nearest run folders: " + ", ".join(str(by_name[n]) for n in near)
+
+    def age(p: Path) -> float:
+        try:
+            return p.stat().st_mtime
+        except OSError:
+            return 0.0
+
+    latest = sorted(runs, key=age, reverse=True)[:3]
+    return msg + f"; the latest runs in {_path_text(parent)}/: " + ", ".join(map(str, latest))
+
+
+def _no_display() -> bool:
+    """True on Linux (and the BSDs) without an X11 or Wayland display: the native viewer
+    cannot open a window there."""
+    if not sys.platform.startswith(("linux", "freebsd", "openbsd", "netbsd")):
+        return False
+    return not any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
+
+
+def _free_port(preferred: int | None) -> int | None:
+    """``preferred`` if this machine can listen on it, else a free port chosen by the OS
+    (``preferred`` None); None if ``preferred`` is taken."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind(("", preferred or 0))
+        except OSError:
+            return None
+        return sock.getsockname()[1]
+
+
+def web_viewer_url(web_port: int, grpc_port: int, host: str = "localhost") -> str:
+    """The address of Rerun's web viewer at ``web_port`` reading the gRPC server at
+    ``grpc_port`` (the form the rerun command prints)."""
+    from urllib.parse import quote
+
+    return f"http://{host}:{web_port}/?url=" + quote(f"rerun+http://{host}:{grpc_port}/proxy",
+                                                     safe="")  # fmt: skip
+
+
 def cmd_view(args) -> int:
     import shutil
     import subprocess
 
-    from hexapod.scenario import _is_file  # (False for a name too long, too)
+    from hexapod.scenario import _is_dir, _is_file  # (False for a name too long, too)
 
     rrds = [run if run.suffix == ".rrd" else run / "run.rrd" for run in args.run]
     for rrd in rrds:
         if not _is_file(rrd):
             folder = rrd.parent
+            if not _is_dir(folder):
+                _error(no_run_message(folder))
+                return EXIT_USAGE
             found = [n for n in ("timeseries.parquet", "timeseries.csv") if _is_file(folder / n)]
             hint = (f"`hexapod recover {_path_text(folder)}` rebuilds it from {found[0]}"
                     if found else "run `hexapod run` (without --no-record) first")  # fmt: skip
             _error(f"no recording at {_path_text(rrd)}: {hint}")
             return EXIT_USAGE
     rrd = rrds[0]
+    if args.web_port is not None and not 0 <= args.web_port <= 65535:
+        _error(f"--web-port must be a port number in 0..65535, got {args.web_port}")
+        return EXIT_USAGE
     viewer = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     if not Path(viewer).is_file():
         _error("the Rerun viewer is not installed: `pip install rerun-sdk` provides the "
                f"`rerun` command; or open {rrd} at https://app.rerun.io, or "
                f"{rrd.with_suffix('.mcap')} in Foxglove or Lichtblick")  # fmt: skip
         return EXIT_USAGE
-    print(f"opening {', '.join(map(str, rrds))} in the Rerun viewer ({viewer})", file=sys.stderr)
-    return subprocess.call([viewer, *map(str, rrds)])
+    files = list(map(str, rrds))
+    if args.web:
+        web = _free_port(args.web_port) if args.web_port else _free_port(WEB_PORT)
+        if web is None and args.web_port:
+            _error(f"--web-port {args.web_port} is taken (another program listens on it): "
+                   "choose another, or leave --web-port out for a free one")  # fmt: skip
+            return EXIT_USAGE
+        web = web or _free_port(None)
+        grpc = _free_port(GRPC_PORT) or _free_port(None)
+        url = web_viewer_url(web, grpc)
+        print(f"serving {', '.join(files)} to a web browser: open\n  {url}\n(from another "
+              f"machine: `ssh -L {web}:localhost:{web} -L {grpc}:localhost:{grpc} THIS-HOST` "
+              "first, then open the same address there; Ctrl-C stops the server)",
+              file=sys.stderr)  # fmt: skip
+        sys.stderr.flush()
+        try:
+            return subprocess.call([viewer, *files, "--web-viewer", "--web-viewer-port",
+                                    str(web), "--port", str(grpc)])  # fmt: skip
+        except KeyboardInterrupt:  # the way a server is stopped: not an error
+            print("web viewer stopped", file=sys.stderr)
+            return EXIT_OK
+    if _no_display():
+        shown = " ".join(_path_text(r) for r in args.run)
+        _error(f"no display to open the viewer's window on (neither DISPLAY nor WAYLAND_DISPLAY "
+               f"is set): `hexapod view --web {shown}` serves the recording to a web browser "
+               f"(as `rerun --web-viewer {_path_text(rrd)}` does); or copy "
+               f"{_path_text(rrd)} to a machine with a display and open it there with "
+               "`rerun run.rrd` (or drop it on https://app.rerun.io)")  # fmt: skip
+        return EXIT_USAGE
+    print(f"opening {', '.join(files)} in the Rerun viewer ({viewer})", file=sys.stderr)
+    return subprocess.call([viewer, *files])
 
 
 def cmd_recover(args) -> int:

@@ -318,3 +318,73 @@ def test_a_name_that_a_folder_cannot_hold_is_refused(name, why):
     ((path, _, msg),) = err.value.problems
     assert path == "name" and msg.startswith("must be a slug: letters, digits (of any script)")
     assert why in msg
+
+
+def _a_run(folder):
+    folder.mkdir(parents=True)
+    (folder / "scenario.yaml").write_text("{}\n")
+    (folder / "run.rrd").write_bytes(b"")  # view checks that it is there, the viewer reads it
+    return folder
+
+
+def test_view_of_a_missing_run_folder_names_the_nearest_runs(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    _a_run(runs / "paper_motor_ankle-20261222-101010")
+    _a_run(runs / "plain_pd-20261222-111111")
+    (runs / "notes").mkdir()  # not a run: never suggested
+    assert main(["view", str(runs / "paper_motor_ankle-2026122")]) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        f"hexapod: error: no run folder {runs / 'paper_motor_ankle-2026122'}; nearest "
+        f"run folders: {runs / 'paper_motor_ankle-20261222-101010'}\n"
+    )
+    assert main(["view", str(runs / "zzz")]) == 2  # nothing near: the latest runs
+    assert "no run folder" in (err := capsys.readouterr().err) and "the latest runs in" in err
+    assert "plain_pd-20261222-111111" in err and "notes" not in err
+    assert main(["view", str(tmp_path / "none" / "x")]) == 2
+    assert capsys.readouterr().err.endswith(f"({tmp_path / 'none'}/ does not exist either)\n")
+
+
+def test_view_without_a_display_advises_the_web_viewer_and_spawns_nothing(
+    tmp_path, monkeypatch, capsys
+):
+    import subprocess
+
+    run = _a_run(tmp_path / "r")
+    called = []
+    monkeypatch.setattr(subprocess, "call", lambda cmd: called.append(cmd) or 0)
+    monkeypatch.setattr(sys, "platform", "linux")
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(var, raising=False)
+    assert main(["view", str(run)]) == 2 and called == []
+    err = capsys.readouterr().err
+    assert "no display to open the viewer's window on (neither DISPLAY nor WAYLAND_DISPLAY" in err
+    assert f"`hexapod view --web {run}` serves the recording to a web browser" in err
+    monkeypatch.setenv("DISPLAY", ":0")  # a display: the native viewer is spawned
+    assert main(["view", str(run)]) == 0 and called[0][1:] == [str(run / "run.rrd")]
+
+
+def test_view_web_serves_the_recordings_and_prints_the_address(tmp_path, monkeypatch, capsys):
+    import socket
+    import subprocess
+    from urllib.parse import unquote
+
+    a, b = _a_run(tmp_path / "a"), _a_run(tmp_path / "b")
+    called = []
+    monkeypatch.setattr(subprocess, "call", lambda cmd: called.append(cmd) or 0)
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(var, raising=False)
+    with socket.socket() as taken:  # a taken --web-port is refused, by number
+        taken.bind(("", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert main(["view", "--web", "--web-port", str(port), str(a)]) == 2
+        assert f"--web-port {port} is taken" in capsys.readouterr().err and called == []
+    assert main(["view", "--web", str(a), str(b / "run.rrd")]) == 0
+    (cmd,) = called
+    assert cmd[1:4] == [str(a / "run.rrd"), str(b / "run.rrd"), "--web-viewer"]
+    web, grpc = int(cmd[cmd.index("--web-viewer-port") + 1]), int(cmd[cmd.index("--port") + 1])
+    err = capsys.readouterr().err
+    url = err.split("open\n  ", 1)[1].split("\n", 1)[0]
+    assert url.startswith(f"http://localhost:{web}/?url=")
+    assert unquote(url.split("?url=", 1)[1]) == f"rerun+http://localhost:{grpc}/proxy"
