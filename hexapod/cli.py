@@ -647,20 +647,31 @@ def _run_folders(parent: Path) -> list[Path]:
 
 
 def no_run_message(folder: Path) -> str:
-    """'no run folder X; nearest run folders: ...' for a run folder that does not exist (the
-    nearest by name among the siblings that hold a run, else the latest of them)."""
+    """'no run folder X; nearest run folders: ...' for a run folder that does not exist: the
+    nearest by name among the run folders beside it and in runs/, else the latest of those
+    beside it."""
     import difflib
 
     parent = folder.parent
     runs = _run_folders(parent)
+    if parent.resolve() != Path("runs").resolve():
+        runs += _run_folders(Path("runs"))
     msg = f"no run folder {_path_text(folder)}"
-    if not runs:
-        gone = "does not exist either" if not parent.is_dir() else "holds no run"
-        return msg + (f" ({_path_text(parent)}/ {gone})" if str(parent) != "." else "")
-    by_name = {p.name: p for p in runs}
-    near = difflib.get_close_matches(folder.name, list(by_name), n=3, cutoff=0.5)
+    by_name: dict[str, list[Path]] = {}
+    for p in runs:
+        by_name.setdefault(p.name, []).append(p)
+    # the nearest, and those almost as near (the same scenario at other times)
+    ratio = {n: difflib.SequenceMatcher(None, folder.name, n).ratio() for n in by_name}
+    best = max(ratio.values(), default=0.0)
+    near = sorted((n for n, r in ratio.items() if r >= max(0.6, best - 0.1)),
+                  key=lambda n: -ratio[n])  # fmt: skip
     if near:
-        return msg + "; nearest run folders: " + ", ".join(str(by_name[n]) for n in near)
+        found = [p for n in near for p in by_name[n]][:3]
+        return msg + "; nearest run folders: " + ", ".join(map(str, found))
+    beside = [p for p in runs if p.parent == parent]
+    if not beside:
+        gone = "" if parent.is_dir() else f"; {_path_text(parent)}/ does not exist either"
+        return msg + gone + " (`hexapod run` writes each run to runs/<name>-<time>/)"
 
     def age(p: Path) -> float:
         try:
@@ -668,7 +679,7 @@ def no_run_message(folder: Path) -> str:
         except OSError:
             return 0.0
 
-    latest = sorted(runs, key=age, reverse=True)[:3]
+    latest = sorted(beside, key=age, reverse=True)[:3]
     return msg + f"; the latest runs in {_path_text(parent)}/: " + ", ".join(map(str, latest))
 
 

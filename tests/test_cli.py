@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -327,7 +328,7 @@ def _a_run(folder):
     return folder
 
 
-def test_view_of_a_missing_run_folder_names_the_nearest_runs(tmp_path, capsys):
+def test_view_of_a_missing_run_folder_names_the_nearest_runs(tmp_path, monkeypatch, capsys):
     runs = tmp_path / "runs"
     _a_run(runs / "paper_motor_ankle-20261222-101010")
     _a_run(runs / "plain_pd-20261222-111111")
@@ -338,11 +339,19 @@ def test_view_of_a_missing_run_folder_names_the_nearest_runs(tmp_path, capsys):
         f"hexapod: error: no run folder {runs / 'paper_motor_ankle-2026122'}; nearest "
         f"run folders: {runs / 'paper_motor_ankle-20261222-101010'}\n"
     )
+    monkeypatch.chdir(tmp_path)  # a name without its folder is looked for in runs/ too
+    assert main(["view", "plain_pd-20261222-11111"]) == 2
+    assert capsys.readouterr().err.endswith(
+        f"nearest run folders: {Path('runs') / 'plain_pd-20261222-111111'}\n"
+    )
     assert main(["view", str(runs / "zzz")]) == 2  # nothing near: the latest runs
     assert "no run folder" in (err := capsys.readouterr().err) and "the latest runs in" in err
     assert "plain_pd-20261222-111111" in err and "notes" not in err
     assert main(["view", str(tmp_path / "none" / "x")]) == 2
-    assert capsys.readouterr().err.endswith(f"({tmp_path / 'none'}/ does not exist either)\n")
+    assert capsys.readouterr().err == (
+        f"hexapod: error: no run folder {tmp_path / 'none' / 'x'}; {tmp_path / 'none'}/ does "
+        "not exist either (`hexapod run` writes each run to runs/<name>-<time>/)\n"
+    )
 
 
 def test_view_without_a_display_advises_the_web_viewer_and_spawns_nothing(

@@ -165,7 +165,7 @@ CASES = [
      ["--out f", "is a file"]),
     ("study_out_file", {"f": "x"}, ["study", "paper", "--out", "f"], ["--out f", "is a file"]),
     ("bench_out_file", {"f": "x"}, ["bench", "--out", "f"], ["--out f", "is a file"]),
-    ("view_long_path", {}, ["view", "v" * 300], ["no recording at", "hexapod run"]),
+    ("view_long_path", {}, ["view", "v" * 300], ["no run folder", "hexapod run"]),
     ("validate_folder", {"d/keep": "x"}, ["validate", "d"], ["d", "a folder, not a scenario file"]),
     ("set_scalar_for_list", {}, ["run", "--set", "control.kp=7000"],
      ["control.kp: must be a list of 3 numbers (got 7000)"]),
