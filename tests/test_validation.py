@@ -373,3 +373,23 @@ def test_validate_names_the_control_and_the_contact_law(tmp_path, monkeypatch, c
     assert ("control law cascade, contact law examples/laws/hunt_crossley.py:law (user), 4 s)"
             in lines[0])  # fmt: skip
     assert "control law examples/laws/impedance.py:law (user), contact law paper, 4 s)" in lines[1]
+
+
+@settings(max_examples=300, deadline=None)
+@given(name=st.text(min_size=1, max_size=20))
+def test_the_schemas_name_pattern_states_the_name_rule(name):
+    """`hexapod schema`'s pattern (editors) accepts the names the scenario accepts."""
+    import unicodedata
+
+    from pydantic import TypeAdapter, ValidationError
+    from pydantic import constr as pattern_of
+
+    from hexapod.scenario import NAME_PATTERN, name_problem
+
+    name = unicodedata.normalize("NFC", name)
+    try:
+        TypeAdapter(pattern_of(pattern=NAME_PATTERN)).validate_python(name)  # Rust regex
+        matches = True
+    except ValidationError:
+        matches = False
+    assert matches == (name_problem(name) is None), name
