@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ import yaml
 from hexapod.cli import main
 from hexapod.observers.outputs import read_timeseries
 from hexapod.plant.model import build_mjcf
-from hexapod.scenario import load_scenario
+from hexapod.scenario import ScenarioError, load_scenario, scenario_from_dict
 from hexapod.sim import timeseries_columns
 from tests.conftest import scenario
 
@@ -268,3 +269,131 @@ def test_a_parquet_time_series_of_several_row_groups_holds_every_sample(tmp_path
     _, c = read_timeseries(tmp_path / "c" / "timeseries.csv")
     np.testing.assert_allclose(p[:, 0], np.arange(9000) * 1e-4, atol=1e-12)
     np.testing.assert_allclose(c, p, rtol=1e-9, atol=1e-300)
+
+
+def test_an_unknown_option_of_a_command_prints_its_usage_and_the_nearest(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--sett", "simulation.duration_s=1"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: hexapod run [-h] [--set SECTION.KEY=VALUE]")
+    assert err.rstrip().endswith(
+        "hexapod run: error: unrecognized arguments: --sett; did you mean --set?"
+    )
+
+
+def test_a_unicode_name_runs_end_to_end(tmp_path, monkeypatch):
+    """Letters are letters (issue 25, 13): the run folder, scenario.yaml, the Parquet file's
+    scenario and the recording carry the name as written; its decomposed spelling (macOS
+    file names) is read in composed form."""
+    import pyarrow.parquet as pq
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", *SHORT, "--quiet", "--set", "name=marcha_ra\u0301pida"]) == 0
+    (out,) = (tmp_path / "runs").iterdir()
+    assert out.name.startswith("marcha_rápida-") and len(out.name) == len("marcha_rápida-") + 15
+    assert load_scenario(out / "scenario.yaml").name == "marcha_rápida"
+    meta = pq.read_metadata(out / "timeseries.parquet").metadata
+    assert yaml.safe_load(meta[b"hexapod.scenario"].decode())["name"] == "marcha_rápida"
+    from rerun.chunk import RrdReader
+
+    names = [row[0] for ch in RrdReader(out / "run.rrd").stream()
+             if str(ch.entity_path) == "/__properties"
+             and "RecordingInfo:name" in (rb := ch.to_record_batch()).schema.names
+             for row in rb.column("RecordingInfo:name").to_pylist()]  # fmt: skip
+    assert len(names) == 1 and names[0].startswith("marcha_rápida 2")  # the recording's name
+    assert main(["model", "--set", "name=Ωμέγα", "--out", str(tmp_path / "m.xml")]) == 0
+
+
+@pytest.mark.parametrize(("name", "why"), [
+    ("a/b", "'/' is none of these"),
+    ("a b", "U+0020 (SPACE) is none of these"),
+    ("x\u202etxt", "U+202E (RIGHT-TO-LEFT OVERRIDE) is none of these"),
+    ("a\tb", "U+0009 is none of these"),
+    ("_x", "it starts with '_'"),
+    ("日" * 65, "at most 64 characters"),
+])  # fmt: skip
+def test_a_name_that_a_folder_cannot_hold_is_refused(name, why):
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict({"name": name})
+    ((path, _, msg),) = err.value.problems
+    assert path == "name" and msg.startswith("must be a slug: letters, digits (of any script)")
+    assert why in msg
+
+
+def _a_run(folder):
+    folder.mkdir(parents=True)
+    (folder / "scenario.yaml").write_text("{}\n")
+    (folder / "run.rrd").write_bytes(b"")  # view checks that it is there, the viewer reads it
+    return folder
+
+
+def test_view_of_a_missing_run_folder_names_the_nearest_runs(tmp_path, monkeypatch, capsys):
+    runs = tmp_path / "runs"
+    _a_run(runs / "paper_motor_ankle-20261222-101010")
+    _a_run(runs / "plain_pd-20261222-111111")
+    (runs / "notes").mkdir()  # not a run: never suggested
+    assert main(["view", str(runs / "paper_motor_ankle-2026122")]) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        f"hexapod: error: no run folder {runs / 'paper_motor_ankle-2026122'}; nearest "
+        f"run folders: {runs / 'paper_motor_ankle-20261222-101010'}\n"
+    )
+    monkeypatch.chdir(tmp_path)  # a name without its folder is looked for in runs/ too
+    assert main(["view", "plain_pd-20261222-11111"]) == 2
+    assert capsys.readouterr().err.endswith(
+        f"nearest run folders: {Path('runs') / 'plain_pd-20261222-111111'}\n"
+    )
+    assert main(["view", str(runs / "zzz")]) == 2  # nothing near: the latest runs
+    assert "no run folder" in (err := capsys.readouterr().err) and "the latest runs in" in err
+    assert "plain_pd-20261222-111111" in err and "notes" not in err
+    assert main(["view", str(tmp_path / "none" / "x")]) == 2
+    assert capsys.readouterr().err == (
+        f"hexapod: error: no run folder {tmp_path / 'none' / 'x'}; {tmp_path / 'none'}/ does "
+        "not exist either (`hexapod run` writes each run to runs/<name>-<time>/)\n"
+    )
+
+
+def test_view_without_a_display_advises_the_web_viewer_and_spawns_nothing(
+    tmp_path, monkeypatch, capsys
+):
+    import subprocess
+
+    run = _a_run(tmp_path / "r")
+    called = []
+    monkeypatch.setattr(subprocess, "call", lambda cmd: called.append(cmd) or 0)
+    monkeypatch.setattr(sys, "platform", "linux")
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(var, raising=False)
+    assert main(["view", str(run)]) == 2 and called == []
+    err = capsys.readouterr().err
+    assert "no display to open the viewer's window on (neither DISPLAY nor WAYLAND_DISPLAY" in err
+    assert f"`hexapod view --web {run}` serves the recording to a web browser" in err
+    monkeypatch.setenv("DISPLAY", ":0")  # a display: the native viewer is spawned
+    assert main(["view", str(run)]) == 0 and called[0][1:] == [str(run / "run.rrd")]
+
+
+def test_view_web_serves_the_recordings_and_prints_the_address(tmp_path, monkeypatch, capsys):
+    import socket
+    import subprocess
+    from urllib.parse import unquote
+
+    a, b = _a_run(tmp_path / "a"), _a_run(tmp_path / "b")
+    called = []
+    monkeypatch.setattr(subprocess, "call", lambda cmd: called.append(cmd) or 0)
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(var, raising=False)
+    with socket.socket() as taken:  # a taken --web-port is refused, by number
+        taken.bind(("", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert main(["view", "--web", "--web-port", str(port), str(a)]) == 2
+        assert f"--web-port {port} is taken" in capsys.readouterr().err and called == []
+    assert main(["view", "--web", str(a), str(b / "run.rrd")]) == 0
+    (cmd,) = called
+    assert cmd[1:4] == [str(a / "run.rrd"), str(b / "run.rrd"), "--web-viewer"]
+    web, grpc = int(cmd[cmd.index("--web-viewer-port") + 1]), int(cmd[cmd.index("--port") + 1])
+    err = capsys.readouterr().err
+    url = err.split("open\n  ", 1)[1].split("\n", 1)[0]
+    assert url.startswith(f"http://localhost:{web}/?url=")
+    assert unquote(url.split("?url=", 1)[1]) == f"rerun+http://localhost:{grpc}/proxy"
