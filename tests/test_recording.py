@@ -79,9 +79,10 @@ def _components(chunks):
     return {n for c in chunks for n in c.to_record_batch().schema.names if n not in skip}
 
 
-SCENE_ENTITIES = ["/world/robot/legs", "/world/robot/segments", "/world/robot/contacts",
-                  "/world/robot/ground_forces", "/world/traces/hips", "/world/traces/knees",
-                  "/world/traces/toes"]  # fmt: skip
+SCENE_ENTITIES = ["/world/robot/legs", "/world/robot/segments", "/world/robot/spine",
+                  "/world/robot/contacts", "/world/robot/ground_forces",
+                  "/side/xz/traces/hips", "/side/xz/traces/knees",
+                  "/side/xz/traces/toes"]  # fmt: skip
 
 
 def test_rerun_recording_entities_counts_and_blueprint(run_dir):
@@ -112,7 +113,8 @@ def test_no_static_component_shadows_time_varying_data(run_dir):
               "/world/robot/contacts": "Points3D:positions",
               "/world/robot/ground_forces": "Arrows3D:vectors",
               "/world/robot/segments": "Boxes3D:centers",
-              "/world/traces/toes": "Points3D:positions"}  # fmt: skip
+              "/world/robot/spine": "LineStrips3D:strips",
+              "/side/xz/traces/toes": "Points2D:positions"}  # fmt: skip
     for path, component in moving.items():
         assert component in _components(ent[path]["chunks"]), path
 
@@ -173,14 +175,150 @@ def test_rerun_values_are_the_csv_values(run_dir):
     assert np.all(tau[:, 6] == 400.0) and np.all(tau[:, 7] == -400.0)
     fz = np.array(_column(ent["/plots/forces/L3"]["chunks"], "scalars"))
     np.testing.assert_allclose(fz[:, 2], data[:, col("L3.toe.fz_mean_N")], rtol=1e-9)
+    # hip errors in mm and penetration in um, the tables' units (issue 25)
     err = np.array(_column(ent["/plots/hip_error/L1"]["chunks"], "scalars"))
     want = data[:, col("L1.hip.z_m")] - data[:, col("L1.hip.z_des_m")]
-    np.testing.assert_allclose(err[:, 1], want, atol=1e-9)
+    np.testing.assert_allclose(err[:, 1], 1e3 * want, atol=1e-6)
+    assert _column(ent["/plots/hip_error/L1"]["static_chunks"], "SeriesLines:names") == [
+        ["L1.hip.x_err_mm", "L1.hip.z_err_mm"]]  # fmt: skip
     np.testing.assert_allclose(_times(ent["/plots/power"]["chunks"]), data[:, 0], atol=1e-9)
     depth = np.array(_column(ent["/plots/depth/L2"]["chunks"], "scalars"))  # L2 swings
     want = np.maximum(data[:, col("L2.toe.depth_m")], 0.0)  # in the soil; 0 above it
-    np.testing.assert_allclose(depth[:, 1], want, rtol=1e-9, atol=1e-15)
-    assert depth.max() < 1e-3 < data[:, col("L2.toe.z_m")].max()  # um, not the swing height
+    np.testing.assert_allclose(depth[:, 1], 1e6 * want, rtol=1e-9, atol=1e-9)
+    assert 1.0 < depth.max() < 1e3  # tens of um, not the swing height
+    assert _column(ent["/plots/depth/L2"]["static_chunks"], "SeriesLines:names") == [
+        ["L2.heel.penetration_um", "L2.toe.penetration_um"]]  # fmt: skip
+
+
+def test_spine_strips_join_the_adjacent_segments(run_dir):
+    """eq. (9)'s spring-dashpots are drawn: one zig-zag per link of the ladder, from the
+    centre (hip) of one segment to the centre of its neighbour, at every scene sample."""
+    from hexapod.observers.recording import SPINE_AMPLITUDE_M
+    from hexapod.plant.model import spine_links
+
+    columns, data = read_timeseries(run_dir / "timeseries.parquet")
+    col = columns.index
+    rob = Scenario().robot
+    y = hip_layout(rob.legs, rob.stroke_pitch_m, rob.lateral_offset_m)[:, 1]
+    chunks = _rrd(run_dir / "run.rrd")["/world/robot/spine"]["chunks"]
+    strips, times = _column(chunks, "strips"), _times(chunks)
+    links = spine_links(rob.legs)
+    assert len(links) == 7 and len(strips) == SCENE
+    for k in (0, 11, SCENE - 1):
+        row = data[10 * k]
+        assert times[k] == pytest.approx(row[0], abs=1e-9)
+        assert len(strips[k]) == len(links)
+        for (a, b), strip in zip(links, strips[k], strict=True):
+            pts = np.array(strip)
+            hip = [(row[col(f"L{i + 1}.hip.x_m")], y[i], row[col(f"L{i + 1}.hip.z_m")])
+                   for i in (a, b)]  # fmt: skip
+            np.testing.assert_allclose(pts[0], hip[0], atol=2e-6)
+            np.testing.assert_allclose(pts[-1], hip[1], atol=2e-6)
+            # the teeth: up and down about the straight line, in z
+            a3, d = np.array(hip[0]), np.array(hip[1]) - np.array(hip[0])
+            frac = (pts[:, :2] - a3[:2]) @ d[:2] / (d[:2] @ d[:2])
+            dev = pts[:, 2] - (a3[2] + frac * d[2])
+            assert dev.max() == pytest.approx(SPINE_AMPLITUDE_M, rel=1e-3)
+            assert dev.min() == pytest.approx(-SPINE_AMPLITUDE_M, rel=1e-3)
+
+
+def test_side_view_traces_are_the_hips_knees_and_toes_in_x_z(run_dir):
+    """Fig. 4 as a side view: 2-D points (x, z) of the hips, knees (from q1) and toes, under
+    a static mirror of the 2-D view's downward y; planned paths static beside them."""
+    columns, data = read_timeseries(run_dir / "timeseries.parquet")
+    col = columns.index
+    l1 = Scenario().robot.thigh_length_m
+    ent = _rrd(run_dir / "run.rrd")
+    knees = _column(ent["/side/xz/traces/knees"]["chunks"], "positions")
+    toes = _column(ent["/side/xz/traces/toes"]["chunks"], "positions")
+    for k in (0, 17, SCENE - 1):
+        row = data[10 * k]
+        for i in range(6):
+            leg = f"L{i + 1}."
+            q1, hx, hz = (row[col(leg + c)] for c in ("hip.q_rad", "hip.x_m", "hip.z_m"))
+            want = (hx + l1 * np.sin(q1), hz - l1 * np.cos(q1))
+            np.testing.assert_allclose(knees[k][i], want, atol=2e-6)
+            want = (row[col(leg + "toe.x_m")], row[col(leg + "toe.z_m")])
+            np.testing.assert_allclose(toes[k][i], want, atol=2e-6)
+    (scale,) = _column(ent["/side/xz"]["static_chunks"], "Transform3D:scale")
+    np.testing.assert_allclose(np.ravel(scale), [1.0, -1.0, 1.0])
+    for part in ("hips", "knees", "toes"):
+        (planned,) = _column(ent[f"/side/xz/planned/{part}"]["static_chunks"], "strips")
+        assert len(planned) == 6 and np.array(planned[0]).shape[1] == 2
+    # the planned hip height is the body height, the planned toes touch the ground
+    hips = np.array(_column(ent["/side/xz/planned/hips"]["static_chunks"], "strips")[0][0])
+    assert hips[:, 1] == pytest.approx(Scenario().locomotion.body_height_m, abs=1e-3)
+    toes = np.array(_column(ent["/side/xz/planned/toes"]["static_chunks"], "strips")[0][0])
+    assert toes[:, 1].min() == pytest.approx(0.0, abs=1e-6)
+
+
+def _blueprint(path):
+    """The default blueprint's views: [{component: value}] (name, class, origin, eye ...)."""
+    reader = RrdReader(path)
+    by_id: dict[str, dict] = {}
+    for chunk in reader.stream(store=reader.blueprints()[0]):
+        parts = chunk.entity_path.split("/")
+        if len(parts) < 3 or parts[1] != "view":
+            continue
+        batch = chunk.to_record_batch()
+        view = by_id.setdefault(parts[2], {})
+        for name in batch.schema.names:
+            if ":" in name:
+                value = batch.column(batch.schema.names.index(name)).to_pylist()[-1]
+                view[name] = value[0] if isinstance(value, list) and len(value) == 1 else value
+    return list(by_id.values())
+
+
+def test_blueprint_side_view_following_eye_and_keys(run_dir):
+    all_views = _blueprint(run_dir / "run.rrd")
+    views = {v["ViewBlueprint:display_name"]: v for v in all_views}
+    side = views["traces of hips, knees and toes (Fig. 4, side view)"]
+    assert side["ViewBlueprint:class_identifier"] == "2D"
+    assert side["ViewBlueprint:space_origin"] == "/side"
+    robot = views["robot (the eye follows the body)"]
+    assert robot["ViewBlueprint:class_identifier"] == "3D"
+    assert robot["EyeControls3D:tracking_entity"] == "/world/robot/segments"
+    # the power plot's legend is hidden (it covered the data); the key is above it
+    assert views["power [W]"]["PlotLegend:visible"] is False
+    keys = {v["ViewBlueprint:space_origin"] for v in all_views
+            if v["ViewBlueprint:class_identifier"] == "TextDocument"}  # fmt: skip
+    assert {"/info/key/gait_power", "/info/key/traces"} <= keys
+    assert "L3 penetration [um]" in views and "L3 hip error [mm]" in views
+    ent = _rrd(run_dir / "run.rrd")
+    for key in ("/info/key/gait_power", "/info/key/traces"):
+        assert ent[key]["static"]
+
+
+def test_leg_colours_are_not_the_plots_colours(run_dir):
+    """The legs (3D scene, gait diagram) and the plots' keys (joints, heel and toe, axes)
+    use different hues: no colour with two meanings (issue 25)."""
+    import colorsys
+
+    def hue(rgba):
+        r, g, b = ((rgba >> s) & 0xFF for s in (24, 16, 8))
+        return 360.0 * colorsys.rgb_to_hsv(r / 255, g / 255, b / 255)[0]
+
+    ent = _rrd(run_dir / "run.rrd")
+    legs = _column(ent["/world/robot/legs"]["static_chunks"], "LineStrips3D:colors")[0]
+    gait = _column(ent["/plots/gait"]["static_chunks"], "SeriesLines:colors")[0]
+    assert legs == gait and len(set(legs)) == 6
+    plotted = set()
+    for kind in ("angles", "torques", "forces", "depth", "hip_error"):
+        plotted |= set(_column(ent[f"/plots/{kind}/L1"]["static_chunks"], "colors")[0])
+    for leg in legs:
+        for other in plotted:
+            d = abs(hue(leg) - hue(other)) % 360.0
+            assert min(d, 360.0 - d) > 30.0, (hex(leg), hex(other))
+
+
+def test_metrics_table_shows_each_value_with_its_unit():
+    """The unit beside the value in one column (a narrow panel cut a unit column: mm/c)."""
+    from hexapod.observers.recording import metrics_markdown
+
+    text = metrics_markdown({"hip_drift_x_m_per_cycle": 0.00831, "max_penetration_m": 4.8e-5})
+    assert "| hip x drift per cycle | 8.31 mm/cycle | hip_drift_x_m_per_cycle |" in text
+    assert "| 48 um | max_penetration_m |" in text
+    assert text.splitlines()[2] == "| index | value | key |"
 
 
 def _decoder(schema):
@@ -302,6 +440,13 @@ def test_mcap_channels_schemas_counts_and_values(run_dir):
         )
         _, power = messages["/power"][k]
         assert power.power_W == pytest.approx(data[k, columns.index("power_W")], rel=1e-9)
+    # the hip errors also in mm, the unit the Foxglove layout plots (as the Rerun plots)
+    _, _, _, hips = _mcap(run_dir / "run.mcap", ("/hips",))
+    for k in (5, SAMPLES - 1):
+        hip = hips["/hips"][k][1].L3.hip
+        err = data[k, columns.index("L3.hip.x_m")] - data[k, columns.index("L3.hip.x_des_m")]
+        assert hip.x_err_m == pytest.approx(err, rel=1e-9, abs=1e-15)
+        assert hip.x_err_mm == pytest.approx(1e3 * err, rel=1e-9, abs=1e-12)
 
 
 def _frame_transforms(path, samples):
@@ -374,6 +519,9 @@ def test_foxglove_layout_names_topics_and_fields_that_exist(run_dir):
     assert {"/robot", "/contacts"} <= set(config["3D!robot"]["topics"]) <= set(topics)
     paths = [p["value"] for c in config.values() for p in c.get("paths", [])]
     assert len(paths) == 6 * (6 + 3 + 4 + 2) + 2  # angles, torques, forces, hip errors; power
+    hip_plots = [c for c in config.values() if "hip error" in c.get("foxglovePanelTitle", "")]
+    assert len(hip_plots) == 6 and all("[mm]" in c["foxglovePanelTitle"] for c in hip_plots)
+    assert all(p["value"].endswith("_err_mm") for c in hip_plots for p in c["paths"])
     for path in paths:
         topic, *fields = path[1:].split(".")
         assert "/" + topic in topics, path

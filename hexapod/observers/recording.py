@@ -49,11 +49,11 @@ import numpy as np
 
 from hexapod import vocabulary as V
 from hexapod.observers.outputs import Buffered, _jsonable
-from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout
+from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout, spine_links
 
 JOINTS = ("hip", "knee", "ankle")
 ARROW_M_PER_N = 2e-3  # ground-reaction arrow length per newton [m/N]
-VIEW_SPAN_M = 6.0  # the 3D views' default framing: at most this much of the walk [m]
+VIEW_SPAN_M = 6.0  # the side view's default framing: at most this much of the walk [m]
 PUSH_RGBA = (40, 200, 80, 255)
 FREE_RGBA = (150, 150, 150, 255)
 # One colour per joint and per foot point (Okabe-Ito, readable on the viewer's dark
@@ -62,18 +62,36 @@ JOINT_RGB = {"hip": (86, 180, 233), "knee": (230, 159, 0), "ankle": (0, 200, 140
 POINT_RGB = {"heel": (240, 228, 66), "toe": (204, 121, 167)}
 AXIS_RGB = {"x": (86, 180, 233), "z": (230, 159, 0)}
 LIMIT_RGB = (255, 70, 70)
-LEG_COLORS = (
-    (31, 119, 180),
-    (255, 127, 14),
-    (44, 160, 44),
-    (214, 39, 40),
-    (148, 103, 189),
-    (140, 86, 75),
-    (227, 119, 194),
-    (127, 127, 127),
-    (188, 189, 34),
-    (23, 190, 207),
-)
+#: The legs (3D scene, gait diagram): a ramp of violets, L1 lightest, in no hue of the plots'
+#: keys (joints, heel and toe, axes, limits), so that no colour has two meanings.
+LEG_RAMP = ((236, 222, 255), (200, 170, 255), (160, 120, 240))
+SEGMENT_RGB = (170, 170, 180)
+SPINE_RGB = (235, 235, 235)
+#: eq. (9)'s spring-dashpots drawn as zig-zags between the segments' centres: teeth, the
+#: amplitude [m] (vertical, so that the side view shows it) and the straight ends' share
+SPINE_TEETH, SPINE_AMPLITUDE_M, SPINE_LEAD = 6, 0.05, 0.3
+BODY_ENTITY = "/world/robot/segments"  # the 3D eye follows it
+SIDE_ENTITY = "/side/xz"  # the side view's (x, z) plane, z mirrored to point up on screen
+#: The side view's traces: the hip and knee in their joints' colours, the toe in its own
+TRACE_RGB = {"hips": JOINT_RGB["hip"], "knees": JOINT_RGB["knee"], "toes": POINT_RGB["toe"]}
+#: The plots' display units are the tables' (the vocabulary's index of the same quantity)
+DEPTH_UNIT = V.index("max_penetration_m")  # um
+HIP_ERROR_UNIT = V.index("hip_error_rms_x_m")  # mm
+
+
+def leg_colors(n: int) -> list[tuple[int, int, int]]:
+    """One colour per leg, L1 to Ln along LEG_RAMP (piecewise linear)."""
+    ramp = np.array(LEG_RAMP, dtype=float)
+    s = np.linspace(0.0, len(ramp) - 1.0, n) if n > 1 else np.zeros(1)
+    k = np.minimum(s.astype(int), len(ramp) - 2)
+    f = (s - k)[:, None]
+    return [tuple(int(round(c)) for c in row) for row in ramp[k] * (1 - f) + ramp[k + 1] * f]
+
+
+def display_name(column: str, unit) -> str:
+    """A series' name in its display unit: ``L1.hip.x_err_m`` -> ``L1.hip.x_err_mm``."""
+    assert column.endswith("_m"), column
+    return f"{column[:-2]}_{unit.display_unit}"
 
 
 def _pale(rgb, alpha=150):
@@ -92,6 +110,7 @@ class _Geometry:
         self.pos = pos
         self.col = lambda name: np.array([pos[f"L{i + 1}.{name}"] for i in range(self.n)])
         self.power = pos["power_W"]
+        self.spine_links = np.array(spine_links(self.n), dtype=np.int64).reshape(-1, 2)
         out = scenario.output
         self.scene_stride = int(round(out.rate_hz / out.scene_rate_hz))
         self.sample = 0  # index of the next row's sample
@@ -115,6 +134,20 @@ class _Geometry:
         toe = np.stack([rows[:, c("toe.x_m")], y, rows[:, c("toe.z_m")]], axis=-1)
         return hip, knee, heel, toe
 
+    def spine(self, hip):
+        """eq. (9)'s spring-dashpots as zig-zag strips from the centre of one segment (its
+        hip) to the centre of the adjacent one, for every link of ``spine_links``: array
+        (rows, links, 2 SPINE_TEETH + 4, 3); straight ends (SPINE_LEAD of the length each)
+        and the teeth up and down (SPINE_AMPLITUDE_M) between them."""
+        a, b = hip[:, self.spine_links[:, 0]], hip[:, self.spine_links[:, 1]]
+        k = 2 * SPINE_TEETH
+        s = np.concatenate([[0.0], np.linspace(SPINE_LEAD, 1.0 - SPINE_LEAD, k + 2), [1.0]])
+        up = np.zeros_like(s)
+        up[2:-2] = SPINE_AMPLITUDE_M * np.where(np.arange(k) % 2 == 0, 1.0, -1.0)
+        pts = a[:, :, None, :] + s[None, None, :, None] * (b - a)[:, :, None, :]
+        pts[..., 2] += up
+        return pts
+
     def contacts(self, rows):
         """Contact points (rows, 2n, 3), interval-mean forces (rows, 2n, 3), pushing flags
         (rows, 2n); heel and toe of leg 1, then of leg 2, ..."""
@@ -129,7 +162,10 @@ class _Geometry:
         return pts, forces, push.reshape(rows.shape[0], 2 * self.n) > 0.5
 
 
-def _planned_toe_paths(scenario, rate_hz: float) -> np.ndarray:
+def _planned_paths(scenario, rate_hz: float) -> dict[str, np.ndarray]:
+    """The planned paths of the hips (eq. 1), knees (the hip and the planned thigh angle
+    q1, the IK of the plan) and toes of every leg over the walk: {"hips", "knees",
+    "toes"}, arrays (n, samples, 3) at the legs' lateral offsets."""
     from hexapod.planner import PLAN_FIELDS, MotionPlan
 
     rob = scenario.robot
@@ -137,9 +173,20 @@ def _planned_toe_paths(scenario, rate_hz: float) -> np.ndarray:
     plan = MotionPlan.from_scenario(scenario, layout[:, 0])
     times = np.arange(0.0, scenario.simulation.duration_s, 1.0 / min(rate_hz, 200.0))
     p = plan.over(times)
-    x, z = p[:, :, PLAN_FIELDS.index("toe_x")], p[:, :, PLAN_FIELDS.index("toe_z")]
-    y = np.broadcast_to(layout[:, 1], x.shape)
-    return np.stack([x, y, z], axis=-1).transpose(1, 0, 2)  # (n, samples, 3)
+    f = PLAN_FIELDS.index
+    y = np.broadcast_to(layout[:, 1], p.shape[:2])
+    hx, hz, q1 = p[:, :, f("hip_x")], p[:, :, f("hip_z")], p[:, :, f("q1")]
+    xz = {
+        "hips": (hx, hz),
+        "knees": (hx + rob.thigh_length_m * np.sin(q1), hz - rob.thigh_length_m * np.cos(q1)),
+        "toes": (p[:, :, f("toe_x")], p[:, :, f("toe_z")]),
+    }
+    return {k: np.stack([x, y, z], axis=-1).transpose(1, 0, 2) for k, (x, z) in xz.items()}
+
+
+def _planned_toe_paths(scenario, rate_hz: float) -> np.ndarray:
+    """The planned toe paths (n, samples, 3) (see _planned_paths)."""
+    return _planned_paths(scenario, rate_hz)["toes"]
 
 
 def scenario_markdown(scenario) -> str:
@@ -153,23 +200,29 @@ def scenario_markdown(scenario) -> str:
 
 
 def metrics_markdown(metrics) -> str:
-    """The metrics as a table: the vocabulary's label and symbol, the value in its display
-    unit and format, the metrics.json key (per-leg lists in one row, legs L1, L2, ...)."""
+    """The metrics as a table: the vocabulary's label and symbol, the value with its display
+    unit and format (one column: a narrow panel cuts the last columns first), the
+    metrics.json key (per-leg lists in one row, legs L1, L2, ...)."""
     if not metrics:
         return "# Metrics\n\nThe run did not finish (diverged or interrupted).\n"
-    lines = ["# Metrics", "", "| index | value | unit | key |", "|---|---|---|---|"]
+    lines = ["# Metrics", "", "| index | value | key |", "|---|---|---|"]
+
+    def shown(text, unit):
+        return f"{text} {unit}" if unit and text != "-" else text
+
     for key, value in metrics.items():
         if key in V.PER_LEG and isinstance(value, list | tuple):
             ix = V.PER_LEG[key]
             text = " ".join(ix.text(v) for v in value)
-            lines.append(f"| {ix.label} | {text} | {ix.shown_unit} | {key}.L1 ... |")
+            lines.append(f"| {ix.label} | {shown(text, ix.shown_unit)} | {key}.L1 ... |")
             continue
         flat = {key: value} if isinstance(value, str) else V.flatten({key: value})
         for name, v in flat.items():
             if V.known(name):
                 ix = V.index(name)
                 sym = f" {ix.symbol}" if ix.symbol else ""
-                lines.append(f"| {ix.label}{sym} | {ix.text(v)} | {ix.shown_unit} | {name} |")
+                value = shown(ix.text(v), ix.shown_unit)
+                lines.append(f"| {ix.label}{sym} | {value} | {name} |")
     return "\n".join(lines) + "\n"
 
 
@@ -186,27 +239,44 @@ PLOT_TABS = (
     ("forces", "ground forces", "N",
      "heel **yellow**, toe **pink**; bright: vertical fz, pale: horizontal fx; means over "
      "each sample interval (eq. 10)."),
-    ("depth", "penetration", "m",
+    ("depth", "penetration", DEPTH_UNIT.display_unit,
      "heel **yellow**, toe **pink**: depth in the soil at the sample (0 while above the "
-     "ground)."),
-    ("hip_error", "hip error", "m",
-     "hip position minus its planned position (eq. 1): x **blue**, z **orange**."),
+     "ground), in the unit of the tables' max penetration."),
+    ("hip_error", "hip error", HIP_ERROR_UNIT.display_unit,
+     "hip position minus its planned position (eq. 1): x **blue**, z **orange**; in the "
+     "unit of the tables' hip errors."),
 )  # fmt: skip
+#: The gait and power tab's key (the plots' own legends would cover the data).
+GAIT_POWER_KEY = (
+    "**gait** (top): a bar while the leg pushes on the ground (heel or toe), L1 on the top "
+    "row (lightest) to the last leg at the bottom (darkest), in the 3D view's leg colours. "
+    "**power [W]** (bottom): **yellow** power_mean_W, the motor-driven joints' interval "
+    "mean (mean absolute power P_av is its mean); pale **blue** power_W, all joints at "
+    "the sample."
+)
+#: The traces tab's key (the paper's Fig. 4: a side view, x forward, z up).
+TRACES_KEY = (
+    "**Fig. 4, side view (x forward, z up) [m]**: hips **blue**, knees **orange**, toes "
+    "**pink**; dots: actual, up to the time cursor; pale lines: planned (knees: IK of the "
+    "plan). All legs in one plane."
+)
 
 
-def blueprint(legs: int, x_range: tuple[float, float] = (-1.0, 5.0)):
-    """The default layout: 3D scene left; plots in tabs right; parameters and metrics.
-    ``x_range``: where the robot walks [m] (the 3D views look at it from the side)."""
+def blueprint(
+    legs: int,
+    x_range: tuple[float, float] = (-1.0, 5.0),
+    z_range: tuple[float, float] = (-0.1, 1.2),
+    centre: tuple[float, float] = (0.0, 0.7),
+):
+    """The default layout: 3D scene and the side view of the traces (Fig. 4) left; plots
+    in tabs right; parameters and metrics. ``x_range``, ``z_range``: what the side view
+    frames [m] (x forward, z up); ``centre``: the body's centre (x, z) at the start [m],
+    where the 3D eye looks (it then follows the body segments)."""
     import rerun.blueprint as rrb
 
-    mid, span = 0.5 * (x_range[0] + x_range[1]), x_range[1] - x_range[0]
-
-    def eye():
-        return rrb.EyeControls3D(
-            kind=rrb.Eye3DKind.Orbital, position=[mid - 0.2 * span, -0.42 * span - 0.8,
-                                                  0.2 * span + 0.6],
-            look_target=[mid, 0.0, 0.25], eye_up=[0.0, 0.0, 1.0],
-        )  # fmt: skip
+    def key(kind, view):
+        text = rrb.TextDocumentView(origin=f"/info/key/{kind}", name="key", titlebar=False)
+        return rrb.Vertical(text, view, row_shares=[1, 4])
 
     def per_leg(kind, title, unit, _key):
         views = [
@@ -221,17 +291,21 @@ def blueprint(legs: int, x_range: tuple[float, float] = (-1.0, 5.0)):
         grid = rrb.Grid(*views, grid_columns=2)
         return rrb.Vertical(key, grid, row_shares=[1, 14], name=f"{title} [{unit}]")
 
+    cx, cz = centre
     scene = rrb.Spatial3DView(
         origin="/world",
-        name="robot",
-        contents=["+ /world/**", "- /world/traces/**"],
-        eye_controls=eye(),
-    )
-    traces = rrb.Spatial3DView(
-        origin="/world",
-        name="traces of hips, knees and toes (Fig. 4)",
-        contents=["+ /world/ground", "+ /world/planned_toe_paths", "+ /world/traces/**"],
-        eye_controls=eye(),
+        name="robot (the eye follows the body)",
+        eye_controls=rrb.EyeControls3D(
+            kind=rrb.Eye3DKind.Orbital, position=[cx - 1.2, -3.6, cz + 0.9],
+            look_target=[cx, 0.0, cz - 0.3], eye_up=[0.0, 0.0, 1.0],
+            tracking_entity=BODY_ENTITY,
+        ),
+    )  # fmt: skip
+    side = rrb.Spatial2DView(
+        origin="/side",
+        name="traces of hips, knees and toes (Fig. 4, side view)",
+        # the 2-D view's y axis points down: /side/xz mirrors z (see SIDE_ENTITY)
+        visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=(-z_range[1], -z_range[0])),
         time_ranges=[
             rrb.VisibleTimeRange(
                 "sim_time",
@@ -243,22 +317,33 @@ def blueprint(legs: int, x_range: tuple[float, float] = (-1.0, 5.0)):
     plots = rrb.Tabs(
         *[per_leg(*tab) for tab in PLOT_TABS],
         rrb.Vertical(
+            rrb.TextDocumentView(origin="/info/key/gait_power", name="key", titlebar=False),
             rrb.TimeSeriesView(
                 origin="/plots/gait",
                 name="gait diagram (bar: leg pushing on the ground)",
                 plot_legend=rrb.PlotLegend(visible=False),
             ),
-            rrb.TimeSeriesView(origin="/plots/power", name="power [W]"),
-            name="gait, power",
+            rrb.TimeSeriesView(
+                origin="/plots/power",
+                name="power [W]",
+                plot_legend=rrb.PlotLegend(visible=False),  # the key is above
+            ),
+            row_shares=[1, 7, 7],
+            name="gait, power [W]",
         ),
         rrb.Horizontal(
             rrb.TextDocumentView(origin="/info/metrics", name="metrics"),
             rrb.TextDocumentView(origin="/info/scenario", name="scenario"),
+            column_shares=[3, 2],
             name="metrics, scenario",
         ),
     )
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(scene, traces), plots, column_shares=[2, 3]),
+        rrb.Horizontal(
+            rrb.Vertical(scene, key("traces", side), row_shares=[3, 2]),
+            plots,
+            column_shares=[2, 3],
+        ),
         rrb.TimePanel(state="collapsed"),
         collapse_panels=True,
     )
@@ -295,11 +380,12 @@ def _series_styles(n: int):
             colors += [(*POINT_RGB[p], 255), _pale(POINT_RGB[p], 140)]
             widths += [2.0, 1.0]
         out.append((f"/plots/forces/{leg}", names, colors, widths, cols))
-        cols = [f"{leg}.heel.penetration_m", f"{leg}.toe.penetration_m"]
+        # in the tables' units (um, mm): derived columns named in them (see _columns)
+        cols = [display_name(f"{leg}.{p}.penetration_m", DEPTH_UNIT) for p in ("heel", "toe")]
         out.append((f"/plots/depth/{leg}", cols,
                     [(*POINT_RGB["heel"], 255), (*POINT_RGB["toe"], 255)], [2.0, 2.0],
                     cols))  # fmt: skip
-        cols = [f"{leg}.hip.x_err_m", f"{leg}.hip.z_err_m"]
+        cols = [display_name(f"{leg}.hip.{a}_err_m", HIP_ERROR_UNIT) for a in ("x", "z")]
         out.append((f"/plots/hip_error/{leg}", cols,
                     [(*AXIS_RGB["x"], 255), (*AXIS_RGB["z"], 255)], [2.0, 2.0],
                     cols))  # fmt: skip
@@ -327,11 +413,15 @@ class RerunSink(Buffered):
         n = self.g.n
         self.recording_id = str(uuid.uuid4())
         rec = rr.RecordingStream("hexapod", recording_id=self.recording_id)
-        paths = _planned_toe_paths(scenario, scenario.output.rate_hz)
+        planned = _planned_paths(scenario, scenario.output.rate_hz)
+        paths = planned["toes"]
         x0, x1 = paths[:, :, 0].min() - 1.0, paths[:, :, 0].max() + 1.0
-        # the 3D views frame the first VIEW_SPAN_M of the walk (all of a short one)
-        framed = (x0 + 1.0, min(x1 - 1.0, x0 + 1.0 + VIEW_SPAN_M))
-        rec.save(str(self.path), default_blueprint=blueprint(n, framed))
+        # the side view frames the first VIEW_SPAN_M of the walk (all of a short one)
+        framed = (x0 + 0.5, min(x1 - 0.5, x0 + 1.0 + VIEW_SPAN_M))
+        top = float(planned["hips"][:, :, 2].max()) + 0.2
+        start = (float(planned["hips"][:, 0, 0].mean()), float(planned["hips"][:, 0, 2].mean()))
+        bp = blueprint(n, framed, (-0.1, top), start)
+        rec.save(str(self.path), default_blueprint=bp)
         rec.send_recording_name(f"{scenario.name} {time.strftime('%Y-%m-%d %H:%M:%S')}")
         self.rec = rec
         rec.log(
@@ -352,26 +442,36 @@ class RerunSink(Buffered):
         # static: only components that never change (no placeholder of a moving one)
         static = lambda path, *comps: rec.log(path, *comps, static=True)  # noqa: E731
         static(
-            "/world/robot/segments",
+            BODY_ENTITY,
             rr.Boxes3D.from_fields(
-                half_sizes=[SEGMENT_HALF_SIZE] * n, colors=[[170, 170, 180]], fill_mode="solid"
+                half_sizes=[SEGMENT_HALF_SIZE] * n, colors=[SEGMENT_RGB], fill_mode="solid",
+                labels=[f"L{i + 1}" for i in range(n)], show_labels=True,
             ),
-        )
-        leg_colors = [LEG_COLORS[i % len(LEG_COLORS)] for i in range(n)]
-        static("/world/robot/legs", rr.LineStrips3D.from_fields(colors=leg_colors, radii=0.015))
+        )  # fmt: skip
+        legs_rgb = leg_colors(n)
+        static("/world/robot/legs", rr.LineStrips3D.from_fields(colors=legs_rgb, radii=0.015))
+        static("/world/robot/spine", rr.LineStrips3D.from_fields(colors=[SPINE_RGB], radii=0.006))
         static("/world/robot/contacts", rr.Points3D.from_fields(radii=0.04))
         static(
             "/world/robot/ground_forces",
             rr.Arrows3D.from_fields(colors=[[230, 50, 50]], radii=0.015),
         )
-        for part, color in (("hips", (200, 200, 200)), ("knees", (120, 160, 220)),
-                            ("toes", (80, 200, 120))):  # fmt: skip
-            static(f"/world/traces/{part}", rr.Points3D.from_fields(colors=[color], radii=0.004))
+        # the side view (Fig. 4): (x, z) under a mirror of the 2-D view's downward y
+        static(SIDE_ENTITY, rr.Transform3D(scale=[1.0, -1.0, 1.0]))
+        for part, rgb in TRACE_RGB.items():
+            strips = planned[part][:, :, [0, 2]]
+            static(f"{SIDE_ENTITY}/planned/{part}",
+                   rr.LineStrips2D(strips, colors=[_pale(rgb, 110)], radii=-1.0))  # fmt: skip
+            static(f"{SIDE_ENTITY}/traces/{part}",
+                   rr.Points2D.from_fields(colors=[(*rgb, 255)], radii=-1.5))  # fmt: skip
+        static("/info/key/traces", rr.TextDocument(TRACES_KEY, media_type="text/markdown"))
+        static("/info/key/gait_power",
+               rr.TextDocument(GAIT_POWER_KEY, media_type="text/markdown"))  # fmt: skip
         self.series = _series_styles(n)
         for entity, names, colors, widths, _ in self.series:
             static(entity, rr.SeriesLines(names=names, colors=colors, widths=widths))
         static("/plots/gait", rr.SeriesLines(names=[f"L{i + 1}" for i in range(n)],
-                                             colors=leg_colors, widths=[6.0] * n))  # fmt: skip
+                                             colors=legs_rgb, widths=[6.0] * n))  # fmt: skip
         static(
             "/plots/power",
             rr.SeriesLines(
@@ -395,14 +495,17 @@ class RerunSink(Buffered):
         r = rows.shape[0]
         lim = np.full(r, self.tmax)
         extra = {"+tau_max": lim, "-tau_max": -lim}
+        mm, um = HIP_ERROR_UNIT, DEPTH_UNIT
         for i in range(self.g.n):
             leg = f"L{i + 1}"
             for a in ("x", "z"):
-                extra[f"{leg}.hip.{a}_err_m"] = rows[:, pos[f"{leg}.hip.{a}_m"]] - rows[
-                    :, pos[f"{leg}.hip.{a}_des_m"]]  # fmt: skip
+                err = rows[:, pos[f"{leg}.hip.{a}_m"]] - rows[:, pos[f"{leg}.hip.{a}_des_m"]]
+                extra[display_name(f"{leg}.hip.{a}_err_m", mm)] = mm.scale * err
             for point in ("heel", "toe"):  # depth in the soil; 0 above it (not its height)
                 depth = rows[:, pos[f"{leg}.{point}.depth_m"]]
-                extra[f"{leg}.{point}.penetration_m"] = np.maximum(depth, 0.0)
+                extra[display_name(f"{leg}.{point}.penetration_m", um)] = um.scale * np.maximum(
+                    depth, 0.0
+                )
         return extra
 
     def _send(self, rows: np.ndarray) -> None:
@@ -434,7 +537,10 @@ class RerunSink(Buffered):
         legs = np.stack([hip, knee, heel, toe], axis=2).reshape(r * n, 4, 3)
         send("/world/robot/legs", idx, rr.LineStrips3D.columns(strips=legs).partition([n] * r))
         segments = rr.Boxes3D.columns(centers=hip.reshape(-1, 3))
-        send("/world/robot/segments", idx, segments.partition([n] * r))
+        send(BODY_ENTITY, idx, segments.partition([n] * r))
+        spine = g.spine(hip)  # (r, links, points, 3)
+        strips = rr.LineStrips3D.columns(strips=spine.reshape(-1, *spine.shape[2:]))
+        send("/world/robot/spine", idx, strips.partition([spine.shape[1]] * r))
         pts, forces, push = g.contacts(rows)
         colors = np.where(push.reshape(-1, 1), PUSH_RGBA, FREE_RGBA).astype(np.uint8)
         contacts = rr.Points3D.columns(positions=pts.reshape(-1, 3), colors=colors)
@@ -444,8 +550,8 @@ class RerunSink(Buffered):
         )
         send("/world/robot/ground_forces", idx, arrows.partition([2 * n] * r))
         for part, p in (("hips", hip), ("knees", knee), ("toes", toe)):
-            points = rr.Points3D.columns(positions=p.reshape(-1, 3))
-            send(f"/world/traces/{part}", idx, points.partition([n] * r))
+            points = rr.Points2D.columns(positions=p[:, :, [0, 2]].reshape(-1, 2))
+            send(f"{SIDE_ENTITY}/traces/{part}", idx, points.partition([n] * r))
 
     def _finish(self, metrics) -> None:
         self.rec.log(
@@ -487,16 +593,18 @@ def _mcap_channels() -> dict:
         "/contact_forces": ("hexapod.ContactForces", V.POINTS,
                             ("fx_N", "fz_N", "fx_mean_N", "fz_mean_N", "contact", "depth_m")),
         "/hips": ("hexapod.Hips", ("hip",),
-                  ("x_m", "z_m", "x_des_m", "z_des_m", "x_err_m", "z_err_m")),
+                  ("x_m", "z_m", "x_des_m", "z_des_m", "x_err_m", "z_err_m",
+                   *(display_name(f"{a}_err_m", HIP_ERROR_UNIT) for a in ("x", "z")))),
     }  # fmt: skip
-    derived = {c.name for c in V.DERIVED_CHANNELS}
+    derived = {c.name for c in V.DERIVED_CHANNELS} | set(_DISPLAY_COPIES)
     out = {}
     for topic, (message, parts, quantities) in groups.items():
         fields = {}
         for part in parts:
             names = {q: f"{part}.{q}" for q in quantities}
             for q, name in names.items():
-                V.channel(name)  # every field is a channel of the vocabulary
+                # every field is a channel of the vocabulary, or one in a display unit
+                V.channel(_DISPLAY_COPIES[name][0] if name in _DISPLAY_COPIES else name)
                 if name in derived:
                     names[q] = "@" + name
             fields[part] = names
@@ -504,10 +612,21 @@ def _mcap_channels() -> dict:
     return out
 
 
+#: Fields in the unit the plots and tables show (the Foxglove layout plots them): field ->
+#: (the vocabulary's channel, its display unit's index)
+_DISPLAY_COPIES = {
+    display_name(f"hip.{a}_err_m", HIP_ERROR_UNIT): (f"hip.{a}_err_m", HIP_ERROR_UNIT)
+    for a in ("x", "z")
+}
 MCAP_CHANNELS = _mcap_channels()
 POWER_FIELDS = ("t_s", "power_W", "power_mean_W")
 #: the derived columns of MCAP_CHANNELS: (column, minus column) of the same leg
+#: and their scale (1, or the display unit's scale of a display copy)
 _DERIVED = {f"@hip.{a}_err_m": (f"hip.{a}_m", f"hip.{a}_des_m") for a in ("x", "z")}
+_DERIVED_SCALE = {k: 1.0 for k in _DERIVED}
+for _name, (_channel, _unit) in _DISPLAY_COPIES.items():
+    _DERIVED["@" + _name] = _DERIVED["@" + _channel]
+    _DERIVED_SCALE["@" + _name] = _unit.scale
 
 
 def _varint(n: int) -> bytes:
@@ -711,7 +830,8 @@ def foxglove_layout(legs: int) -> dict:
          [f"{j}.tau_mean_Nm" for j in JOINTS]),
         ("ground forces, interval means [N]", "/contact_forces",
          [f"{p}.{f}" for p in V.POINTS for f in ("fz_mean_N", "fx_mean_N")]),
-        ("hip error [m]", "/hips", ["hip.x_err_m", "hip.z_err_m"]),
+        (f"hip error [{HIP_ERROR_UNIT.display_unit}]", "/hips",
+         [display_name(f"hip.{a}_err_m", HIP_ERROR_UNIT) for a in ("x", "z")]),
     )  # fmt: skip
     for k, (title, topic, fields) in enumerate(kinds):
         # each series labelled with its column's name (as in timeseries.csv)
@@ -817,6 +937,8 @@ class McapSink(Buffered):
         derived = np.array([(k, *(pos[f"L{leg + 1}.{c}"] for c in _DERIVED[col]))
                             for k, (col, leg) in enumerate(index) if leg is not None])  # fmt: skip
         self.derived_k, self.derived_a, self.derived_b = derived.T
+        self.derived_scale = np.array([_DERIVED_SCALE[col] for col, leg in index
+                                       if leg is not None])  # fmt: skip
         self.width = len(index)
         self.power = _ProtoChannel(
             foxglove, ctx, "/power", "hexapod.Power", [(f, None) for f in POWER_FIELDS]
@@ -945,7 +1067,9 @@ class McapSink(Buffered):
             self._log_contacts(srows, sns)
         values = np.empty((rows.shape[0], self.width + 3))
         values[:, self.plain_k] = rows[:, self.plain_src]
-        values[:, self.derived_k] = rows[:, self.derived_a] - rows[:, self.derived_b]
+        values[:, self.derived_k] = self.derived_scale * (
+            rows[:, self.derived_a] - rows[:, self.derived_b]
+        )
         values[:, -3] = rows[:, 0]
         values[:, -2] = rows[:, g.power]
         values[:, -1] = rows[:, g.col("motors.power_mean_W")].sum(axis=1)
