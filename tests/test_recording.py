@@ -302,6 +302,15 @@ def test_leg_colours_are_not_the_plots_colours(run_dir):
     legs = _column(ent["/world/robot/legs"]["static_chunks"], "LineStrips3D:colors")[0]
     gait = _column(ent["/plots/gait"]["static_chunks"], "SeriesLines:colors")[0]
     assert legs == gait and len(set(legs)) == 6
+    # the gait diagram: leg i's bar at height i while its heel or toe pushes
+    columns, data = read_timeseries(run_dir / "timeseries.parquet")
+    bars = np.array(_column(ent["/plots/gait"]["chunks"], "scalars"))
+    for i in range(6):
+        push = (data[:, columns.index(f"L{i + 1}.heel.contact")] > 0.5) | (
+            data[:, columns.index(f"L{i + 1}.toe.contact")] > 0.5)  # fmt: skip
+        np.testing.assert_array_equal(bars[push, i], i + 1.0)
+        assert np.isnan(bars[~push, i]).all()
+    assert np.isfinite(bars).any() and np.isnan(bars).any()  # some legs swing
     plotted = set()
     for kind in ("angles", "torques", "forces", "depth", "hip_error"):
         plotted |= set(_column(ent[f"/plots/{kind}/L1"]["static_chunks"], "colors")[0])

@@ -14,12 +14,15 @@ Geometry is rebuilt from the logged columns: hip (hip_x, hip_z), knee from the t
 q1 and the thigh length, heel and toe from their logged positions; each leg is drawn at its
 lateral offset (``robot.lateral_offset_m``, drawing only: the model is planar).
 
-- Rerun: a 3D scene on the ``sim_time`` timeline (z up): ground, body segments, legs, heel
-  and toe points coloured by contact, ground-reaction arrows (interval means), the planned
-  toe paths and the traces of hips, knees and toes; plot tabs with one quantity and unit
-  each and one plot per leg (joint angles, torques, ground forces, penetration, hip
-  errors), one colour per joint or foot point and a colour key above each tab; the gait
-  diagram and the power; the metrics as a table and the scenario; a default blueprint.
+- Rerun: a 3D scene on the ``sim_time`` timeline (z up) whose eye follows the body: ground,
+  body segments (labelled L1 ..), the spine's spring-dashpots of eq. (9) between adjacent
+  segments, legs, heel and toe points coloured by contact, ground-reaction arrows (interval
+  means), the planned toe paths; the paper's Fig. 4 as a 2-D side view (x, z up): traces of
+  hips, knees and toes, actual and planned; plot tabs with one quantity and unit each (the
+  tables' units: penetration in um, hip errors in mm) and one plot per leg (joint angles,
+  torques, ground forces, penetration, hip errors), one colour per joint or foot point and
+  a colour key above each tab (the legs have a palette of their own); the gait diagram and
+  the power; the metrics as a table and the scenario; a default blueprint.
   Static data only for what never changes (a static component would shadow the
   time-varying data of the same entity and component in the viewer). One recording per
   run: a new recording id, named after the scenario and the time.
@@ -30,7 +33,7 @@ lateral offset (``robot.lateral_offset_m``, drawing only: the model is planar).
   ``/contacts`` ``foxglove.SceneUpdate`` (heel/toe markers and force arrows), protobuf
   channels ``/joints``, ``/torques``, ``/contact_forces``, ``/hips``, ``/power`` with one
   field per leg and joint (e.g. ``/joints.L1.hip.q_rad``, the CSV column's name; the
-  schema is in the file), JSON
+  schema is in the file; ``/hips`` also has the errors in mm, which the layout plots), JSON
   ``/scenario`` and ``/metrics`` (null where a value is not finite). Log time = simulated
   time [ns]. Chunked, zstd-compressed. A Foxglove / Lichtblick layout
   (:func:`foxglove_layout`) is written beside it.
@@ -248,8 +251,8 @@ PLOT_TABS = (
 )  # fmt: skip
 #: The gait and power tab's key (the plots' own legends would cover the data).
 GAIT_POWER_KEY = (
-    "**gait** (top): a bar while the leg pushes on the ground (heel or toe), L1 on the top "
-    "row (lightest) to the last leg at the bottom (darkest), in the 3D view's leg colours. "
+    "**gait** (top): a bar while the leg pushes on the ground (heel or toe), at the height "
+    "of its number (L1 at 1, lightest; the 3D view's leg colours). "
     "**power [W]** (bottom): **yellow** power_mean_W, the motor-driven joints' interval "
     "mean (mean absolute power P_av is its mean); pale **blue** power_W, all joints at "
     "the sample."
@@ -523,7 +526,7 @@ class RerunSink(Buffered):
             v = np.stack([extra[c] if c in extra else rows[:, pos[c]] for c in cols], 1)
             send(entity, idx, scalars(scalars=v))
         contact = np.maximum(rows[:, g.col("heel.contact")], rows[:, g.col("toe.contact")])
-        gait = np.where(contact > 0.5, (n - np.arange(n))[None, :], np.nan)  # leg 1 on top
+        gait = np.where(contact > 0.5, (1.0 + np.arange(n))[None, :], np.nan)  # row i: leg i
         send("/plots/gait", idx, scalars(scalars=gait))
         motor = rows[:, g.col("motors.power_mean_W")].sum(axis=1)
         send("/plots/power", idx, scalars(scalars=np.stack([motor, rows[:, g.power]], 1)))
