@@ -558,6 +558,7 @@ def cmd_validate(args) -> int:
             continue
         try:
             scn = load_scenario(f, check_plan=True)
+            compiled = _compile_user_laws(scn)  # as the run would: a law numba refuses
         except (ScenarioError, PlanError, ValueError) as err:
             bad += 1
             print(f"{_path_text(f)}: {err}", file=sys.stderr)
@@ -571,7 +572,28 @@ def cmd_validate(args) -> int:
             f"ankle {scn.ankle.mode}, control {scn.control.law}, "
             f"{scn.simulation.duration_s:g} s)"
         )
+        for line in compiled:
+            print(f"  {line}")
     return EXIT_USAGE if bad else EXIT_OK
+
+
+def _compile_user_laws(scn) -> list[str]:
+    """Compile the scenario's user laws as the run does (raises LawError, a ValueError,
+    naming the field, the law's line and numba's reason); one line for each law."""
+    from hexapod import laws as L
+
+    if scn.control.law in L.BUILTIN_CONTROL and scn.ground.law in L.BUILTIN_CONTACT:
+        return []
+    from hexapod.sim import LAW_FIELDS, _user_laws, compile_laws
+
+    laws = _user_laws(scn)
+    if scn.simulation.loop == "python":
+        return [f"{LAW_FIELDS[kind]} {b.law.ref}: not compiled (simulation.loop: python runs "
+                "it as plain Python)" for kind, b in laws.items()]  # fmt: skip
+    if laws:
+        print(f"compiling the user laws of {scn.name} with numba ...", file=sys.stderr)
+    return [f"{field} {ref}: compiles with numba ({s:.1f} s)"
+            for field, ref, s in compile_laws(laws)]  # fmt: skip
 
 
 def cmd_view(args) -> int:

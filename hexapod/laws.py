@@ -216,6 +216,7 @@ def _compile(law: Law):
 
     _jit.load()  # the kernel's dispatchers, which call the law by address
     import numba as nb
+    from numba import types
 
     try:
         inner = nb.njit(cache=True)(law.function)
@@ -223,17 +224,63 @@ def _compile(law: Law):
         inner = nb.njit(law.function)
     nx, nout = (NCI, NCO) if law.kind == "control" else (NGI, NGO)
     npar = max(1, len(law.params))
-
-    def callback(a, b, xp, pp, op):
-        inner(a, b, nb.carray(xp, (nx,)), nb.carray(pp, (npar,)), nb.carray(op, (nout,)))
-
+    # the law alone first, for the types the callback passes: numba's error then names the
+    # law's own line, not the wrapper's
+    arr = types.Array(types.float64, 1, "C")
     try:
+        inner.compile((types.int64, types.int64, arr, arr, arr))
+
+        def callback(a, b, xp, pp, op):
+            inner(a, b, nb.carray(xp, (nx,)), nb.carray(pp, (npar,)), nb.carray(op, (nout,)))
+
         compiled = nb.cfunc(_signature())(callback)
     except Exception as err:
-        raise LawError(
-            f"{law.ref} does not compile with numba (nopython): {type(err).__name__}: "
-            f"{str(err).splitlines()[0] if str(err) else ''}; run it with "
-            "simulation.loop: python, or make it numba-compatible"
-        ) from None
+        raise LawError(not_compiled_message(law, err)) from None
     _COMPILED[key] = compiled
     return compiled
+
+
+def not_compiled_message(law: Law, err: Exception) -> str:
+    """Why numba did not compile ``law``, compact: the law's file and line, numba's reason
+    (e.g. ``Unknown attribute 'magnitude' of type float64``) and the offending source line,
+    without numba's pipeline banners and its trail of compiler passes."""
+    return (
+        f"{law.ref} does not compile with numba (nopython): {numba_reason(law.function, err)}"
+        "\n  run it with simulation.loop: python, or make it numba-compatible (scalars, "
+        "math and numpy functions on the arrays x, p, out; no dicts, strings, lists, "
+        "classes or other Python objects)"
+    )
+
+
+def numba_reason(fn: Callable, err: Exception) -> str:
+    """``file, line N: reason`` and the source line, from a numba compile error of ``fn``."""
+    import linecache
+
+    lines = [ln.rstrip() for ln in str(err).splitlines()]
+    lines = [ln for ln in lines if ln.strip() and not ln.startswith("Failed in ")]
+    what: list[str] = []
+    for ln in lines:
+        if ln.startswith(('File "', "During: ")):
+            break
+        what.append(ln.strip())
+    if what and what[0].startswith("No implementation of function"):
+        # the candidates numba tried are long: the call's types say what was wrong
+        sig = next((w for w in what if w.startswith(">>>")), None)
+        what = [what[0].removesuffix(" found for signature:")] + ([sig[3:].strip()] if sig else [])
+    reason = " ".join(what) or type(err).__name__
+    reason = reason.removesuffix(". Raised from None").removesuffix(".. Raised from None")
+    if len(reason) > 400:
+        reason = reason[:397] + "..."
+    loc = getattr(err, "loc", None)
+    where = None
+    if loc is not None and getattr(loc, "filename", None) and getattr(loc, "line", None):
+        where, line = loc.filename, int(loc.line)
+    else:  # no location in the error: the law's definition
+        code = getattr(fn, "__code__", None)
+        if code is not None:
+            where, line = code.co_filename, code.co_firstlineno
+            reason += f" (in {fn.__name__})"
+    if where is None:
+        return reason
+    source = linecache.getline(where, line).strip()
+    return f"{where}, line {line}: {reason}" + (f"\n      {source}" if source else "")

@@ -174,8 +174,7 @@ class Simulation:
         self.control = control_params(scenario)
         self.laws = _user_laws(scenario)
         if scenario.simulation.loop == "compiled":
-            for bound in self.laws.values():  # a law that does not compile fails here
-                bound.law.compiled()
+            compile_laws(self.laws)  # a law that does not compile fails here
         self.initial_qpos, self.initial_qvel = self.planned_state(0.0)
         self.data.qpos[:] = self.initial_qpos
         self.data.qvel[:] = self.initial_qvel
@@ -429,6 +428,30 @@ def _user_laws(scenario: Scenario) -> dict[int, _BoundLaw]:
             law = laws.resolve(sec.law, kind)
             out[kind] = _BoundLaw(law, laws.law_vector(law, sec.law_params))
     return out
+
+
+#: The scenario field that selects each kind of law.
+LAW_FIELDS = {"control": "control.law", "contact": "ground.law"}
+
+
+def compile_laws(laws: dict[str, _BoundLaw] | Scenario) -> list[tuple[str, str, float]]:
+    """Compile the user laws (of a scenario, or :func:`_user_laws`'s) into their numba C
+    callbacks, as the compiled loop calls them: (field, reference, seconds) for each. A law
+    that does not compile raises :class:`hexapod.laws.LawError` naming the field, the law's
+    file and line and numba's reason (``hexapod validate`` and the run's start)."""
+    from hexapod import laws as L
+
+    if isinstance(laws, Scenario):
+        laws = _user_laws(laws)
+    done = []
+    for kind, bound in laws.items():
+        t0 = time.perf_counter()
+        try:
+            bound.law.compiled()
+        except L.LawError as err:
+            raise L.LawError(f"{LAW_FIELDS[kind]}: {err}") from None
+        done.append((LAW_FIELDS[kind], bound.law.ref, time.perf_counter() - t0))
+    return done
 
 
 #: Relative tolerance and iteration limit of the self-consistent Delta_max.

@@ -132,8 +132,51 @@ def test_bad_law_references_name_the_field_and_the_choices(tmp_path):
         "def law(leg, joint, x, p, out):\n    out[0] = {}['a']\n"
     )
     scn = scenario_from_dict({"control": {"law": f"{bad}:law"}}, ["simulation.duration_s=0.01"])
-    with pytest.raises(ValueError, match=r"does not compile with numba.*simulation\.loop: python"):
+    refused = r"(?s)does not compile with numba.*simulation\.loop: python"
+    with pytest.raises(ValueError, match=refused):
         simulate(scn)
+
+
+_UNCOMPILABLE = (
+    "from hexapod import laws as L\n\n\n@L.contact_law()\n"
+    "def law(leg, point, x, p, out):\n"
+    "    out[L.GO_AX] = 0.0\n"
+    "    out[L.GO_AZ] = x[L.GI_DEPTH].magnitude\n"
+)
+
+
+def test_a_law_numba_refuses_is_reported_with_its_line_and_construct(tmp_path):
+    bad = tmp_path / "soil_typo.py"
+    bad.write_text(_UNCOMPILABLE)
+    scn = scenario_from_dict({"ground": {"law": f"{bad}:law"}}, ["simulation.duration_s=0.01"])
+    with pytest.raises(ValueError) as err:
+        simulate(scn)
+    msg = str(err.value)
+    assert msg.startswith(f"ground.law: {bad}:law does not compile with numba"), msg
+    assert f"{bad}, line 7: Unknown attribute 'magnitude' of type float64" in msg
+    assert "out[L.GO_AZ] = x[L.GI_DEPTH].magnitude" in msg  # the offending source line
+    assert "Failed in nopython" not in msg and "During:" not in msg and "callback" not in msg
+    assert msg.count("\n") == 2  # compact: the reason, the source line, the advice
+
+
+def test_validate_compiles_user_laws_as_the_run_does(tmp_path, capsys):
+    from hexapod.cli import main
+
+    (tmp_path / "soil_typo.py").write_text(_UNCOMPILABLE)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("ground:\n  law: soil_typo.py:law\n")
+    assert main(["validate", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "ground.law:" in err and "soil_typo.py, line 7: Unknown attribute 'magnitude'" in err
+    good = tmp_path / "good.yaml"
+    good.write_text(f"base: {EXAMPLES / 'hunt_crossley.yaml'}\n")
+    assert main(["validate", str(good)]) == 0
+    out = capsys.readouterr().out
+    assert f"ground.law {EXAMPLES / 'hunt_crossley.py'}:law: compiles with numba (" in out
+    python = tmp_path / "python.yaml"
+    python.write_text("ground:\n  law: soil_typo.py:law\nsimulation:\n  loop: python\n")
+    assert main(["validate", str(python)]) == 0  # not compiled: the python loop runs it
+    assert "not compiled (simulation.loop: python" in capsys.readouterr().out
 
 
 def test_cli_runs_a_user_law_and_rejects_a_bad_one(tmp_path):
