@@ -503,6 +503,7 @@ class Scenario(_Section):
         problems += self._check_problems()
         problems += self._cost_problems()
         problems += _law_problems(self)
+        problems += _mass_problems(self.robot)
         if problems:
             raise _Inconsistent(problems)
         return self
@@ -711,6 +712,37 @@ def unknown_key_message(key: str, allowed: list[str]) -> str:
 
 _NUMBER_ERRORS = ("finite_number", "float_parsing", "float_type", "int_parsing", "int_type",
                   "int_from_float")  # fmt: skip
+
+
+def _mass_problems(rob: Robot) -> list[tuple[str, Any, str]]:
+    """A mass too small for MuJoCo at the body's size (its mass or an inertia below
+    mjMINVAL: the model would not compile), refused with the smallest allowed value."""
+    from hexapod.plant.model import MJ_MINVAL, smallest_masses
+
+    out = []
+    for name, (least, length) in smallest_masses(rob).items():
+        mass = getattr(rob, name)
+        if mass >= least:
+            continue
+        if length:
+            size = getattr(rob, length)
+            longest = size * math.sqrt(least / mass)
+            other = (f" (or robot.{length} >= {longest:.3g} m at this mass)"
+                     if longest <= _MAX_LENGTH_M else "")  # fmt: skip
+            why = (f"with robot.{length} = {size:g} m the link's least inertia (about its own "
+                   f"axis, {_INERTIA_EPS_TEXT} m L^2/12) is below MuJoCo's mjMINVAL = "
+                   f"{MJ_MINVAL:g} kg m^2 and the model cannot be built; allowed: at least "
+                   f"{least:.3g} kg at this length{other}")  # fmt: skip
+        else:
+            why = (f"each of the {rob.legs} body segments would hold {mass / rob.legs:.3g} kg, "
+                   f"its inertia below MuJoCo's mjMINVAL = {MJ_MINVAL:g} kg m^2 and the model "
+                   f"cannot be built; allowed: at least {least:.3g} kg")  # fmt: skip
+        out.append((f"robot.{name}", mass, f"too small for MuJoCo: {why}"))
+    return out
+
+
+_INERTIA_EPS_TEXT = "1e-6"  # hexapod.plant.model.INERTIA_EPS, as the message writes it
+_MAX_LENGTH_M = 10.0  # the link lengths' upper bound (Robot)
 
 
 def _law_problems(scn: Scenario) -> list[tuple[str, Any, str]]:

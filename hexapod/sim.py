@@ -142,7 +142,7 @@ class Simulation:
         if scenario.ground.max_penetration_m == "self_consistent":
             scenario, self.self_consistent, _ = self_consistent_scenario(scenario)
         self.scenario = scenario
-        self.model = mujoco.MjModel.from_xml_string(build_mjcf(scenario))
+        self.model = _compile_model(scenario)
         self.data = mujoco.MjData(self.model)
         m = self.model
         n = scenario.robot.legs
@@ -396,6 +396,24 @@ class Simulation:
             raise SimulationDiverged(
                 t, f"a foot is {depths.max():.3f} m deep in the soil (limit {MAX_DEPTH_M} m): "
                 "the soil cannot carry the robot; check ground parameters and dt")  # fmt: skip
+
+
+def _compile_model(scenario: Scenario) -> mujoco.MjModel:
+    """The MjModel of ``scenario``; MuJoCo's refusal of a body says which fields make it
+    (the scenario's validation refuses the known cases first, with the allowed values)."""
+    try:
+        return mujoco.MjModel.from_xml_string(build_mjcf(scenario))
+    except ValueError as err:
+        import re
+
+        text = " ".join(str(err).split())
+        found = re.search(r"Element name 'L\d+_(segment|thigh|shank|foot)'", text)
+        if found is None:
+            raise
+        part = found.group(1)
+        fields = ("robot.body_mass_kg" if part == "segment"
+                  else f"robot.{part}_mass_kg, robot.{part}_length_m")  # fmt: skip
+        raise ValueError(f"MuJoCo refused the {part} bodies built from {fields}: {text}") from None
 
 
 class _Kept:

@@ -67,6 +67,29 @@ def spine_links(legs: int) -> list[tuple[int, int]]:
     return sorted(links, key=lambda ab: (ab[0], ab[1]))
 
 
+#: MuJoCo's mjMINVAL: every moving body's mass and each of its principal inertias must be at
+#: least this (kg, kg m^2), or the model does not compile (tests/test_validation.py checks it
+#: against ``mujoco.mjMINVAL``).
+MJ_MINVAL = 1e-15
+
+
+def smallest_masses(robot) -> dict[str, tuple[float, str]]:
+    """The smallest mass [kg] MuJoCo accepts for each body of ``robot`` (a
+    :class:`~hexapod.scenario.Robot`) at its lengths, by field, with the length field it
+    depends on (or ''): its mass and each principal inertia at least :data:`MJ_MINVAL`. A
+    rod's least inertia is its axial INERTIA_EPS m L^2 / 12 (:func:`_rod_inertial`); a body
+    segment's the box's m (b^2 + c^2) / 3 of :data:`SEGMENT_HALF_SIZE`, the segment holding
+    M_b / n."""
+    a, b, c = SEGMENT_HALF_SIZE
+    box = min(b * b + c * c, a * a + c * c, a * a + b * b) / 3.0
+    out = {"body_mass_kg": (robot.legs * MJ_MINVAL / min(1.0, box), "")}
+    for part in ("thigh", "shank", "foot"):
+        length = getattr(robot, f"{part}_length_m")
+        rod = INERTIA_EPS * length * length / 12.0
+        out[f"{part}_mass_kg"] = (MJ_MINVAL / min(1.0, rod), f"{part}_length_m")
+    return out
+
+
 def _rod_inertial(parent, mass, length, axis):
     """Uniform rod of ``length`` along ``axis`` ('x' or 'z') starting at the body origin."""
     i = mass * length * length / 12.0
