@@ -38,6 +38,12 @@ from hexapod.vocabulary import timeseries_columns
 CHUNK_SAMPLES = 250  # timeseries rows handed to the observers at a time
 SAMPLES_PER_CALL = 25  # rows per call of the compiled loop (Ctrl-C latency)
 MAX_DEPTH_M = 0.05  # a point this deep in the soil means the run has diverged
+# The state's other bounds (hexapod.plant.loop.out_of_bounds), far beyond any walk: a state
+# beyond one has diverged, and the first one crossed is named.
+MAX_SLIDE_SPEED_M_S = 1e3  # a body segment's speed along x or z
+MAX_HINGE_RATE_RAD_S = 1e4  # a joint's rate
+MAX_HINGE_ANGLE_RAD = 4 * math.pi  # a joint's angle: two turns
+MAX_SPINE_STRETCH_M = 0.5  # a spine link's stretch (eq. 9: the two segments' displacement)
 
 
 class SimulationDiverged(RuntimeError):
@@ -46,7 +52,7 @@ class SimulationDiverged(RuntimeError):
     def __init__(self, t: float, cause: str):
         self.t = t
         self.cause = cause
-        super().__init__(f"simulation diverged at t = {t:.5f} s: {cause}")
+        super().__init__(f"simulation diverged at t = {t:.6g} s: {cause}")
 
 
 class SimulationInterrupted(KeyboardInterrupt):
@@ -238,6 +244,14 @@ class Simulation:
         rule[loop.RU_LEAD] = sim.touchdown_lead_s
         rule[loop.RU_SETTLE] = sim.contact_settle_s
         rule[loop.RU_MAXDEPTH] = MAX_DEPTH_M
+        rule[loop.RU_MAX_SLIDE_V], rule[loop.RU_MAX_HINGE_V] = (
+            MAX_SLIDE_SPEED_M_S,
+            MAX_HINGE_RATE_RAD_S,
+        )
+        rule[loop.RU_MAX_HINGE_Q], rule[loop.RU_MAX_SPINE] = (
+            MAX_HINGE_ANGLE_RAD,
+            MAX_SPINE_STRETCH_M,
+        )
         rule[loop.RU_GROWTH] = sim.step_growth
         rule[loop.RU_APPROACH] = sim.approach_fraction
         rule[loop.RU_ACCEL] = sim.approach_accel_m_s2
@@ -283,13 +297,19 @@ class Simulation:
             while clock[loop.CK_TICK] < scn.steps:
                 row0 = int(clock[loop.CK_ROW])
                 upto = min(CHUNK_SAMPLES, row0 + SAMPLES_PER_CALL)
-                run_steps(*args, upto, stepper)
+                try:
+                    run_steps(*args, upto, stepper)
+                except Exception as err:  # a user law raised on the Python loop
+                    from hexapod.plant.pyloop import LawRaised
+
+                    if not isinstance(err, LawRaised):
+                        raise
+                    raise SimulationDiverged(float(clock[loop.CK_TICK] * dt), str(err)) from None
                 row = int(clock[loop.CK_ROW])
                 done_samples += row - row0
                 if clock[loop.CK_STATUS] != loop.OK:
                     t = float(clock[loop.CK_TICK] * dt)
-                    self._check(t, warning, chunk[max(row - 1, 0)], d.qvel)
-                    raise SimulationDiverged(t, "the step loop flagged the state")
+                    raise self._diagnose(t, st.fault, warning, chunk[max(row - 1, 0)])
                 if row == CHUNK_SAMPLES:
                     self._flush(chunk, row, kept, sinks, shift)
                     clock[loop.CK_ROW] = 0
@@ -346,12 +366,13 @@ class Simulation:
         ids = {"control": None, "contact": None}
         vectors = {"control": np.zeros(1), "contact": np.zeros(1)}
         python = self.scenario.simulation.loop == "python"
-        registry = {}
+        registry, names = {}, {}
         for k, (kind, law) in enumerate(self.laws.items(), start=1):
             vectors[kind] = law.vector
             if python:
                 ids[kind] = k
                 registry[k] = law.law.function
+                names[k] = (kind, law.law.ref)
             else:
                 ids[kind] = int(law.law.compiled().address)
         par = kernel.Params(self.plan.gait_params, self.soil, self.control, ids["control"],
@@ -359,7 +380,7 @@ class Simulation:
         if python:
             from hexapod.plant.pyloop import python_run_steps
 
-            return par, python_run_steps(self.model, self.data, registry)
+            return par, python_run_steps(self.model, self.data, registry, names)
         if not self.laws:  # the built-in laws: the native object, no numba in the process
             from hexapod import native
 
@@ -379,23 +400,160 @@ class Simulation:
             for s in sinks:
                 s.write(block)
 
-    def _check(self, t, warn, last_row, qvel):
-        """Raise SimulationDiverged on NaN, a MuJoCo warning or a foot sunk into the soil."""
+    def _diagnose(self, t, fault, warn, last_row) -> SimulationDiverged:
+        """Why the step loop stopped: the first fault it recorded (a user law's non-finite
+        output; the state farthest out of its bounds when it left them), else MuJoCo's
+        warnings (with the dof), else a non-finite logged value."""
+        from hexapod.plant import kernel as K
+
+        code = int(fault[K.FT_CODE])
+        if code in (K.FAULT_CONTROL, K.FAULT_CONTACT):
+            return SimulationDiverged(float(fault[K.FT_T]), self._law_fault(fault))
+        if code != K.FAULT_NONE:
+            t_f, h = float(fault[K.FT_T]), float(fault[K.FT_H])
+            what = _state_fault(fault, self.scenario)
+            axis = None  # the axis of a spine link or a body slide named
+            if code == K.FAULT_SPINE:
+                axis = "xz"[int(fault[K.FT_OUTPUT])]
+            elif code == K.FAULT_RATE and int(fault[K.FT_INDEX]) < 2:
+                axis = "xz"[int(fault[K.FT_INDEX])]
+            return SimulationDiverged(t_f, f"{what}{self._stiff_spine_hint(h, axis)}")
         for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
                   mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADCTRL):  # fmt: skip
             if warn[int(w)]:
-                raise SimulationDiverged(
-                    t, f"MuJoCo warning {w.name} (non-finite or huge state); try a smaller "
-                    "simulation.dt_s or check the gains and soil parameters")  # fmt: skip
-        if not (np.isfinite(last_row).all() and np.isfinite(qvel).all()):
-            raise SimulationDiverged(t, "non-finite state; try a smaller simulation.dt_s")
-        n = self.scenario.robot.legs
-        legs = last_row[1 : 1 + n * kernel.NLEGCOL].reshape(n, kernel.NLEGCOL)
-        depths = legs[:, kernel.LC_DEPTH : kernel.LC_DEPTH + 2]  # heel, toe
-        if depths.max() > MAX_DEPTH_M:
-            raise SimulationDiverged(
-                t, f"a foot is {depths.max():.3f} m deep in the soil (limit {MAX_DEPTH_M} m): "
-                "the soil cannot carry the robot; check ground parameters and dt")  # fmt: skip
+                where = self._warning_place(w)
+                hint = self._stiff_spine_hint(float(self.model.opt.timestep)) or (
+                    "; try a smaller simulation.dt_s or check the gains and soil parameters"
+                )
+                return SimulationDiverged(
+                    t, f"MuJoCo warning {w.name}{where} (non-finite or huge state){hint}"
+                )
+        if not np.isfinite(last_row).all():
+            name = timeseries_columns(self.scenario.robot.legs)[
+                int(np.argmin(np.isfinite(last_row)))
+            ]
+            return SimulationDiverged(
+                t,
+                f"non-finite {name} in the row logged at t = "
+                f"{last_row[0]:.5f} s; try a smaller simulation.dt_s",
+            )
+        return SimulationDiverged(t, "the step loop flagged the state")
+
+    def _warning_place(self, w) -> str:
+        """Where MuJoCo's warning ``w`` was raised: its dof's joint, or its actuator."""
+        m = self.model
+        info = int(self.data.warning[int(w)].lastinfo)
+        if w == mujoco.mjtWarning.mjWARN_BADCTRL:
+            if 0 <= info < m.nu:
+                return f" at actuator {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, info)}"
+            return ""
+        if 0 <= info < m.nv:
+            joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.dof_jntid[info]))
+            return f" at dof {info} ({joint})"
+        return ""
+
+    def _law_fault(self, fault) -> str:
+        """A user law's non-finite output, named: the law, the leg, the joint or point, the
+        output, the time and the law's inputs."""
+        from hexapod import laws as L
+        from hexapod.plant import kernel as K
+
+        control = int(fault[K.FT_CODE]) == K.FAULT_CONTROL
+        kind, field = ("control", "control.law") if control else ("contact", "ground.law")
+        names_in, names_out = ((L.CONTROL_INPUTS, L.CONTROL_OUTPUTS) if control
+                               else (L.CONTACT_INPUTS, L.CONTACT_OUTPUTS))  # fmt: skip
+        leg, index = int(fault[K.FT_LEG]), int(fault[K.FT_INDEX])
+        part = ("joint " + ("hip", "knee", "ankle")[index] if control
+                else "point " + ("heel", "toe")[index])  # fmt: skip
+        inputs = ", ".join(f"{n}={fault[K.FT_X + k]:.6g}" for k, n in enumerate(names_in))
+        ref = self.laws[kind].law.ref
+        return (f"the {kind} law {ref} ({field}) returned {names_out[int(fault[K.FT_OUTPUT])]} "
+                f"= {fault[K.FT_VALUE]} for leg {leg + 1} (L{leg + 1}), {part} (index {index}), "
+                f"in the step from t = {fault[K.FT_T]:.6g} s (h = {fault[K.FT_H]:.3g} s); its "
+                f"inputs: {inputs}; a law must return finite numbers for every input it is "
+                "given (the step loop stopped there)")  # fmt: skip
+
+    def _stiff_spine_hint(self, h: float, prefer: str | None = None) -> str:
+        """When the step ``h`` [s] is longer than the spine's springs allow (MuJoCo
+        integrates them explicitly, semi-implicit Euler: stable while h omega < 2 for the
+        spine's highest mode omega), what to change (the springs along ``prefer``, 'x' or
+        'z', if they are too stiff, else the stiffer); else ''."""
+        rob = self.scenario.robot
+        worst = None
+        for axis in (prefer, "x", "z") if prefer else ("x", "z"):
+            k = getattr(rob, f"body_stiffness_{axis}_N_m")
+            if k <= 0:
+                continue
+            h_max = 2.0 / spine_omega_max(rob, k)
+            if h > 0.9 * h_max and (worst is None or (axis != prefer and h_max < worst[1])):
+                worst = (axis, h_max, k)
+                if axis == prefer:
+                    break
+        if worst is None:
+            return ""
+        axis, h_max, k = worst
+        return (
+            f"; robot.body_stiffness_{axis}_N_m = {k:g} N/m is too stiff for steps of "
+            f"{h:.3g} s: MuJoCo integrates the spine's springs explicitly, stable only for "
+            f"steps below about {h_max:.3g} s (2 / omega, omega the spine's highest mode "
+            "with the segments' masses); set simulation.dt_s (and simulation.dt_max_s) "
+            "below that or make the spine softer"
+        )
+
+
+def spine_omega_max(rob, k: float) -> float:
+    """The highest angular frequency [rad/s] of the spine's springs of stiffness ``k``
+    [N/m] between the segments, each moving with its leg (segment plus leg masses): the
+    square root of the largest eigenvalue of M^-1 K over the ladder of eq. (9)."""
+    from hexapod.plant.model import spine_links
+
+    n = rob.legs
+    stiff = np.zeros((n, n))
+    for a, b in spine_links(n):
+        stiff[a, a] += k
+        stiff[b, b] += k
+        stiff[a, b] -= k
+        stiff[b, a] -= k
+    m = rob.body_mass_kg / n + rob.thigh_mass_kg + rob.shank_mass_kg + rob.foot_mass_kg
+    return float(np.sqrt(max(np.linalg.eigvalsh(stiff / m).max(), 0.0)))
+
+
+_DOFS = ("body_x", "body_z", "hip", "knee", "ankle")
+
+
+def _state_fault(fault, scenario: Scenario) -> str:
+    """The state that left its bounds (hexapod.plant.loop.out_of_bounds), in words."""
+    from hexapod.plant import kernel as K
+
+    code, leg, index = int(fault[K.FT_CODE]), int(fault[K.FT_LEG]), int(fault[K.FT_INDEX])
+    value, bound, t = float(fault[K.FT_VALUE]), float(fault[K.FT_BOUND]), float(fault[K.FT_T])
+    at = f"at t = {t:.6g} s (a step of {float(fault[K.FT_H]):.3g} s)"
+    name = f"L{leg + 1}_{_DOFS[index]}" if code in (K.FAULT_RATE, K.FAULT_ANGLE) else ""
+    if code == K.FAULT_RATE and index < 2:
+        axis = _DOFS[index][-1]
+        return (f"the body segment of leg {leg + 1} ({name}) moved along {axis} at {value:.3g} "
+                f"m/s {at} (bound {bound:g} m/s)")  # fmt: skip
+    if code == K.FAULT_RATE:
+        return (f"the {_DOFS[index]} of leg {leg + 1} ({name}) turned at {value:.3g} rad/s {at} "
+                f"(bound {bound:g} rad/s)")  # fmt: skip
+    if code == K.FAULT_ANGLE:
+        return (f"the {_DOFS[index]} of leg {leg + 1} ({name}) turned to {value:.3g} rad {at} "
+                f"(bound {bound:.3g} rad, two turns)")  # fmt: skip
+    if code == K.FAULT_SPINE:
+        axis = "xz"[int(fault[K.FT_OUTPUT])]
+        return (f"the spine link between segments {leg + 1} and {index + 1} "
+                f"(spine_{leg + 1}_{index + 1}_{axis}) stretched {value:.3g} m along {axis} "
+                f"{at} (bound {bound:g} m)")  # fmt: skip
+    if code == K.FAULT_DEPTH:
+        point = ("heel", "toe")[index]
+        return (f"the {point} of leg {leg + 1} is {value:.3g} m deep in the soil {at} (bound "
+                f"{bound:g} m): the soil cannot carry the robot; check the ground parameters "
+                "and the step")  # fmt: skip
+    return (
+        f"the step's error estimate is not finite ({value}) even at the shortest step, "
+        f"from t = {t:.6g} s (a step of {float(fault[K.FT_H]):.3g} s): the state blows up "
+        "within one step"
+    )
 
 
 def _compile_model(scenario: Scenario) -> mujoco.MjModel:

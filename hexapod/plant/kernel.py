@@ -175,6 +175,22 @@ NROWS = 12
 
 NLAW_IO = max(L.NCI, L.NGI, L.NCO, L.NGO)  # length of State.law_x and State.law_out
 
+# ``fault`` (float64): the first thing that went wrong in the run, read when it stops
+# (:func:`hexapod.sim.Simulation.run` names it): FT_CODE one of FAULT_* (0: nothing); a user
+# law's non-finite output: the leg, the joint (0 hip, 1 knee, 2 ankle) or point (0 heel, 1 toe),
+# the output's index (hexapod.laws.CONTROL_OUTPUTS / CONTACT_OUTPUTS), the step's start t [s]
+# and length h [s], the output's value and, from FT_X, the law's inputs ``x``; a state out of
+# its bounds (:func:`hexapod.plant.loop.out_of_bounds`): FT_LEG, FT_INDEX say which (per
+# code), FT_VALUE its value, FT_BOUND the bound.
+FT_CODE, FT_LEG, FT_INDEX, FT_OUTPUT, FT_T, FT_H, FT_VALUE, FT_BOUND, FT_X = range(9)
+NFAULT = FT_X + NLAW_IO
+FAULT_NONE, FAULT_CONTROL, FAULT_CONTACT = 0, 1, 2
+# states (hexapod.plant.loop): a dof's rate (FT_LEG leg, FT_INDEX its dof 0-4 within the leg:
+# body_x, body_z, hip, knee, ankle), a hinge's angle (same), a spine link's stretch (FT_LEG,
+# FT_INDEX its two legs, FT_OUTPUT 0 along x, 1 along z), a point's depth in the soil (FT_LEG,
+# FT_INDEX the point); the error estimate not finite at the shortest step
+FAULT_RATE, FAULT_ANGLE, FAULT_SPINE, FAULT_DEPTH, FAULT_STEP = 3, 4, 5, 6, 7
+
 #: Views of MjData the kernel reads and writes (MuJoCo's own arrays, no copies).
 MjArrays = namedtuple(
     "MjArrays",
@@ -191,7 +207,8 @@ Params = namedtuple(
 )
 #: State and scratch of the step (see the layouts above; :func:`new_state`).
 State = namedtuple(
-    "State", ("contact", "plan", "meas", "force", "work", "rows", "acc", "law_x", "law_out")
+    "State",
+    ("contact", "plan", "meas", "force", "work", "rows", "acc", "law_x", "law_out", "fault"),
 )
 
 
@@ -255,11 +272,27 @@ def sense_leg(i, h, mj, legs, st):
             work[ror + j, roc], work[ror + j, roc + 1] = np.cos(phi), np.sin(phi)
 
 
-def control_law(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, out):
+@_jit.njit(cache=True, _nrt=False)
+def law_fault(code, i, j, t, h, x, nx, out, nout, fault):
+    """Record a user law's first non-finite output in ``fault`` (FT_*), unless something was
+    recorded before. Called only when the outputs' sum is not finite."""
+    if fault[FT_CODE] != FAULT_NONE:
+        return
+    for k in range(nout):
+        if not np.isfinite(out[k]):
+            fault[FT_CODE], fault[FT_LEG], fault[FT_INDEX], fault[FT_OUTPUT] = code, i, j, k
+            fault[FT_T], fault[FT_H], fault[FT_VALUE] = t, h, out[k]
+            for c in range(nx):
+                fault[FT_X + c] = x[c]
+            return
+
+
+def control_law(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, out, fault):
     """The selected control law of joint j of leg i: (a, g, k, d, vt, limited) of
     :mod:`hexapod.laws`. ``law`` None: the built-in (parameters ``cp``); an int: the user
     law's callback at that address (parameters ``up``, its inputs and outputs through the
-    arrays ``x``, ``out``). The passive ankle is always the built-in spring-dashpot of eq. (8).
+    arrays ``x``, ``out``; a non-finite output is recorded in ``fault``, :func:`law_fault`).
+    The passive ankle is always the built-in spring-dashpot of eq. (8).
     Compiled, the choice is made by ``law``'s type (:func:`_control_law`): the built-in
     kernel holds no call through a pointer (an opaque call in the loop would cost a quarter
     of the step) and passes scalars."""
@@ -268,15 +301,19 @@ def control_law(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, 
     x[L.CI_T], x[L.CI_H], x[L.CI_Q], x[L.CI_QD] = t, h, q, qd
     x[L.CI_QREF], x[L.CI_QDREF], x[L.CI_JTF], x[L.CI_SUPPORT] = q_ref, qd_ref, jtf, support
     call_law(law, i, j, x, up, out)
-    return out[L.CO_A], out[L.CO_G], out[L.CO_K], out[L.CO_D], out[L.CO_VT], out[L.CO_LIMITED]
+    a, g, k, d = out[L.CO_A], out[L.CO_G], out[L.CO_K], out[L.CO_D]
+    vt, lim = out[L.CO_VT], out[L.CO_LIMITED]
+    if not np.isfinite(a + g + k + d + vt + lim):  # one test per call: NaN and inf propagate
+        law_fault(FAULT_CONTROL, i, j, t, h, x, L.NCI, out, L.NCO, fault)
+    return a, g, k, d, vt, lim
 
 
-def _control_law(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, out):
+def _control_law(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, out, fault):
     from numba import types
 
     if isinstance(law, types.NoneType):
 
-        def builtin(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, out):
+        def builtin(law, i, j, t, h, q, qd, q_ref, qd_ref, jtf, support, cp, up, x, out, fault):
             return paper_control_terms(j, h, q, qd, q_ref, qd_ref, cp)
 
         return builtin
@@ -305,14 +342,14 @@ def _sensed_jtf(law, i, j, work, force):
 def control_leg(i, t, h, par, st):
     """3. Controller: each joint's law (a, g, k, d, vt, limited) from the measured state,
     the plan at t + h and the sensed force at the step's start (J_F^T F_s)."""
-    meas, work, rows, x, out = st.meas, st.work, st.rows, st.law_x, st.law_out
+    meas, work, rows, x, out, fault = st.meas, st.work, st.rows, st.law_x, st.law_out, st.fault
     force, law, cp, up = st.force, par.control_law, par.cp, par.control_p
     support = st.plan[i, NPL + PL_SUPPORT]
     for j in range(3):
         jtf = sensed_jtf(law, i, j, work, force)
         a, g, k, d, vt, lim = control_law(
             law, i, j, t, h, meas[i, MS_Q + j], meas[i, MS_QD + j], meas[i, MS_QREF + j],
-            meas[i, MS_QDREF + j], jtf, support, cp, up, x, out,
+            meas[i, MS_QDREF + j], jtf, support, cp, up, x, out, fault,
         )  # fmt: skip
         work[W_LAW_A[0], W_LAW_A[1] + j] = a
         work[W_LAW_G[0], W_LAW_G[1] + j] = g
@@ -322,24 +359,28 @@ def control_leg(i, t, h, par, st):
         rows[R_LIMITED + j] = 1 if lim > 0.5 else 0
 
 
-def contact_law(law, i, p, x_rel, depth, vx, vz, h, sp, up, x, out):
+def contact_law(law, i, p, t, x_rel, depth, vx, vz, h, sp, up, x, out, fault):
     """The selected contact law of point p (heel 0, toe 1) of leg i: (a_x, a_z, c_x, c_z)
     of :mod:`hexapod.laws`. ``law`` None: the built-in (parameters ``sp``); an int: the
     user law's callback at that address (parameters ``up``; inputs and outputs through
-    ``x``, ``out``); chosen by type when compiled (:func:`_contact_law`)."""
+    ``x``, ``out``; a non-finite output is recorded in ``fault`` with the step's start t);
+    chosen by type when compiled (:func:`_contact_law`)."""
     if law is None:
         return S.paper_soil_terms(x_rel, depth, h, sp)
     x[L.GI_XREL], x[L.GI_DEPTH], x[L.GI_VX], x[L.GI_VZ], x[L.GI_H] = x_rel, depth, vx, vz, h
     call_law(law, i, p, x, up, out)
-    return out[L.GO_AX], out[L.GO_AZ], out[L.GO_CX], out[L.GO_CZ]
+    a_x, a_z, c_x, c_z = out[L.GO_AX], out[L.GO_AZ], out[L.GO_CX], out[L.GO_CZ]
+    if not np.isfinite(a_x + a_z + c_x + c_z):
+        law_fault(FAULT_CONTACT, i, p, t, h, x, L.NGI, out, L.NGO, fault)
+    return a_x, a_z, c_x, c_z
 
 
-def _contact_law(law, i, p, x_rel, depth, vx, vz, h, sp, up, x, out):
+def _contact_law(law, i, p, t, x_rel, depth, vx, vz, h, sp, up, x, out, fault):
     from numba import types
 
     if isinstance(law, types.NoneType):
 
-        def builtin(law, i, p, x_rel, depth, vx, vz, h, sp, up, x, out):
+        def builtin(law, i, p, t, x_rel, depth, vx, vz, h, sp, up, x, out, fault):
             return S.paper_soil_terms(x_rel, depth, h, sp)
 
         return builtin
@@ -427,7 +468,8 @@ def contact_leg(i, t, h, mj, legs, par, st):
             contact[i, p, ST_HAS_X0] = 1.0
             contact[i, p, ST_T_TOUCH] = t
         x0 = contact[i, p, ST_X0] if rows[xon + p] == 1 else px
-        a_x, a_z, c_x, c_z = contact_law(law, i, p, px - x0, depth, vx, vz, h, sp, up, x, out)
+        a_x, a_z, c_x, c_z = contact_law(law, i, p, t, px - x0, depth, vx, vz, h, sp, up, x, out,
+                                         st.fault)  # fmt: skip
         work[ar, ac + rx], work[ar, ac + rz] = a_x, a_z
         work[cr, cc + rx], work[cr, cc + rz] = c_x, c_z
     return deepest
@@ -782,6 +824,7 @@ def new_state(n_legs: int) -> State:
         acc=np.zeros((n_legs, NACC)),
         law_x=np.zeros(NLAW_IO),
         law_out=np.zeros(NLAW_IO),
+        fault=np.zeros(NFAULT),
     )
 
 

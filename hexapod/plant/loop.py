@@ -62,10 +62,13 @@ MODE_RULES, MODE_ERROR = 0, 1  # (a fixed step: the rules with coarse = 1 tick)
 # after a touchdown [s/s], approach fraction [-], approach acceleration bound [m/s^2]; the
 # error control's relative tolerance [-], absolute tolerances on positions [m, rad],
 # velocities [m/s, rad/s] and the sensed forces [N], the controller's safety factor and its
-# bounds on the step's growth and shrink per step [-].
+# bounds on the step's growth and shrink per step [-]; the state's bounds (out_of_bounds):
+# a body slide's rate [m/s], a hinge's rate [rad/s] and angle [rad], a spine link's stretch
+# [m] (and RU_MAXDEPTH).
 RU_DT, RU_LEAD, RU_SETTLE, RU_MAXDEPTH, RU_GROWTH, RU_APPROACH, RU_ACCEL = 0, 1, 2, 3, 4, 5, 6
 RU_RTOL, RU_ATOL_Q, RU_ATOL_V, RU_ATOL_F, RU_SAFETY, RU_GROW, RU_SHRINK = 7, 8, 9, 10, 11, 12, 13
-NRU = 14
+RU_MAX_SLIDE_V, RU_MAX_HINGE_V, RU_MAX_HINGE_Q, RU_MAX_SPINE = 14, 15, 16, 17
+NRU = 18
 # The error control's own state between calls (float64 ``Stepper.ctl``): the proposed step
 # [ticks], the last accepted step's error norm [-].
 EC_H, EC_ERR = 0, 1
@@ -166,23 +169,88 @@ def _mean_hip_x(qpos, body_dofs, hip_x0):
 
 
 @_jit.njit(cache=True, inline="always")
-def _diverged(warning, log, log_row, qvel, n, max_depth):
-    """The state is lost: MuJoCo's warnings, and on a sample step a non-finite value or a
-    point deeper than ``max_depth`` [m] in the row just logged."""
-    bad = warning[_BADQACC] > 0 or warning[_BADCTRL] > 0
+def _worse(r, worst):
+    """Whether the bound ratio ``r`` beats ``worst`` (a NaN beats any number, not a NaN)."""
+    if r != r:
+        return worst == worst
+    return r > worst
+
+
+@_jit.njit(cache=True, inline="always")
+def out_of_bounds(t, h, qpos, qvel, legs, st, rule):
+    """Whether the state at the end of an accepted step is out of its bounds; if it is and
+    nothing was recorded before, the state farthest out of its bound (|value| / bound, a
+    NaN first) goes into ``st.fault`` (hexapod.plant.kernel.FAULT_*): a dof's rate (a body
+    slide's or a hinge's), a hinge's angle, a spine link's stretch (the difference of its
+    two segments' slides, the links of hexapod.plant.model.spine_links) or a heel's or
+    toe's depth in the soil (at the step's start). A user law's fault, recorded by the
+    kernel, counts as out of bounds."""
+    fault = st.fault
+    if fault[K.FT_CODE] != K.FAULT_NONE:
+        return True
+    inv_vs, inv_vh = 1.0 / rule[RU_MAX_SLIDE_V], 1.0 / rule[RU_MAX_HINGE_V]
+    inv_qh, inv_sp, inv_d = (
+        1.0 / rule[RU_MAX_HINGE_Q],
+        1.0 / rule[RU_MAX_SPINE],
+        1.0 / rule[RU_MAXDEPTH],
+    )
+    ix, contact = legs.ix, st.contact
+    n = ix.shape[0]
+    worst = 1.0
+    code, a, b, c = 0, 0, 0, 0
+    value = 0.0
+    for i in range(n):
+        for k in range(5):
+            dof = ix[i, K.IX_DOF + k]
+            r = abs(qvel[dof]) * (inv_vs if k < 2 else inv_vh)
+            if _worse(r, worst):
+                worst, code, a, b, c, value = r, K.FAULT_RATE, i, k, 0, qvel[dof]
+            if k >= 2:
+                r = abs(qpos[dof]) * inv_qh
+                if _worse(r, worst):
+                    worst, code, a, b, c, value = r, K.FAULT_ANGLE, i, k, 0, qpos[dof]
+        for step in range(1, 3):  # the spine links to legs i + 1 (a pair) and i + 2 (a side)
+            j = i + step
+            if j >= n or (step == 1 and i % 2 == 1):
+                continue
+            for axis in range(2):
+                s = qpos[ix[i, K.IX_DOF + axis]] - qpos[ix[j, K.IX_DOF + axis]]
+                r = abs(s) * inv_sp
+                if _worse(r, worst):
+                    worst, code, a, b, c, value = r, K.FAULT_SPINE, i, j, axis, s
+        for p in range(2):
+            r = -contact[i, p, K.ST_Z] * inv_d
+            if _worse(r, worst):
+                worst, code, a, b, c, value = r, K.FAULT_DEPTH, i, p, 0, -contact[i, p, K.ST_Z]
+    if code == 0:
+        return False
+    fault[K.FT_CODE], fault[K.FT_LEG], fault[K.FT_INDEX], fault[K.FT_OUTPUT] = code, a, b, c
+    fault[K.FT_T], fault[K.FT_H], fault[K.FT_VALUE] = t, h, value
+    if code == K.FAULT_RATE:
+        fault[K.FT_BOUND] = rule[RU_MAX_SLIDE_V] if b < 2 else rule[RU_MAX_HINGE_V]
+    elif code == K.FAULT_ANGLE:
+        fault[K.FT_BOUND] = rule[RU_MAX_HINGE_Q]
+    elif code == K.FAULT_SPINE:
+        fault[K.FT_BOUND] = rule[RU_MAX_SPINE]
+    else:
+        fault[K.FT_BOUND] = rule[RU_MAXDEPTH]
+    return True
+
+
+@_jit.njit(cache=True, inline="always")
+def _diverged(t, h, warning, log, log_row, qpos, qvel, legs, st, rule):
+    """The state is lost: a state out of its bounds or a user law's fault
+    (:func:`out_of_bounds`), MuJoCo's warnings, and on a sample step a non-finite value in
+    the row just logged."""
+    bad = out_of_bounds(t, h, qpos, qvel, legs, st, rule)
+    if warning[_BADQACC] > 0 or warning[_BADCTRL] > 0:
+        bad = True
     if log_row >= 0:
         if warning[_BADQPOS] > 0 or warning[_BADQVEL] > 0:
             bad = True
         out = log[log_row]
         for c in range(out.shape[0]):
             if not np.isfinite(out[c]):
-                bad = True
-        for c in range(qvel.shape[0]):
-            if not np.isfinite(qvel[c]):
-                bad = True
-        for i in range(n):
-            col = 1 + i * K.NLEGCOL + K.LC_DEPTH
-            if out[col] > max_depth or out[col + 1] > max_depth:
                 bad = True
     return bad
 
@@ -363,7 +431,7 @@ def error_steps(
     """
     tps, end, w0, w1 = sched[SC_TPS], sched[SC_END], sched[SC_W0], sched[SC_W1]
     hmax = sched[SC_COARSE]
-    dt, max_depth = rule[RU_DT], rule[RU_MAXDEPTH]
+    dt = rule[RU_DT]
     rtol, atol_q, atol_v, atol_f = rule[RU_RTOL], rule[RU_ATOL_Q], rule[RU_ATOL_V], rule[RU_ATOL_F]
     safety, grow, shrink = rule[RU_SAFETY], rule[RU_GROW], rule[RU_SHRINK]
     qpos, qvel, contact, hip_x0 = mj.qpos, mj.qvel, st.contact, legs.hip_x0
@@ -468,6 +536,9 @@ def error_steps(
                 hc = nt * max(shrink, min(1.0, f))
                 cap = end
                 if nt <= 2 and not np.isfinite(err):
+                    if st.fault[K.FT_CODE] == K.FAULT_NONE:
+                        st.fault[K.FT_CODE], st.fault[K.FT_T] = K.FAULT_STEP, t
+                        st.fault[K.FT_H], st.fault[K.FT_VALUE] = nt * dt, err
                     clock[CK_STATUS] = DIVERGED
                     break
                 continue
@@ -512,7 +583,7 @@ def error_steps(
         tick += used
         if log_row >= 0:
             row += 1
-        if _diverged(warning, log, log_row, qvel, n, max_depth):
+        if _diverged(tick * dt, used * dt, warning, log, log_row, qpos, qvel, legs, st, rule):
             clock[CK_STATUS] = DIVERGED
             break
     ctl[EC_H] = hc
@@ -528,12 +599,11 @@ def rule_steps(
     coarse step is one tick)."""
     tps, end, w0, w1 = sched[SC_TPS], sched[SC_END], sched[SC_W0], sched[SC_W1]
     coarse = sched[SC_COARSE]
-    dt, lead, settle, max_depth = rule[RU_DT], rule[RU_LEAD], rule[RU_SETTLE], rule[RU_MAXDEPTH]
+    dt, lead, settle = rule[RU_DT], rule[RU_LEAD], rule[RU_SETTLE]
     growth, approach = rule[RU_GROWTH], rule[RU_APPROACH]
     approach_accel = rule[RU_ACCEL]
     qpos, qvel, contact, hip_x0 = mj.qpos, mj.qvel, st.contact, legs.hip_x0
     body_dofs = legs.ix[:, K.IX_DOF]
-    n = legs.ix.shape[0]
     tick = clock[CK_TICK]
     row = clock[CK_ROW]
     while tick < end and row < max_row:
@@ -582,7 +652,7 @@ def rule_steps(
         tick += nt
         if log_row >= 0:
             row += 1
-        if _diverged(warning, log, log_row, qvel, n, max_depth):
+        if _diverged(tick * dt, h, warning, log, log_row, qpos, qvel, legs, st, rule):
             clock[CK_STATUS] = DIVERGED
             break
     clock[CK_TICK] = tick

@@ -72,14 +72,25 @@ def _python(fn, overrides: dict, done: dict):
     return out
 
 
-def python_run_steps(model: mujoco.MjModel, data: mujoco.MjData, laws: dict[int, object]):
+class LawRaised(Exception):
+    """A user law raised on the Python loop; the message names the law, the leg, the joint
+    or point, its inputs and where in the law it raised."""
+
+
+def python_run_steps(
+    model: mujoco.MjModel, data: mujoco.MjData, laws: dict[int, object], names=None
+):
     """A Python function with :func:`~hexapod.plant.loop.run_steps`'s signature and effect.
 
-    ``laws`` maps the ``Params.law`` ids to the plain Python law functions.
+    ``laws`` maps the ``Params.law`` ids to the plain Python law functions, ``names`` (if
+    given) to (kind, reference) of each, for :class:`LawRaised`.
     """
 
     def call_law(address, a, b, x, p, out):
-        laws[int(address)](int(a), int(b), x, p, out)
+        try:
+            laws[int(address)](int(a), int(b), x, p, out)
+        except Exception as err:
+            raise LawRaised(_raised(err, (names or {}).get(int(address)), a, b, x)) from err
 
     overrides = {
         "mj_step1": lambda m_addr, d_addr: mujoco.mj_step1(model, data),
@@ -88,3 +99,23 @@ def python_run_steps(model: mujoco.MjModel, data: mujoco.MjData, laws: dict[int,
         "call_law": call_law,
     }
     return _python(loop.run_steps, overrides, {})
+
+
+def _raised(err: Exception, name, a, b, x) -> str:
+    import traceback
+
+    from hexapod import laws as L
+
+    kind, ref = name if name else ("user", "law")
+    control = kind == "control"
+    part = (f"joint {('hip', 'knee', 'ankle')[int(b)]}" if control
+            else f"point {('heel', 'toe')[int(b)]}")  # fmt: skip
+    names = L.CONTROL_INPUTS if control else L.CONTACT_INPUTS
+    inputs = ", ".join(f"{n}={float(x[k]):.6g}" for k, n in enumerate(names))
+    frames = traceback.extract_tb(err.__traceback__)
+    where = f" at {frames[-1].filename}, line {frames[-1].lineno}" if frames else ""
+    field = "control.law" if control else "ground.law"
+    return (
+        f"the {kind} law {ref} ({field}) raised {type(err).__name__}: {err}{where}, for "
+        f"leg {int(a) + 1} (L{int(a) + 1}), {part}; its inputs: {inputs}"
+    )
