@@ -193,6 +193,27 @@ def settings_text(conv: dict[str, Any]) -> str:
     return f"{_tightened_fields(conv)} / {round(1 / factor) if factor else 0}"
 
 
+def step_text(scn: Scenario, metrics: dict[str, Any] | None = None) -> str:
+    """The step scheme of a scenario in words (a run's header, ``comparison.md``): under
+    error control the tolerance and the step range, which is not a fixed step; with a run's
+    ``metrics``, also the mean step it took (simulated time / accepted steps)."""
+    sim = scn.simulation
+    if sim.stepping == "error":
+        tol = sim.tolerance
+        text = (f"error-controlled steps of {sim.dt_s:g}-{scn.coarse_ticks * sim.dt_s:g} s "
+                f"(rtol {tol.rtol:g}, atol {tol.atol_m:g} m, {tol.atol_m_s:g} m/s, "
+                f"{tol.atol_N:g} N)")  # fmt: skip
+    elif scn.coarse_ticks == 1:
+        text = f"fixed steps of {sim.dt_s:g} s"
+    else:
+        text = (f"steps of {scn.coarse_ticks * sim.dt_s:g} s by the step rules, {sim.dt_s:g} s "
+                "at contact events")  # fmt: skip
+    steps, t = (metrics or {}).get("steps"), (metrics or {}).get("simulated_s")
+    if scn.coarse_ticks > 1 and isinstance(steps, int) and steps > 0 and isinstance(t, int | float):
+        text += f", mean step {t / steps:.3g} s over {steps} steps"
+    return text
+
+
 def verdict(conv: dict[str, Any]) -> str:
     """One line: within tolerance (and the worst index), or NOT within and which are not."""
     status = conv.get("status", "ok")
@@ -228,8 +249,8 @@ def format_check(conv: dict[str, Any], title: str = "convergence check") -> str:
     for key, e in (conv.get("indices") or {}).items():
         ix = V.index(key)
         d = e.get("relative_difference")
-        rows.append((ix.label + (f" {ix.symbol}" if ix.symbol else ""), ix.text(e.get("value")),
-                     ix.text(e.get("tightened")), ix.shown_unit,
+        unit, (run, tight) = ix.row([e.get("value"), e.get("tightened")])
+        rows.append((ix.label + (f" {ix.symbol}" if ix.symbol else ""), run, tight, unit,
                      f"{100 * d:+.3f} %" if d is not None else "-",
                      f"{100 * e['tolerance']:g} %",
                      "ok" if e.get("within") else "NOT within"))  # fmt: skip

@@ -228,17 +228,47 @@ class Index:
         return value * self.scale
 
     def text(self, value: Any) -> str:
-        """The value formatted for a report (``-`` for a missing one)."""
+        """The value formatted for a report in the display unit (``-`` for a missing one;
+        a table or summary formats with :meth:`row`)."""
+        return self._text(value, self.scale)
+
+    def _text(self, value: Any, scale: float) -> str:
         if value is None:
             return "-"
         if isinstance(value, str):
             return value
         if isinstance(value, bool):
             return "yes" if value else "no"
-        if isinstance(value, int) and not isinstance(value, bool) and self.scale == 1.0:
+        if isinstance(value, int) and scale == 1.0:
             return str(value)
-        v = float(value) * self.scale
+        v = float(value) * scale
         return format(v, self.fmt) if math.isfinite(v) else str(v)
+
+    def units(self) -> tuple[tuple[str, float], ...]:
+        """The (unit, scale) pairs a report may show the index in, smallest unit first: a
+        length shown in um or mm (``um``, ``mm/cycle``, ...) may be shown in um, mm or m
+        (the same for its rates); any other index in its display unit only."""
+        si, shown = self.unit, self.shown_unit
+        if si.startswith("m") and shown in ("u" + si, "m" + si):
+            return (("u" + si, 1e6), ("m" + si, 1e3), (si, 1.0))
+        return ((shown, self.scale),)
+
+    def row(self, values: list[Any]) -> tuple[str, list[str]]:
+        """The unit and the texts of ``values`` shown side by side (a table row, a summary
+        line): the display unit, unless a smaller or larger one of :meth:`units` reads
+        better, i.e. the smallest in which the largest value is below 1000 once formatted
+        (43.7 mm, not 4.37e+04 um; 12 um, not 0.012 mm). Every report of indices formats
+        them here."""
+        choices = self.units()
+        unit, scale = self.shown_unit, self.scale
+        numbers = [float(v) for v in values if isinstance(v, int | float)
+                   and not isinstance(v, bool) and math.isfinite(v)]  # fmt: skip
+        if len(choices) > 1:
+            largest = max((abs(v) for v in numbers), default=0.0)
+            if largest > 0.0:  # (else nothing to go by: the display unit)
+                fits = [c for c in choices if abs(float(format(largest * c[1], self.fmt))) < 1000]
+                unit, scale = fits[0] if fits else choices[-1]
+        return unit, [self._text(v, scale) for v in values]
 
 
 _PCT = {"display_unit": "%", "scale": 100.0, "fmt": ".3g"}

@@ -261,3 +261,80 @@ def test_a_script_without_its_main_guard_gets_a_clear_error(tmp_path):
                          cwd=tmp_path, timeout=300)  # fmt: skip
     assert res.returncode == 0, res.stderr[-2000:]
     assert (tmp_path / "o" / "comparison.csv").exists()
+
+
+def _synthetic_comparison(names=("paper_motor_ankle", "b")):
+    """A Comparison of the committed baseline's indices (no run), penetration 43.7 mm in the
+    first scenario and 30 um in the second."""
+    from hexapod.runner import RunOutcome
+    from hexapod.studies.compare import Comparison
+
+    base = json.loads((ROOT / "tests" / "baselines" / "paper_motor_ankle_short.json").read_text())
+    flat = V.flatten(base)
+    values = {k: [flat.get(k), flat.get(k)] for k in V.COMPARED}
+    values["max_penetration_m"] = [0.0437, 3e-5]
+    table = [{"index": V.index(k).label, "key": k, "unit": V.index(k).row(v)[0],
+              "si_unit": V.index(k).unit, "values": v,
+              "ratios": [1.0, None if not v[0] else v[1] / v[0]]}
+             for k, v in values.items()]  # fmt: skip
+    outcomes = [RunOutcome(Path(n), "ok", base) for n in names]
+    return Comparison(Path("."), list(names), outcomes, table)
+
+
+def test_format_table_columns_line_up_for_every_row():
+    """Issue 25, 12: the 'mm/cycle' row was 4 characters right of the others (the unit
+    column was 4 wide). Every row's unit starts under 'unit' and every value and ratio ends
+    under its heading's end."""
+    cmp = _synthetic_comparison()
+    lines = cmp.format_table().splitlines()
+    head, rule, rows = lines[0], lines[1], lines[2:]
+    assert len(rows) == len(V.COMPARED) and set(rule.strip()) == {"-"}
+    unit_at = head.index("  unit") + 2
+    ends = [head.index(n) + len(n) for n in cmp.names] + [head.index("ratio 2") + 7]
+    assert len(rule) == len(head)
+    for line, r in zip(rows, cmp.table, strict=True):
+        assert len(line) == len(head), line
+        assert line[unit_at:].startswith(r["unit"]) and line[unit_at - 1] == " ", line
+        for end in ends:  # right-aligned: a character at the end, a space after it
+            assert line[end - 1] != " " and (end == len(line) or line[end] == " "), line
+    drift = next(line for line in rows if line.lstrip().startswith("hip x drift per cycle"))
+    assert "mm/cycle" in drift
+
+
+def test_lengths_are_shown_in_the_unit_their_magnitude_needs(tmp_path):
+    """Issue 25, 6d: a 43.7 mm penetration printed as '4.37e+04 um'. Every report of indices
+    picks the unit by the row's magnitude (Index.row): the compare table, comparison.md,
+    the run summary."""
+    from hexapod.cli import format_summary
+    from hexapod.studies.compare import _write_markdown
+
+    ix = V.index("max_penetration_m")
+    assert ix.row([0.0437, 3e-5]) == ("mm", ["43.7", "0.03"])
+    assert ix.row([3e-5]) == ("um", ["30"])
+    assert V.index("hip_error_rms_x_m").row([0.9996]) == ("m", ["1"])  # 999.6 mm rounds up
+    assert V.index("energy_per_distance_J_m").row([564.49]) == ("J/m", ["564.5"])
+    cmp = _synthetic_comparison()
+    table = cmp.format_table()
+    pen = next(line for line in table.splitlines() if "max penetration" in line)
+    assert pen.split()[2:5] == ["mm", "43.7", "0.03"] and "e+0" not in table
+    cmp.out = tmp_path
+    _write_markdown(cmp, paper_scenarios())
+    md = (tmp_path / "comparison.md").read_text()
+    assert "| max penetration | mm | 43.7 | 0.03 |" in md and "e+0" not in md
+    metrics = dict(cmp.outcomes[0].metrics, max_penetration_m=0.0437)
+    line = next(x for x in format_summary(metrics).splitlines() if "max penetration" in x)
+    assert line.split()[-3:] == ["43.7", "mm", "max_penetration_m"]
+    metrics["max_penetration_m"] = 3.2e-5
+    line = next(x for x in format_summary(metrics).splitlines() if "max penetration" in x)
+    assert line.split()[-3:] == ["32", "um", "max_penetration_m"]
+
+
+def test_comparison_md_names_the_step_scheme_not_a_fixed_dt(paper_comparison):
+    """Issue 25, 6b: 'dt 2.5e-06 s' read as a fixed step. The error-controlled scheme is
+    named with its tolerance, its step range and the mean step the run took."""
+    md = (paper_comparison.out / "comparison.md").read_text()
+    assert "dt 2.5e-06 s" not in md and ", dt " not in md
+    m = paper_comparison.outcomes[0].metrics
+    mean = m["simulated_s"] / m["steps"]
+    assert "error-controlled steps of 2e-05-" in md and " s (rtol " in md  # SHORT: dt_s 2e-5
+    assert f"mean step {mean:.3g} s over {m['steps']} steps" in md

@@ -39,16 +39,20 @@ class Comparison:
         return all(o.status == "ok" for o in self.outcomes)
 
     def format_table(self) -> str:
-        w0 = max(len(r["index"]) for r in self.table)
-        w = max(12, *(len(n) for n in self.names))
-        head = f"  {'index':<{w0}}  {'unit':<4}" + "".join(f"  {n:>{w}}" for n in self.names)
+        """The table as the CLI prints it: one row per index, its unit (chosen by the row's
+        magnitude, :meth:`hexapod.vocabulary.Index.row`), each run's value, the ratios to
+        the first run; every column aligned."""
+        cells = [(r["index"], *V.index(r["key"]).row(r["values"])) for r in self.table]
+        w0 = max(len("index"), *(len(c[0]) for c in cells))
+        wu = max(len("unit"), *(len(c[1]) for c in cells))
+        w = max(12, *(len(n) for n in self.names), *(len(t) for c in cells for t in c[2]))
+        head = f"  {'index':<{w0}}  {'unit':<{wu}}" + "".join(f"  {n:>{w}}" for n in self.names)
         head += "".join(f"  {'ratio ' + str(i + 2):>9}" for i in range(len(self.names) - 1))
         lines = [head, "  " + "-" * (len(head) - 2)]
-        for r in self.table:
-            ix = V.index(r["key"])
-            vals = "".join(f"  {ix.text(v):>{w}}" for v in r["values"])
+        for (label, unit, texts), r in zip(cells, self.table, strict=True):
+            vals = "".join(f"  {t:>{w}}" for t in texts)
             ratios = "".join(f"  {_fmt(x, ratio=True):>9}" for x in r["ratios"][1:])
-            lines.append(f"  {r['index']:<{w0}}  {r['unit']:<4}{vals}{ratios}")
+            lines.append(f"  {label:<{w0}}  {unit:<{wu}}{vals}{ratios}")
         lines += [f"  {line}" for line in self.convergence_lines()]
         return "\n".join(lines)
 
@@ -165,7 +169,7 @@ def compare(
             {
                 "index": ix.label,
                 "key": key,
-                "unit": ix.shown_unit,
+                "unit": ix.row(vals)[0],  # the reports' unit of this row
                 "si_unit": ix.unit,
                 "values": vals,
                 "ratios": ratios,
@@ -252,6 +256,8 @@ def _figures(cmp: Comparison, scns) -> list[Path]:
 
 
 def _write_markdown(cmp: Comparison, scns) -> None:
+    from hexapod.convergence import step_text
+
     names = cmp.names
     lines = ["# Scenario comparison", ""]
     for n, s, o in zip(names, scns, cmp.outcomes, strict=True):
@@ -259,14 +265,15 @@ def _write_markdown(cmp: Comparison, scns) -> None:
         status = "ok" if o.status == "ok" else f"**{o.status}**: {o.error}"
         extra = (f", metrics over t = [{m['window_s'][0]:g}, {m['window_s'][1]:g}] s"
                  if o.status == "ok" else "")  # fmt: skip
-        lines.append(f"- `{n}`: {s.simulation.duration_s:g} s, dt {s.simulation.dt_s:g} s, "
+        steps = step_text(s, m if o.status == "ok" else None)
+        lines.append(f"- `{n}`: {s.simulation.duration_s:g} s, {steps}, "
                      f"ankle {s.ankle.mode}, control {s.control.law}, gait "
                      f"{s.locomotion.gait} ({status}{extra}); outputs in `{n}/`")  # fmt: skip
     lines += ["", "| index | unit | " + " | ".join(names) + " | "
               + " | ".join(f"ratio {n} / {names[0]}" for n in names[1:]) + " |",
               "|---|---|" + "---|" * (2 * len(names) - 1)]  # fmt: skip
     for r in cmp.table:
-        vals = " | ".join(V.index(r["key"]).text(v) for v in r["values"])
+        vals = " | ".join(V.index(r["key"]).row(r["values"])[1])
         ratios = " | ".join(_fmt(x, ratio=True) for x in r["ratios"][1:])
         lines.append(f"| {r['index']} | {r['unit']} | {vals} | {ratios} |")
     lines.append("")

@@ -1153,9 +1153,9 @@ def _check_report(opt: Optimization, res: OptimizationResult) -> list[str]:
             for k, e in check["indices"].items():
                 ix = V.index(k)
                 d = e.get("relative_difference")
-                unit = f" {ix.shown_unit}" if ix.shown_unit else ""
-                lines.append(f"| {ix.label} | {ix.text(e.get('value'))}{unit} | "
-                             f"{ix.text(e.get('tightened'))}{unit} | "
+                unit, (run, tight) = ix.row([e.get("value"), e.get("tightened")])
+                unit = f" {unit}" if unit else ""
+                lines.append(f"| {ix.label} | {run}{unit} | {tight}{unit} | "
                              f"{'-' if d is None else format(100 * d, '+.3f') + ' %'} | "
                              f"{100 * e['tolerance']:g} % | "
                              f"{'yes' if e.get('within') else '**no**'} |")  # fmt: skip
