@@ -183,9 +183,13 @@ def _parser() -> argparse.ArgumentParser:
                     "[0, 1] (chosen by the seed; overrides the file's check_convergence); "
                     "the best point is always checked")  # fmt: skip
 
-    st = sub.add_parser("study", help="regenerate a study report (paper: docs/study/)")
+    st = sub.add_parser("study", help="run a study and write its report (paper: the shipped "
+                        "docs/study/ is regenerated with --out docs/study)")  # fmt: skip
     st.add_argument("name", choices=("paper",), help="paper: reproduce Silva et al. (2006)")
-    st.add_argument("--out", type=Path, default=Path("docs") / "study", help="report folder")
+    st.add_argument("--out", type=Path, default=None,
+                    help="report folder (default runs/study-<name>/, with --quick "
+                    "runs/study-<name>-quick/; the tracked docs/study/ only when asked: "
+                    "--out docs/study)")  # fmt: skip
     st.add_argument("--workers", type=int, default=2, help="parallel runs (2)")
     st.add_argument("--quick", action="store_true", help="short runs, few K_3 (a check only)")
     st.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -199,8 +203,8 @@ def _parser() -> argparse.ArgumentParser:
         "bench", help="measure speed, memory and accuracy (writes bench.json/.md and a plot)"
     )
     bench.add_argument("--out", type=Path, default=None,
-                       help="folder (default docs/; with --quick runs/bench-quick/, so that "
-                       "docs/ keeps its report)")  # fmt: skip
+                       help="folder (default runs/bench/, with --quick runs/bench-quick/; the "
+                       "tracked docs/bench.md only when asked: --out docs)")  # fmt: skip
     bench.add_argument("--quick", action="store_true", help="tiny sizes (CI: checks it runs)")
     bench.add_argument("--workers", type=int, default=2, help="parallel accuracy runs (2)")
     bench.add_argument("--repeats", type=int, default=3, help="repeats of the per-step timing")
@@ -292,15 +296,16 @@ def _load(args):
 
 def format_summary(metrics: dict) -> str:
     """The run's indices (:data:`hexapod.vocabulary.SUMMARY`), each with its label, symbol,
-    value in its display unit and format, and its metrics.json key."""
+    value in its display format and the unit :meth:`hexapod.vocabulary.Index.row` picks by
+    its magnitude, and its metrics.json key."""
     from hexapod import vocabulary as V
 
     flat = V.flatten(metrics)
     rows = []
     for key in V.SUMMARY:
         ix = V.index(key)
-        rows.append((ix.label + (f" {ix.symbol}" if ix.symbol else ""),
-                     ix.text(flat.get(key)), ix.shown_unit, key))  # fmt: skip
+        unit, (text,) = ix.row([flat.get(key)])  # the unit by magnitude: 43.7 mm, not 4.37e+04 um
+        rows.append((ix.label + (f" {ix.symbol}" if ix.symbol else ""), text, unit, key))
     w0 = max(len(r[0]) for r in rows)
     w1 = max(10, *(len(r[1]) for r in rows))
     w2 = max(4, *(len(r[2]) for r in rows))
@@ -785,6 +790,8 @@ def cmd_optimize(args) -> int:
 
 
 def cmd_study(args) -> int:
+    if args.out is None:  # never the tracked docs/study/ unless asked (--out docs/study)
+        args.out = Path("runs") / (f"study-{args.name}" + ("-quick" if args.quick else ""))
     if problem := _workers_problem(args.workers):
         _error(problem)
         return EXIT_USAGE
@@ -825,16 +832,9 @@ def window_note(scn, metrics) -> str:
 
 def _step_text(scn) -> str:
     """The run header's account of the step scheme."""
-    sim = scn.simulation
-    if sim.stepping == "error":
-        tol = sim.tolerance
-        return (f"error-controlled steps of {sim.dt_s:g}-{scn.coarse_ticks * sim.dt_s:g} s "
-                f"(rtol {tol.rtol:g}, atol {tol.atol_m:g} m, {tol.atol_m_s:g} m/s, "
-                f"{tol.atol_N:g} N)")  # fmt: skip
-    if scn.coarse_ticks == 1:
-        return f"fixed steps of {sim.dt_s:g} s"
-    return (f"steps of {scn.coarse_ticks * sim.dt_s:g} s by the step rules, {sim.dt_s:g} s at "
-            "contact events")  # fmt: skip
+    from hexapod.convergence import step_text
+
+    return step_text(scn)
 
 
 def cmd_bench(args) -> int:
@@ -848,8 +848,8 @@ def cmd_bench(args) -> int:
     if args.sample_seed is not None and not 0 <= args.sample_seed < 2**63:
         _error(f"--sample-seed must be a non-negative integer, got {args.sample_seed}")
         return EXIT_USAGE
-    if args.out is None:
-        args.out = Path("runs/bench-quick" if args.quick else "docs")
+    if args.out is None:  # never the tracked docs/ unless asked (--out docs)
+        args.out = Path("runs") / ("bench-quick" if args.quick else "bench")
     if problem := _out_problem(args.out, folder=True):
         _error(f"--out {problem}")
         return EXIT_USAGE
@@ -857,7 +857,7 @@ def cmd_bench(args) -> int:
 
     only = tuple(x.strip() for x in args.only.split(",") if x.strip())
     seed = bench.SAMPLE_SEED if args.sample_seed is None else args.sample_seed
-    command = ("hexapod bench" + (" --quick" if args.quick else "")
+    command = ("hexapod bench" + (" --quick" if args.quick else "") + f" --out {args.out}"
                + (f" --only {','.join(only)}" if only else "")
                + (f" --sample-seed {seed}" if args.sample_seed is not None else "")
                + (f" --sample-count {args.sample_count}" if args.sample_count else ""))  # fmt: skip

@@ -1,6 +1,7 @@
-"""Speed, memory and accuracy benchmark: writes docs/bench.{json,md} and docs/accuracy_speed.png.
+"""Speed, memory and accuracy benchmark: writes bench.{json,md} and accuracy_speed.png into
+runs/bench/, or the shipped docs/ when asked:
 
-    python scripts/bench.py [--quick] [--workers 2] [--repeats 3] [--out docs]
+    python scripts/bench.py [--quick] [--workers 2] [--repeats 3] --out docs
 
 The same as ``hexapod bench``; see :mod:`hexapod.studies.bench` for what is measured. The full run
 takes about twenty minutes on a 2-core machine (the convergence section's 5e-7 s references),

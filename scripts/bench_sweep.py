@@ -1,6 +1,6 @@
 """Sweep throughput: runs per minute by backend and worker count, and the overhead per run.
 
-    python scripts/bench_sweep.py [--runs 8] [--duration 1.0] [--out docs]
+    python scripts/bench_sweep.py [--runs 8] [--duration 1.0] [--out docs]   (default runs/)
 
 The same sweep (the passive-ankle K_3 values, short walks) is run serially in this process
 (the floor: ``hexapod.studies.sweep.execute`` in a loop), then with the local backend on 1 and 2
@@ -26,7 +26,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=8)
     ap.add_argument("--duration", type=float, default=1.0)
-    ap.add_argument("--out", type=Path, default=Path("docs"))
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs") / "sweep-throughput",
+        help="folder (default runs/sweep-throughput/; the shipped report: --out docs)",
+    )
     args = ap.parse_args(argv)
     from hexapod.studies import backend as bk
     from hexapod.studies import bench

@@ -1,6 +1,7 @@
-"""Reproduce the paper's study: writes docs/study/ (report, figures, tables).
+"""Reproduce the paper's study: writes runs/study-paper/ (report, figures, tables), or the
+shipped docs/study/ when asked:
 
-    python scripts/reproduce_paper.py [--quick] [--workers 2] [--out docs/study]
+    python scripts/reproduce_paper.py [--quick] [--workers 2] --out docs/study
 
 The same as ``hexapod study paper``; see :mod:`hexapod.studies.paper`. About 15 minutes on 2 cores.
 """

@@ -4,6 +4,7 @@ model reproduces, asserted on short runs."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -170,3 +171,58 @@ def test_the_instantaneous_sensor_takes_its_measured_error_as_tolerance():
     assert (
         inst["hip_error_rms_x_m"] > tol["hip_error_rms_x_m"]
     )  # the ideal sensor's touchdown is not converged
+
+
+@pytest.mark.parametrize(
+    ("argv", "want"),
+    [
+        (["study", "paper", "--quick"], Path("runs") / "study-paper-quick"),
+        (["study", "paper"], Path("runs") / "study-paper"),
+        (["study", "paper", "--out", "docs/study"], Path("docs") / "study"),
+    ],
+)
+def test_study_writes_into_runs_unless_told_docs(argv, want, tmp_path, monkeypatch, capsys):
+    """Issue 25, 1: `hexapod study paper --quick` wrote into the tracked docs/study/ by
+    default. Every default is a runs/ folder; only an explicit --out writes docs/."""
+    from hexapod.cli import main
+
+    seen = []
+
+    def run_study(out, **kw):
+        seen.append(out)
+        return {"findings": [{"verdict": "tie", "finding": "f", "numbers": "1 vs 1"}]}
+
+    monkeypatch.setattr(study, "run_study", run_study)
+    monkeypatch.chdir(tmp_path)
+    assert main([*argv, "--quiet"]) == 0
+    assert seen == [want]
+    assert f"wrote {want / 'README.md'}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "want"),
+    [
+        (["bench"], Path("runs") / "bench"),
+        (["bench", "--quick"], Path("runs") / "bench-quick"),
+        (["bench", "--out", "docs"], Path("docs")),
+    ],
+)
+def test_bench_writes_into_runs_unless_told_docs(argv, want, tmp_path, monkeypatch, capsys):
+    """Issue 25, 1: a full `hexapod bench` overwrote the tracked docs/bench.md by default;
+    its command line in the report names the folder, so the report says how to redo it."""
+    from hexapod.cli import main
+    from hexapod.studies import bench
+
+    seen = []
+
+    def run(out, command, **kw):
+        seen.append((out, command))
+        return {"per_step": {k: 1.0 for k in ("dt_s", "floor_us_per_step", "full_us_per_step",
+                "ratio_full_floor", "outputs_us_per_step", "recorded_us_per_step",
+                "ratio_recorded_outputs")}, "realtime": {}}  # fmt: skip
+
+    monkeypatch.setattr(bench, "run", run)
+    monkeypatch.chdir(tmp_path)
+    assert main([*argv, "--quiet"]) == 0
+    assert seen[0][0] == want and f"--out {want}" in seen[0][1]
+    assert f"wrote {want / 'bench.md'}" in capsys.readouterr().out
