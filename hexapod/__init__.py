@@ -59,8 +59,9 @@ def _numba_cache_dir() -> str:
 
 
 os.environ.setdefault("NUMBA_CACHE_DIR", _numba_cache_dir())
-__all__ = ["Scenario", "ScenarioError", "SimResult", "compare", "load_optimization",
-           "load_scenario", "load_sweep", "run_optimization", "run_sweep", "simulate"]  # fmt: skip
+__all__ = ["BackendError", "Comparison", "FolderTaken", "LocalBackend", "RayBackend", "Scenario",
+           "ScenarioError", "SimResult", "compare", "load_optimization", "load_scenario",
+           "load_sweep", "run_optimization", "run_sweep", "simulate"]  # fmt: skip
 
 
 def __getattr__(name):
@@ -80,7 +81,11 @@ def __getattr__(name):
         from hexapod.studies import sweep
 
         return getattr(sweep, name)
-    if name in ("LocalBackend", "RayBackend", "make_backend"):
+    if name == "FolderTaken":
+        from hexapod.runner import FolderTaken
+
+        return FolderTaken
+    if name in ("LocalBackend", "RayBackend", "make_backend", "BackendError"):
         from hexapod.studies import backend
 
         return getattr(backend, name)

@@ -479,6 +479,7 @@ def cmd_compare(args) -> int:
     with Bar(len(items), "run", f"compare ({args.backend})", not args.quiet) as bar:
         result = compare(items, out, args.workers, args.overrides, progress,
                          claim="exclusive" if args.out else "fresh", backend=args.backend,
+                         option="--out",
                          address=args.address, connect_timeout=args.connect_timeout)  # fmt: skip
     out = result.out
     print(result.format_table())

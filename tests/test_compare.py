@@ -338,3 +338,57 @@ def test_comparison_md_names_the_step_scheme_not_a_fixed_dt(paper_comparison):
     mean = m["simulated_s"] / m["steps"]
     assert "error-controlled steps of 2e-05-" in md and " s (rtol " in md  # SHORT: dt_s 2e-5
     assert f"mean step {mean:.3g} s over {m['steps']} steps" in md
+
+
+def test_the_readme_python_example_runs_twice(tmp_path, monkeypatch, capsys):
+    """Issue 25, 2: the README's Python example ended its second run in a traceback,
+    FolderTaken '... choose another --out' (the CLI's word in the Python API). Its calls,
+    with a small budget, twice into the same folders: compare with overwrite=True replaces
+    its comparison, the sweep and the optimisation resume (nothing computed twice) or start
+    afresh with overwrite=True; without overwrite the API's error speaks the API (out=)."""
+    import hexapod
+    from hexapod.studies.backend import execute
+    from hexapod.studies.sweep import sweep_from_dict
+    from tests.test_optimize import Serial, _spec
+
+    monkeypatch.chdir(tmp_path)
+    pair = [str(ROOT / "scenarios" / f) for f in ("paper_motor_ankle.yaml",
+                                                  "paper_passive_ankle.yaml")]  # fmt: skip
+    short = ["simulation.duration_s=0.3"]
+    sweep = sweep_from_dict({  # the shipped K_3 sweep, 2 runs of 0.3 s (in this process)
+        "name": "k3", "base": str(ROOT / "scenarios" / "paper_passive_ankle.yaml"),
+        "set": {"simulation.duration_s": 0.3, "output.rerun": False, "output.mcap": False},
+        "grid": {"ankle.stiffness_Nm_rad": [0.1, 1000]},
+    })  # fmt: skip
+    opt = _spec(tmp_path, popsize=5, maxiter=2, confirm={"dt_s": 2.5e-6})
+    tables, rows, best = [], [], []
+    for _ in range(2):
+        study = hexapod.compare(pair, out="runs/ankle-study", overrides=short, workers=1,
+                                overwrite=True)  # fmt: skip
+        assert study.ok and study.out == Path("runs/ankle-study")
+        tables.append([r["values"] for r in study.table])
+        done = hexapod.run_sweep(sweep, "runs/k3", Serial(execute), progress=False)
+        rows.append((done.computed, done.skipped, done.rows))
+        found = hexapod.run_optimization(opt, "runs/min-energy", Serial(), progress=False)
+        assert found.confirm["best"]["metrics"]  # as the example prints it
+        best.append((found.best["params"], found.computed, found.reused))
+    assert tables[0] == tables[1]  # the second call replaced the comparison: the same runs
+    assert [r[:2] for r in rows] == [(2, 0), (0, 2)] and rows[0][2] == rows[1][2]
+    assert best[0][0] == best[1][0] and best[0][1] > 0 and best[1][1] == 0
+    again = hexapod.run_sweep(sweep, "runs/k3", Serial(execute), progress=False, overwrite=True)
+    assert (again.computed, again.skipped) == (2, 0)
+    found = hexapod.run_optimization(opt, "runs/min-energy", Serial(), progress=False,
+                                     overwrite=True)  # fmt: skip
+    assert found.computed == best[0][1] and found.reused == 0
+    with pytest.raises(hexapod.FolderTaken) as err:
+        hexapod.compare(pair, out="runs/ankle-study", overrides=short, workers=1)
+    text = str(err.value)
+    assert text.startswith("out='runs/ankle-study': that folder already holds a comparison")
+    assert "overwrite=True" in text and "claim='fresh'" in text and "--out" not in text
+    capsys.readouterr()
+    assert main(["compare", *pair, "--set", short[0], "--out", "runs/ankle-study",
+                 "--quiet"]) == 2  # fmt: skip
+    assert (
+        "--out runs/ankle-study/ already holds a comparison (comparison.md): choose "
+        "another --out" in capsys.readouterr().err
+    )  # the CLI's words for the CLI

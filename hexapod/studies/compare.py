@@ -101,6 +101,8 @@ def compare(
     backend: str = "local",
     address: str | None = None,
     connect_timeout: float | None = None,
+    overwrite: bool = False,
+    option: str = "out=",
 ) -> Comparison:
     """Run ``scenarios`` (in parallel, on the ``backend`` of :mod:`hexapod.studies.backend`:
     "local" worker processes or "ray" at ``address``) and write the comparison into ``out``.
@@ -108,9 +110,29 @@ def compare(
     ``overrides`` (``section.key=value``) apply to every scenario. ``progress(name,
     outcome)`` is called as each run finishes. The first scenario is the reference of the
     ratios. ``out`` is claimed as a run folder is (:func:`hexapod.runner.claim_folder`,
-    marker comparison.md; ``claim`` "fresh" picks a new name on a clash): ``Comparison.out``
-    is the folder used. Each scenario gets its own folder, ``<name>``, ``<name>-2``, ...
+    marker comparison.md): a folder that holds a comparison already is refused
+    (:class:`~hexapod.runner.FolderTaken`), unless ``overwrite`` (the old comparison is
+    removed first) or ``claim`` "fresh" (a new folder beside it, ``out-2``, ...):
+    ``Comparison.out`` is the folder used. Each scenario gets its own folder, ``<name>``,
+    ``<name>-2``, ... ``option`` is how errors name the folder (the CLI's ``--out``).
     """
+    import shutil
+
+    from hexapod.runner import FolderTaken
+
+    out = Path(out)
+    if claim not in ("exclusive", "fresh"):
+        raise ValueError(f"claim={claim!r}: allowed: 'exclusive' (refuse a folder that holds a "
+                         "comparison), 'fresh' (a new folder beside it)")  # fmt: skip
+    taken = (out / "comparison.md").is_file()
+    if taken and claim == "exclusive" and not overwrite:
+        if option == "out=":  # the Python API's words
+            raise FolderTaken(f"out={str(out)!r}: that folder already holds a comparison "
+                              "(comparison.md): pass overwrite=True to replace it, "
+                              "claim='fresh' for a new folder beside it (Comparison.out names "
+                              "it), or choose another out=")  # fmt: skip
+        raise FolderTaken(f"{option} {out}/ already holds a comparison (comparison.md): choose "
+                          f"another {option}, or remove that folder")  # fmt: skip
     scns = []
     for s in scenarios:
         if isinstance(s, Scenario):
@@ -135,7 +157,9 @@ def compare(
     try:  # Ray, once started, is closed whatever happens (a folder taken, an interruption)
         if hasattr(runner, "connect"):  # a cluster that does not answer: before any folder
             runner.connect()
-        out, marker = claim_folder(Path(out), claim, marker="comparison.md")
+        if overwrite and taken and claim == "exclusive":  # only a comparison's folder
+            shutil.rmtree(out)
+        out, marker = claim_folder(out, claim, marker="comparison.md")
         with marker:
             marker.write("# Scenario comparison\n\n(running)\n")
         jobs = [{"index": i, "key": n, "scenario": s.to_dict(), "out": str(out / n)}

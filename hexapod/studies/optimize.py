@@ -653,13 +653,18 @@ class OptimizationResult:
 
 
 def run_optimization(
-    opt: Optimization, out: Path, backend, progress: bool = True
+    opt: Optimization, out: Path, backend, progress: bool = True, overwrite: bool = False
 ) -> OptimizationResult:
-    """Run the search (resuming from ``out/evaluations.jsonl``), confirm, write outputs."""
+    """Run the search, confirm, write outputs into ``out``: a folder of an earlier call
+    resumes (the evaluations of ``out/evaluations.jsonl`` are read, not computed again; the
+    seeded search replays them) unless ``overwrite``, which computes every evaluation
+    afresh."""
     from scipy.optimize import NonlinearConstraint, differential_evolution
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    if overwrite:
+        (out / "evaluations.jsonl").unlink(missing_ok=True)
     t0 = time.perf_counter()
     st = opt.settings
     n = len(opt.variables)

@@ -580,13 +580,20 @@ def _drop_torn_tail(path: Path) -> None:
 
 
 def run_sweep(sweep: Sweep, out: Path, backend, keep_runs: bool = False,
-              retry_failed: bool = False, progress: bool = True) -> SweepResult:  # fmt: skip
-    """Run the sweep's missing runs on ``backend`` and write the tables and plots."""
+              retry_failed: bool = False, progress: bool = True,
+              overwrite: bool = False) -> SweepResult:  # fmt: skip
+    """Run the sweep's missing runs on ``backend`` and write the tables and plots into
+    ``out``: a folder of an earlier call resumes (its finished runs are read from
+    ``results.jsonl``, not computed again) unless ``overwrite``, which computes every run
+    afresh."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "results.jsonl"
     log = log_path.open("a")
     try:
+        if overwrite:
+            _lock(log)
+            log.truncate(0)
         return _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress)
     finally:
         log.close()
@@ -606,7 +613,8 @@ def _lock(log) -> None:
         fcntl.flock(log.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         raise SweepBusy(f"another sweep is writing into {Path(log.name).parent}/ now: wait "
-                        "for it to end, or choose another --out") from None  # fmt: skip
+                        "for it to end, or choose another output folder (--out; out= of "
+                        "run_sweep)") from None  # fmt: skip
 
 
 def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> SweepResult:
