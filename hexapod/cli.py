@@ -776,10 +776,8 @@ def cmd_optimize(args) -> int:
     finally:
         if hasattr(backend, "close"):
             backend.close()
-    infeasible = sum(not r["feasible"] for r in res.evaluations)
-    print(f"{spec.name}: {len(res.evaluations)} evaluations ({res.computed} computed now, "
-          f"{res.reused} from the log), {infeasible} infeasible, {res.generations} "
-          f"generations, {res.wall_s:.1f} s; {res.message}")  # fmt: skip
+    print(f"{spec.name}: {opt_mod.format_counts(res)}; {res.generations} generations, "
+          f"{res.wall_s:.1f} s; {res.message}")  # fmt: skip
     print(opt_mod.format_result(spec, res))
     print(f"-> {out / 'report.md'}, best.yaml, evaluations.parquet, convergence.png, "
           "variables.png")  # fmt: skip

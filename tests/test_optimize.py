@@ -131,6 +131,40 @@ def test_analytic_constrained_optimum_failures_recorded(tmp_path):
         assert (tmp_path / "out" / f).stat().st_size > 0
 
 
+def test_the_summary_counts_add_up_and_name_each_part(tmp_path):
+    """Issue 25, 6a: '31 evaluations (18 computed now, 0 from the log), 16 infeasible' left
+    out the points refused before simulating and counted the fine-step re-runs among the
+    computed. The parts add up to the evaluations (computed + from the log + refused), the
+    infeasible ones are split the same way, and the re-runs are counted apart."""
+    spec = _spec(tmp_path, confirm={"dt_s": 2.5e-6})
+    first = op.run_optimization(spec, tmp_path / "out", Serial(), progress=False)
+    c = first.counts
+    rows = first.evaluations
+    assert c["evaluations"] == len(rows) == c["computed"] + c["from_log"] + c["refused"]
+    assert c["refused"] == c["unreachable"] == sum(r["status"] == "unreachable" for r in rows)
+    assert c["refused"] > 0 and c["from_log"] == 0 and c["invalid"] == 0
+    assert c["infeasible"] == sum(not r["feasible"] for r in rows)
+    assert c["infeasible"] == c["refused"] + c["over_constraint"] + c["failed"]
+    assert c["failed"] == sum(r["status"] == "diverged" for r in rows) > 0
+    assert (c["rechecks"], c["fine_step"], c["convergence_check"]) == (3, 2, 1)
+    assert first.computed == c["computed"] + c["rechecks_computed"]  # all that ran now
+    text = op.format_counts(first)
+    assert text.startswith(f"{len(rows)} evaluations = {c['computed']} computed now + 0 from "
+                           f"the log + {c['refused']} refused before simulating "
+                           f"({c['unreachable']} unreachable); {c['infeasible']} infeasible "
+                           f"({c['refused']} refused, ")  # fmt: skip
+    assert text.endswith("besides, 3 re-runs (2 at the fixed fine step, 1 convergence check "
+                         "of the best point; 3 computed now, 0 from the log)")  # fmt: skip
+    again = op.run_optimization(spec, tmp_path / "out", Serial(), progress=False).counts
+    assert (again["computed"], again["from_log"], again["refused"]) == (
+        0, c["computed"], c["refused"])  # fmt: skip
+    assert again["rechecks_computed"] == 0 and again["rechecks"] == 3
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert f"{len(rows)} evaluations = 0 computed now + {c['computed']} from the log" in report
+    summary = json.loads((tmp_path / "out" / "optimization.json").read_text())
+    assert summary["counts"] == again
+
+
 def test_without_the_constraint_the_unconstrained_optimum(tmp_path):
     spec = _spec(tmp_path, constraints=(), popsize=4, maxiter=15)
     res = op.run_optimization(spec, tmp_path / "out", Serial(), progress=False)
@@ -224,7 +258,10 @@ def test_short_real_optimisation_from_the_cli(tmp_path, capsys):
     n = summary["evaluations"]  # scipy's population: at least 5 points, 3 generations
     # and the fine-step re-runs of best and base, and the best point's convergence check
     assert 10 <= n <= 15 and logged == n + 3
-    assert f"{n} evaluations ({logged} computed now, 0 from the log)" in printed
+    assert (f"{n} evaluations = {n} computed now + 0 from the log + 0 refused before "
+            "simulating; " in printed)  # fmt: skip
+    assert ("besides, 3 re-runs (2 at the fixed fine step, 1 convergence check of the best "
+            "point; 3 computed now, 0 from the log)" in printed)  # fmt: skip
     best, base = summary["best"], summary["base"]
     assert best["objective"] <= base["objective"]  # the base is in the first generation
     assert best["indices"]["hip_error_rms_z_m"] <= 0.01
@@ -240,7 +277,9 @@ def test_short_real_optimisation_from_the_cli(tmp_path, capsys):
     assert main(["optimize", str(f), "--out", str(out), "--quiet"]) == 2
     assert "--resume" in capsys.readouterr().err
     assert main(["optimize", str(f), "--out", str(out), "--quiet", "--resume"]) == 0
-    assert f"(0 computed now, {logged} from the log)" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert f"{n} evaluations = 0 computed now + {n} from the log + 0 refused" in printed
+    assert "; 0 computed now, 3 from the log)" in printed
 
 
 def test_shipped_optimizations_load():
@@ -340,4 +379,7 @@ def test_cli_interrupted_then_resumed_computes_only_the_rest(tmp_path, terminate
     assert again.returncode == 0, again.stderr
     after = log.read_text().count("\n")
     assert after > before  # the interruption came before the end
-    assert f"({after - before} computed now, {before} from the log)" in again.stdout
+    # the search's points now and from the log; the best point's convergence check apart
+    assert (f" = {after - before - 1} computed now + {before} from the log + 0 refused "
+            in again.stdout)  # fmt: skip
+    assert "besides, 1 re-run (0 at the fixed fine step, 1 convergence check" in again.stdout

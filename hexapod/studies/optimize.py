@@ -553,6 +553,7 @@ class Evaluator:
         self.order: list[str] = []  # keys in the order the search first asked for them
         self.asked: set[str] = set()
         self.roles: dict[str, str] = {}  # key -> what this run asked it for
+        self.sources: dict[str, str] = {}  # key -> "computed" now, "log" or "refused"
         self._points: dict[bytes, Point] = {}
         self.computed = 0
         self.reused = 0
@@ -586,6 +587,7 @@ class Evaluator:
             self.roles[p.key] = role
             if p.key in self.rows:
                 self.reused += 1
+                self.sources[p.key] = "log"
                 if role == "search":
                     self._progress(self.rows[p.key])
                 continue
@@ -594,8 +596,10 @@ class Evaluator:
             if p.status:  # refused without simulating
                 row = {"index": index, "key": p.key, "status": p.status, "error": p.error,
                        "attempts": 0, "wall_s": 0.0, "metrics": {}}  # fmt: skip
+                self.sources[p.key] = "refused"
                 self._record(row, p, role)
                 continue
+            self.sources[p.key] = "computed"
             todo.append({"index": index, "key": p.key, "scenario": p.scenario.to_dict(),
                          "keep": None, "_point": p})  # fmt: skip
         by_key = {j["key"]: j.pop("_point") for j in todo}
@@ -650,6 +654,7 @@ class OptimizationResult:
     wall_s: float
     interrupted: bool = False
     check: dict[str, Any] | None = None  # the best point's convergence check
+    counts: dict[str, int] = field(default_factory=dict)  # :func:`evaluation_counts`
 
 
 def run_optimization(
@@ -743,7 +748,7 @@ def run_optimization(
     base = _row(opt, ev, base_row) if base_row is not None else None
     result = OptimizationResult(out, rows, best, base, confirm, ev.computed, ev.reused,
                                 generations[0], message, time.perf_counter() - t0,
-                                interrupted, check)  # fmt: skip
+                                interrupted, check, evaluation_counts(ev))  # fmt: skip
     write_outputs(opt, result)
     return result
 
@@ -803,6 +808,61 @@ def _evaluated(ev: Evaluator) -> list[str]:
     return [k for k in ev.order if k in ev.rows and ev.roles[k] not in ("confirm", "check")]
 
 
+def evaluation_counts(ev: Evaluator) -> dict[str, int]:
+    """What the evaluations of this run were, in parts that add up: ``evaluations`` (the
+    search's points and the base, the table's rows) = ``computed`` (simulated now) +
+    ``from_log`` (read from evaluations.jsonl) + ``refused`` (not simulated: ``unreachable``
+    plans and ``invalid`` scenarios); ``infeasible`` of them (the refused included:
+    ``over_constraint``, simulated over a constraint, and ``failed``, simulated but diverged
+    or failed); the re-runs outside the table, ``rechecks`` = ``fine_step`` (re-runs at the
+    fixed fine step) + ``convergence_check`` (the best point's), of them
+    ``rechecks_computed`` simulated now (the rest from the log)."""
+    table = _evaluated(ev)
+    counts = dict.fromkeys(("evaluations", "computed", "from_log", "refused", "unreachable",
+                            "invalid", "infeasible", "over_constraint", "failed", "rechecks",
+                            "fine_step", "convergence_check", "rechecks_computed"), 0)  # fmt: skip
+    counts["evaluations"] = len(table)
+    for key in table:
+        row = ev.rows[key]
+        if row["status"] in ("unreachable", "invalid"):  # (this run's or the log's)
+            counts["refused"] += 1
+            counts[row["status"]] += 1
+        else:
+            counts["computed" if ev.sources.get(key) == "computed" else "from_log"] += 1
+        s = ev._summary(row)
+        if not s["feasible"]:
+            counts["infeasible"] += 1
+            if row["status"] not in ("unreachable", "invalid"):
+                counts["over_constraint" if row["status"] == "ok" else "failed"] += 1
+    for key in ev.order:
+        role = ev.roles[key]
+        if key in ev.rows and role in ("confirm", "check"):
+            counts["rechecks"] += 1
+            counts["fine_step" if role == "confirm" else "convergence_check"] += 1
+            counts["rechecks_computed"] += ev.sources.get(key) == "computed"
+    return counts
+
+
+def format_counts(res: OptimizationResult) -> str:
+    """The evaluations of :func:`evaluation_counts` in words, parts that add up to the whole
+    (the command's summary line and report.md)."""
+    c = res.counts
+    refused = [f"{c[k]} {k}" for k in ("unreachable", "invalid") if c[k]]
+    text = (f"{c['evaluations']} evaluations = {c['computed']} computed now + {c['from_log']} "
+            f"from the log + {c['refused']} refused before simulating"
+            + (f" ({', '.join(refused)})" if refused else ""))  # fmt: skip
+    simulated = c["infeasible"] - c["refused"]
+    text += (f"; {c['infeasible']} infeasible ({c['refused']} refused, {simulated} simulated: "
+             f"{c['over_constraint']} over a constraint, {c['failed']} failed)")  # fmt: skip
+    if c["rechecks"]:
+        runs = "re-run" if c["rechecks"] == 1 else "re-runs"
+        text += (f"; besides, {c['rechecks']} {runs} ({c['fine_step']} at the fixed fine "
+                 f"step, {c['convergence_check']} convergence check of the best point; "
+                 f"{c['rechecks_computed']} computed now, "
+                 f"{c['rechecks'] - c['rechecks_computed']} from the log)")  # fmt: skip
+    return text
+
+
 def _table(opt: Optimization, ev: Evaluator) -> list[dict[str, Any]]:
     """One row per distinct point, numbered in the order the search asked for it."""
     return [{**_row(opt, ev, ev.rows[key]), "index": i} for i, key in enumerate(_evaluated(ev))]
@@ -847,7 +907,8 @@ def write_outputs(opt: Optimization, res: OptimizationResult) -> None:
         "seed": opt.seed, "settings": {k: list(v) if isinstance(v, tuple) else v
                                        for k, v in opt.settings.items()},
         "evaluations": len(res.evaluations), "computed_now": res.computed,
-        "from_log": res.reused, "generations": res.generations, "message": res.message,
+        "from_log": res.reused, "counts": res.counts, "generations": res.generations,
+        "message": res.message,
         "wall_s": res.wall_s, "interrupted": res.interrupted,
         "best": _brief(opt, res.best), "base": _brief(opt, res.base),
         "confirm": {k: _brief(opt, v) for k, v in res.confirm.items()},
@@ -1043,9 +1104,8 @@ def render_report(opt: Optimization, res: OptimizationResult, figures: list[str]
                 if opt.constraints else "") + ".", "",
              f"scipy `differential_evolution`, seed {opt.seed}, "
              + ", ".join(f"{k} {v}" for k, v in opt.settings.items()) + ".", "",
-             f"{len(rows)} evaluations ({', '.join(f'{v} {k}' for k, v in counts.items())}); "
-             f"{res.computed} simulated in this run, {res.reused} read from the log (the "
-             f"fine-step re-runs included); {res.generations} generations; "
+             f"{len(rows)} evaluations ({', '.join(f'{v} {k}' for k, v in counts.items())}): "
+             f"{format_counts(res)}; {res.generations} generations; "
              f"{res.wall_s:.1f} s wall in this run. scipy: {res.message}", "",
              f"The log holds {len(sims)} simulations ({sum(sims):.0f} s of wall time in "
              "the workers, summed over all runs of this search).", ""]  # fmt: skip
