@@ -40,7 +40,10 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {"index": job["index"], "key": job["key"], "error": ""}
     try:
         scn = Scenario.model_validate(job["scenario"])
-        if job.get("keep"):
+        if job.get("keep") and job.get("ship"):  # Ray: the folder comes back in the row
+            outcome, row["files"] = run_shipped(scn, Path(job["keep"]).name)
+            status, metrics, error = outcome.status, outcome.metrics, outcome.error or ""
+        elif job.get("keep"):
             import shutil
 
             from hexapod.runner import run_to_dir
@@ -67,6 +70,41 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
                    traceback=traceback.format_exc(limit=5), metrics={})  # fmt: skip
     row["wall_s"] = time.perf_counter() - t0
     return row
+
+
+def run_shipped(scn: Scenario, name: str):
+    """Run ``scn`` with every output into a temporary folder of this machine (a Ray node
+    need not share the caller's file system), read its files and remove the folder: the
+    run's outcome and its files (relative name -> bytes), for the caller to :func:`land`."""
+    import shutil
+    import tempfile
+
+    from hexapod.runner import run_to_dir
+
+    scratch = Path(tempfile.mkdtemp(prefix="hexapod-run-"))
+    try:
+        outcome = run_to_dir(scn, scratch / name, record=True)
+        files = {p.relative_to(outcome.out).as_posix(): p.read_bytes()
+                 for p in sorted(outcome.out.rglob("*")) if p.is_file()}  # fmt: skip
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return outcome, files
+
+
+def land(folder: Path, files: dict[str, bytes]) -> None:
+    """Write the files of a run shipped back by :func:`run_shipped` into ``folder`` (an
+    earlier attempt's folder replaced)."""
+    import shutil
+
+    if folder.exists():
+        shutil.rmtree(folder)
+    for name, data in files.items():
+        rel = Path(name)
+        if rel.is_absolute() or ".." in rel.parts:
+            raise ValueError(f"a shipped file's name leaves its folder: {name!r}")
+        path = folder / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
 
 
 # -- backends -----------------------------------------------------------------------------

@@ -85,10 +85,20 @@ def _fmt(x, ratio=False) -> str:
 
 def _run_one(job: dict[str, Any]) -> dict[str, Any]:
     """One scenario of a comparison, run into its folder (a job of
-    :mod:`hexapod.studies.backend`)."""
-    o = run_to_dir(scenario_from_dict(job["scenario"]), Path(job["out"]))
+    :mod:`hexapod.studies.backend`). With ``ship`` (Ray: the node may not share the caller's
+    file system) it runs into a temporary folder of the node instead, and the row carries
+    the folder's files back (``files``: name -> bytes) for the caller to write
+    (:func:`hexapod.studies.backend.land`)."""
+    scn = scenario_from_dict(job["scenario"])
+    if not job.get("ship"):
+        o = run_to_dir(scn, Path(job["out"]))
+        return {"index": job["index"], "key": job["key"], "status": o.status,
+                "metrics": o.metrics, "error": o.error}  # fmt: skip
+    from hexapod.studies.backend import run_shipped
+
+    o, files = run_shipped(scn, Path(job["out"]).name)
     return {"index": job["index"], "key": job["key"], "status": o.status,
-            "metrics": o.metrics, "error": o.error}  # fmt: skip
+            "metrics": o.metrics, "error": o.error, "files": files}  # fmt: skip
 
 
 def compare(
@@ -149,7 +159,7 @@ def compare(
             k += 1
             name = f"{s.name}-{k}"
         names.append(name)
-    from hexapod.studies.backend import RAY_CONNECT_TIMEOUT_S, BackendError, make_backend
+    from hexapod.studies.backend import RAY_CONNECT_TIMEOUT_S, BackendError, land, make_backend
 
     workers = max(1, min(workers or os.cpu_count() or 1, len(scns)))
     runner = make_backend(backend, workers, address, execute_fn=_run_one,
@@ -162,12 +172,17 @@ def compare(
         out, marker = claim_folder(out, claim, marker="comparison.md")
         with marker:
             marker.write("# Scenario comparison\n\n(running)\n")
-        jobs = [{"index": i, "key": n, "scenario": s.to_dict(), "out": str(out / n)}
+        # on Ray a run's folder is written on the node that ran it: its files come back in
+        # its row (no shared file system is assumed)
+        ship = runner.name == "ray"
+        jobs = [{"index": i, "key": n, "scenario": s.to_dict(), "out": str(out / n), "ship": ship}
                 for i, (s, n) in enumerate(zip(scns, names, strict=True))]  # fmt: skip
         outcomes: list[RunOutcome | None] = [None] * len(jobs)
         try:
             for row in runner.run(jobs):  # a worker that dies costs its run only ("died")
                 i = row["index"]
+                if row.get("files") is not None:
+                    land(out / names[i], row.pop("files"))
                 outcomes[i] = RunOutcome(out / names[i], row["status"], row.get("metrics") or {},
                                          row.get("error") or None)  # fmt: skip
                 if progress:

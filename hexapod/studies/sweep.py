@@ -632,9 +632,10 @@ def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> 
         if r.key not in done or (retry_failed and done[r.key]["status"] not in DONE)
     ]
     skipped = len(sweep.runs) - len(todo)
+    ship = keep_runs and backend.name == "ray"  # a kept folder comes back from its node
     jobs = [{"index": r.index, "key": r.key, "scenario": r.scenario.to_dict(),
-             "keep": str(out / "runs" / f"{r.index:04d}-{r.key}") if keep_runs else None}
-            for r in todo if not r.unreachable]  # fmt: skip
+             "keep": str(out / "runs" / f"{r.index:04d}-{r.key}") if keep_runs else None,
+             "ship": ship} for r in todo if not r.unreachable]  # fmt: skip
     unreachable = [r for r in todo if r.unreachable]
     by_key = {r.key: r for r in sweep.runs}
     from hexapod.progress import Bar
@@ -649,6 +650,10 @@ def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> 
                                    "wall_s": 0.0, "params": r.params})  # fmt: skip
                 computed += 1
             for row in backend.run(jobs):
+                if row.get("files") is not None:  # (not into results.jsonl)
+                    from hexapod.studies.backend import land
+
+                    land(out / "runs" / f"{row['index']:04d}-{row['key']}", row.pop("files"))
                 row["params"] = by_key[row["key"]].params
                 result_log.append(row)
                 computed += 1
