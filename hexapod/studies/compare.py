@@ -174,7 +174,7 @@ def compare(
             marker.write("# Scenario comparison\n\n(running)\n")
         # on Ray a run's folder is written on the node that ran it: its files come back in
         # its row (no shared file system is assumed)
-        ship = runner.name == "ray"
+        ship = getattr(runner, "name", "") == "ray"
         jobs = [{"index": i, "key": n, "scenario": s.to_dict(), "out": str(out / n), "ship": ship}
                 for i, (s, n) in enumerate(zip(scns, names, strict=True))]  # fmt: skip
         outcomes: list[RunOutcome | None] = [None] * len(jobs)

@@ -632,7 +632,7 @@ def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> 
         if r.key not in done or (retry_failed and done[r.key]["status"] not in DONE)
     ]
     skipped = len(sweep.runs) - len(todo)
-    ship = keep_runs and backend.name == "ray"  # a kept folder comes back from its node
+    ship = keep_runs and getattr(backend, "name", "") == "ray"  # kept folders come back
     jobs = [{"index": r.index, "key": r.key, "scenario": r.scenario.to_dict(),
              "keep": str(out / "runs" / f"{r.index:04d}-{r.key}") if keep_runs else None,
              "ship": ship} for r in todo if not r.unreachable]  # fmt: skip
