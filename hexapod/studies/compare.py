@@ -39,16 +39,20 @@ class Comparison:
         return all(o.status == "ok" for o in self.outcomes)
 
     def format_table(self) -> str:
-        w0 = max(len(r["index"]) for r in self.table)
-        w = max(12, *(len(n) for n in self.names))
-        head = f"  {'index':<{w0}}  {'unit':<4}" + "".join(f"  {n:>{w}}" for n in self.names)
+        """The table as the CLI prints it: one row per index, its unit (chosen by the row's
+        magnitude, :meth:`hexapod.vocabulary.Index.row`), each run's value, the ratios to
+        the first run; every column aligned."""
+        cells = [(r["index"], *V.index(r["key"]).row(r["values"])) for r in self.table]
+        w0 = max(len("index"), *(len(c[0]) for c in cells))
+        wu = max(len("unit"), *(len(c[1]) for c in cells))
+        w = max(12, *(len(n) for n in self.names), *(len(t) for c in cells for t in c[2]))
+        head = f"  {'index':<{w0}}  {'unit':<{wu}}" + "".join(f"  {n:>{w}}" for n in self.names)
         head += "".join(f"  {'ratio ' + str(i + 2):>9}" for i in range(len(self.names) - 1))
         lines = [head, "  " + "-" * (len(head) - 2)]
-        for r in self.table:
-            ix = V.index(r["key"])
-            vals = "".join(f"  {ix.text(v):>{w}}" for v in r["values"])
+        for (label, unit, texts), r in zip(cells, self.table, strict=True):
+            vals = "".join(f"  {t:>{w}}" for t in texts)
             ratios = "".join(f"  {_fmt(x, ratio=True):>9}" for x in r["ratios"][1:])
-            lines.append(f"  {r['index']:<{w0}}  {r['unit']:<4}{vals}{ratios}")
+            lines.append(f"  {label:<{w0}}  {unit:<{wu}}{vals}{ratios}")
         lines += [f"  {line}" for line in self.convergence_lines()]
         return "\n".join(lines)
 
@@ -81,10 +85,20 @@ def _fmt(x, ratio=False) -> str:
 
 def _run_one(job: dict[str, Any]) -> dict[str, Any]:
     """One scenario of a comparison, run into its folder (a job of
-    :mod:`hexapod.studies.backend`)."""
-    o = run_to_dir(scenario_from_dict(job["scenario"]), Path(job["out"]))
+    :mod:`hexapod.studies.backend`). With ``ship`` (Ray: the node may not share the caller's
+    file system) it runs into a temporary folder of the node instead, and the row carries
+    the folder's files back (``files``: name -> bytes) for the caller to write
+    (:func:`hexapod.studies.backend.land`)."""
+    scn = scenario_from_dict(job["scenario"])
+    if not job.get("ship"):
+        o = run_to_dir(scn, Path(job["out"]))
+        return {"index": job["index"], "key": job["key"], "status": o.status,
+                "metrics": o.metrics, "error": o.error}  # fmt: skip
+    from hexapod.studies.backend import run_shipped
+
+    o, files = run_shipped(scn, Path(job["out"]).name)
     return {"index": job["index"], "key": job["key"], "status": o.status,
-            "metrics": o.metrics, "error": o.error}  # fmt: skip
+            "metrics": o.metrics, "error": o.error, "files": files}  # fmt: skip
 
 
 def compare(
@@ -97,6 +111,8 @@ def compare(
     backend: str = "local",
     address: str | None = None,
     connect_timeout: float | None = None,
+    overwrite: bool = False,
+    option: str = "out=",
 ) -> Comparison:
     """Run ``scenarios`` (in parallel, on the ``backend`` of :mod:`hexapod.studies.backend`:
     "local" worker processes or "ray" at ``address``) and write the comparison into ``out``.
@@ -104,9 +120,29 @@ def compare(
     ``overrides`` (``section.key=value``) apply to every scenario. ``progress(name,
     outcome)`` is called as each run finishes. The first scenario is the reference of the
     ratios. ``out`` is claimed as a run folder is (:func:`hexapod.runner.claim_folder`,
-    marker comparison.md; ``claim`` "fresh" picks a new name on a clash): ``Comparison.out``
-    is the folder used. Each scenario gets its own folder, ``<name>``, ``<name>-2``, ...
+    marker comparison.md): a folder that holds a comparison already is refused
+    (:class:`~hexapod.runner.FolderTaken`), unless ``overwrite`` (the old comparison is
+    removed first) or ``claim`` "fresh" (a new folder beside it, ``out-2``, ...):
+    ``Comparison.out`` is the folder used. Each scenario gets its own folder, ``<name>``,
+    ``<name>-2``, ... ``option`` is how errors name the folder (the CLI's ``--out``).
     """
+    import shutil
+
+    from hexapod.runner import FolderTaken
+
+    out = Path(out)
+    if claim not in ("exclusive", "fresh"):
+        raise ValueError(f"claim={claim!r}: allowed: 'exclusive' (refuse a folder that holds a "
+                         "comparison), 'fresh' (a new folder beside it)")  # fmt: skip
+    taken = (out / "comparison.md").is_file()
+    if taken and claim == "exclusive" and not overwrite:
+        if option == "out=":  # the Python API's words
+            raise FolderTaken(f"out={str(out)!r}: that folder already holds a comparison "
+                              "(comparison.md): pass overwrite=True to replace it, "
+                              "claim='fresh' for a new folder beside it (Comparison.out names "
+                              "it), or choose another out=")  # fmt: skip
+        raise FolderTaken(f"{option} {out}/ already holds a comparison (comparison.md): choose "
+                          f"another {option}, or remove that folder")  # fmt: skip
     scns = []
     for s in scenarios:
         if isinstance(s, Scenario):
@@ -123,7 +159,7 @@ def compare(
             k += 1
             name = f"{s.name}-{k}"
         names.append(name)
-    from hexapod.studies.backend import RAY_CONNECT_TIMEOUT_S, BackendError, make_backend
+    from hexapod.studies.backend import RAY_CONNECT_TIMEOUT_S, BackendError, land, make_backend
 
     workers = max(1, min(workers or os.cpu_count() or 1, len(scns)))
     runner = make_backend(backend, workers, address, execute_fn=_run_one,
@@ -131,15 +167,22 @@ def compare(
     try:  # Ray, once started, is closed whatever happens (a folder taken, an interruption)
         if hasattr(runner, "connect"):  # a cluster that does not answer: before any folder
             runner.connect()
-        out, marker = claim_folder(Path(out), claim, marker="comparison.md")
+        if overwrite and taken and claim == "exclusive":  # only a comparison's folder
+            shutil.rmtree(out)
+        out, marker = claim_folder(out, claim, marker="comparison.md")
         with marker:
             marker.write("# Scenario comparison\n\n(running)\n")
-        jobs = [{"index": i, "key": n, "scenario": s.to_dict(), "out": str(out / n)}
+        # on Ray a run's folder is written on the node that ran it: its files come back in
+        # its row (no shared file system is assumed)
+        ship = getattr(runner, "name", "") == "ray"
+        jobs = [{"index": i, "key": n, "scenario": s.to_dict(), "out": str(out / n), "ship": ship}
                 for i, (s, n) in enumerate(zip(scns, names, strict=True))]  # fmt: skip
         outcomes: list[RunOutcome | None] = [None] * len(jobs)
         try:
             for row in runner.run(jobs):  # a worker that dies costs its run only ("died")
                 i = row["index"]
+                if row.get("files") is not None:
+                    land(out / names[i], row.pop("files"))
                 outcomes[i] = RunOutcome(out / names[i], row["status"], row.get("metrics") or {},
                                          row.get("error") or None)  # fmt: skip
                 if progress:
@@ -165,7 +208,7 @@ def compare(
             {
                 "index": ix.label,
                 "key": key,
-                "unit": ix.shown_unit,
+                "unit": ix.row(vals)[0],  # the reports' unit of this row
                 "si_unit": ix.unit,
                 "values": vals,
                 "ratios": ratios,
@@ -252,6 +295,8 @@ def _figures(cmp: Comparison, scns) -> list[Path]:
 
 
 def _write_markdown(cmp: Comparison, scns) -> None:
+    from hexapod.convergence import step_text
+
     names = cmp.names
     lines = ["# Scenario comparison", ""]
     for n, s, o in zip(names, scns, cmp.outcomes, strict=True):
@@ -259,14 +304,15 @@ def _write_markdown(cmp: Comparison, scns) -> None:
         status = "ok" if o.status == "ok" else f"**{o.status}**: {o.error}"
         extra = (f", metrics over t = [{m['window_s'][0]:g}, {m['window_s'][1]:g}] s"
                  if o.status == "ok" else "")  # fmt: skip
-        lines.append(f"- `{n}`: {s.simulation.duration_s:g} s, dt {s.simulation.dt_s:g} s, "
+        steps = step_text(s, m if o.status == "ok" else None)
+        lines.append(f"- `{n}`: {s.simulation.duration_s:g} s, {steps}, "
                      f"ankle {s.ankle.mode}, control {s.control.law}, gait "
                      f"{s.locomotion.gait} ({status}{extra}); outputs in `{n}/`")  # fmt: skip
     lines += ["", "| index | unit | " + " | ".join(names) + " | "
               + " | ".join(f"ratio {n} / {names[0]}" for n in names[1:]) + " |",
               "|---|---|" + "---|" * (2 * len(names) - 1)]  # fmt: skip
     for r in cmp.table:
-        vals = " | ".join(V.index(r["key"]).text(v) for v in r["values"])
+        vals = " | ".join(V.index(r["key"]).row(r["values"])[1])
         ratios = " | ".join(_fmt(x, ratio=True) for x in r["ratios"][1:])
         lines.append(f"| {r['index']} | {r['unit']} | {vals} | {ratios} |")
     lines.append("")

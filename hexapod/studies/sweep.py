@@ -572,13 +572,20 @@ def _drop_torn_tail(path: Path) -> None:
 
 
 def run_sweep(sweep: Sweep, out: Path, backend, keep_runs: bool = False,
-              retry_failed: bool = False, progress: bool = True) -> SweepResult:  # fmt: skip
-    """Run the sweep's missing runs on ``backend`` and write the tables and plots."""
+              retry_failed: bool = False, progress: bool = True,
+              overwrite: bool = False) -> SweepResult:  # fmt: skip
+    """Run the sweep's missing runs on ``backend`` and write the tables and plots into
+    ``out``: a folder of an earlier call resumes (its finished runs are read from
+    ``results.jsonl``, not computed again) unless ``overwrite``, which computes every run
+    afresh."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "results.jsonl"
     log = log_path.open("a")
     try:
+        if overwrite:
+            _lock(log)
+            log.truncate(0)
         return _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress)
     finally:
         log.close()
@@ -598,7 +605,8 @@ def _lock(log) -> None:
         fcntl.flock(log.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         raise SweepBusy(f"another sweep is writing into {Path(log.name).parent}/ now: wait "
-                        "for it to end, or choose another --out") from None  # fmt: skip
+                        "for it to end, or choose another output folder (--out; out= of "
+                        "run_sweep)") from None  # fmt: skip
 
 
 def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> SweepResult:
@@ -616,9 +624,10 @@ def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> 
         if r.key not in done or (retry_failed and done[r.key]["status"] not in DONE)
     ]
     skipped = len(sweep.runs) - len(todo)
+    ship = keep_runs and getattr(backend, "name", "") == "ray"  # kept folders come back
     jobs = [{"index": r.index, "key": r.key, "scenario": r.scenario.to_dict(),
-             "keep": str(out / "runs" / f"{r.index:04d}-{r.key}") if keep_runs else None}
-            for r in todo if not r.unreachable]  # fmt: skip
+             "keep": str(out / "runs" / f"{r.index:04d}-{r.key}") if keep_runs else None,
+             "ship": ship} for r in todo if not r.unreachable]  # fmt: skip
     unreachable = [r for r in todo if r.unreachable]
     by_key = {r.key: r for r in sweep.runs}
     from hexapod.progress import Bar
@@ -633,6 +642,10 @@ def _run_locked(sweep, out, backend, log, keep_runs, retry_failed, progress) -> 
                                    "wall_s": 0.0, "params": r.params})  # fmt: skip
                 computed += 1
             for row in backend.run(jobs):
+                if row.get("files") is not None:  # (not into results.jsonl)
+                    from hexapod.studies.backend import land
+
+                    land(out / "runs" / f"{row['index']:04d}-{row['key']}", row.pop("files"))
                 row["params"] = by_key[row["key"]].params
                 result_log.append(row)
                 computed += 1
