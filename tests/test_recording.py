@@ -327,6 +327,8 @@ def test_metrics_table_shows_each_value_with_its_unit():
     text = metrics_markdown({"hip_drift_x_m_per_cycle": 0.00831, "max_penetration_m": 4.8e-5})
     assert "| hip x drift per cycle | 8.31 mm/cycle | hip_drift_x_m_per_cycle |" in text
     assert "| 48 um | max_penetration_m |" in text
+    deep = metrics_markdown({"max_penetration_m": 0.0437})  # the unit by magnitude
+    assert "| 43.7 mm | max_penetration_m |" in deep
     assert text.splitlines()[2] == "| index | value | key |"
 
 

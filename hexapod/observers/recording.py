@@ -216,15 +216,16 @@ def metrics_markdown(metrics) -> str:
     for key, value in metrics.items():
         if key in V.PER_LEG and isinstance(value, list | tuple):
             ix = V.PER_LEG[key]
-            text = " ".join(ix.text(v) for v in value)
-            lines.append(f"| {ix.label} | {shown(text, ix.shown_unit)} | {key}.L1 ... |")
+            unit, texts = ix.row(list(value))  # the unit by magnitude, as the tables
+            lines.append(f"| {ix.label} | {shown(' '.join(texts), unit)} | {key}.L1 ... |")
             continue
         flat = {key: value} if isinstance(value, str) else V.flatten({key: value})
         for name, v in flat.items():
             if V.known(name):
                 ix = V.index(name)
                 sym = f" {ix.symbol}" if ix.symbol else ""
-                value = shown(ix.text(v), ix.shown_unit)
+                unit, (text,) = ix.row([v])
+                value = shown(text, unit)
                 lines.append(f"| {ix.label}{sym} | {value} | {name} |")
     return "\n".join(lines) + "\n"
 
