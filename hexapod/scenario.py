@@ -50,8 +50,16 @@ Gain = Annotated[float, Field(ge=0, le=1e7)]
 #: letter or digit, so that a name never makes a path, markup, a control or layout
 #: character (:func:`name_problem`). Read in Unicode's composed form (NFC), at most
 #: NAME_MAX characters and NAME_MAX_BYTES bytes of UTF-8 (a folder name, 255 bytes, holds
-#: it with a time stamp and a counter). NAME_PATTERN states it for JSON Schema (ECMA 262).
-NAME_PATTERN = r"^[\p{L}\p{Nd}][\p{L}\p{M}\p{Nd}_.-]*$"
+#: it with a time stamp and a counter). NAME_PATTERN is the part of the rule a JSON Schema
+#: pattern can state portably (Python's ``re``, which the ``jsonschema`` package uses, has no
+#: ``\p{L}``; ECMA 262 has it only in Unicode mode): it refuses whitespace, the C0 and C1
+#: controls and ASCII's punctuation and symbols other than '_', '.', '-' (these three not
+#: first), and leaves the classes of non-ASCII characters to :func:`name_problem`. For an
+#: ASCII name it is the whole rule.
+NAME_PATTERN = (
+    r"^[^\s\x00-\x2f\x3a-\x40\x5b-\x60\x7b-\x9f]"
+    r"[^\s\x00-\x2c\x2f\x3a-\x40\x5b-\x5e\x60\x7b-\x9f]*$"
+)
 NAME_MAX = 64
 NAME_MAX_BYTES = 192
 NAME_RULE = "letters, digits (of any script), '_', '.', '-', starting with a letter or digit"

@@ -629,6 +629,7 @@ def test_view_opens_the_recording_in_the_viewer(tmp_path, run_dir, monkeypatch):
     fake.write_text(f'#!/bin/sh\necho "$@" > {log}\n')
     fake.chmod(0o755)
     monkeypatch.setenv("PATH", f"{fake.parent}{os.pathsep}{os.environ['PATH']}")
+    monkeypatch.setenv("DISPLAY", ":0")  # (without one, view refuses before spawning)
     assert main(["view", str(run_dir)]) == 0
     assert log.read_text().strip() == str(run_dir / "run.rrd")
     assert main(["view", str(tmp_path)]) == 2  # no recording there

@@ -369,7 +369,8 @@ def test_validate_names_the_control_and_the_contact_law(tmp_path, monkeypatch, c
     monkeypatch.chdir(repo)
     files = ["examples/laws/hunt_crossley.yaml", "examples/laws/impedance.yaml"]
     assert main(["validate", *files]) == 0
-    lines = capsys.readouterr().out.splitlines()
+    lines = [x for x in capsys.readouterr().out.splitlines() if ": ok (" in x]  # (and the
+    # compile lines of the user laws, after each)
     assert ("control law cascade, contact law examples/laws/hunt_crossley.py:law (user), 4 s)"
             in lines[0])  # fmt: skip
     assert "control law examples/laws/impedance.py:law (user), contact law paper, 4 s)" in lines[1]
@@ -378,7 +379,10 @@ def test_validate_names_the_control_and_the_contact_law(tmp_path, monkeypatch, c
 @settings(max_examples=300, deadline=None)
 @given(name=st.text(min_size=1, max_size=20))
 def test_the_schemas_name_pattern_states_the_name_rule(name):
-    """`hexapod schema`'s pattern (editors) accepts the names the scenario accepts."""
+    """`hexapod schema`'s pattern (editors, validators) accepts every name the scenario
+    accepts, and for ASCII names exactly those; it compiles in Python's ``re`` (the
+    jsonschema package's) and in the Rust regex engine of pydantic alike."""
+    import re
     import unicodedata
 
     from pydantic import TypeAdapter, ValidationError
@@ -392,4 +396,9 @@ def test_the_schemas_name_pattern_states_the_name_rule(name):
         matches = True
     except ValidationError:
         matches = False
-    assert matches == (name_problem(name) is None), name
+    assert matches == (re.search(NAME_PATTERN, name) is not None), name
+    ok = name_problem(name) is None
+    if ok:
+        assert matches, name
+    if name.isascii():
+        assert matches == ok, name
