@@ -171,9 +171,15 @@ def _parser() -> argparse.ArgumentParser:
     view.add_argument("--web-port", type=int, metavar="PORT",
                       help=f"--web: the web viewer's HTTP port (default {WEB_PORT}, or a free "
                       "one if it is taken)")  # fmt: skip
+    view.add_argument("--web-bind", default="127.0.0.1", metavar="ADDRESS",
+                      help="--web: the address the servers listen on (default 127.0.0.1, this "
+                      "machine only: reach it from another through `ssh -L`; 0.0.0.0 serves "
+                      "the recordings to the whole network)")  # fmt: skip
 
     rec = sub.add_parser(
-        "recover", help="rewrite a hard-killed run's run.rrd / run.mcap from its CSV"
+        "recover",
+        help="rewrite a hard-killed run's run.rrd / run.mcap from its time series "
+        "(timeseries.csv, or a timeseries.parquet closed whole)",
     )
     rec.add_argument("run", type=Path, help="run folder")
     rec.add_argument("--force", action="store_true",
@@ -445,9 +451,15 @@ def cmd_run(args) -> int:
               f"{m['rejected_steps']} rejected on the error test, {m['event_steps']} retried to "
               f"locate a contact event; {m['step_evaluations']} evaluations")  # fmt: skip
     if m.get("startup_s", 0.0) > STARTUP_NOTE_S:
+        from hexapod import laws as L
+
+        why = ("this kind of user law's first run (once per kind: control, contact, both)"
+               if scn.control.law not in L.BUILTIN_CONTROL
+               or scn.ground.law not in L.BUILTIN_CONTACT
+               else "a first run after an install or upgrade")  # fmt: skip
         print(
             f"  (and {m['startup_s']:.1f} s before the first step compiling the step loop: "
-            "a first run after an install or upgrade; later runs load it from the cache)"
+            f"{why}; later runs load it from the cache)"
         )
     if note := window_note(scn, m):
         print(f"  ({note})")
@@ -786,7 +798,8 @@ def cmd_view(args) -> int:
         sys.stderr.flush()
         try:
             return subprocess.call([viewer, *files, "--web-viewer", "--web-viewer-port",
-                                    str(web), "--port", str(grpc)])  # fmt: skip
+                                    str(web), "--port", str(grpc), "--bind",
+                                    args.web_bind])  # fmt: skip
         except KeyboardInterrupt:  # the way a server is stopped: not an error
             print("web viewer stopped", file=sys.stderr)
             return EXIT_OK

@@ -16,9 +16,12 @@ away from contact events, ``simulation.dt_coarse_s``::
 from __future__ import annotations
 
 import math
+import os
 import signal
+import sys
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -310,7 +313,8 @@ class Simulation:
         try:  # (the finally puts the signal handlers back, whatever is raised)
             # load the compiled loop (a first run after an install compiles it) without a
             # step, so that the wall time below is the simulation's (startup_s: this part)
-            run_steps(*args, int(clock[loop.CK_ROW]), stepper)
+            with self._compile_notice(run_steps):
+                run_steps(*args, int(clock[loop.CK_ROW]), stepper)
             wall0 = time.perf_counter()
             while clock[loop.CK_TICK] < scn.steps:
                 row0 = int(clock[loop.CK_ROW])
@@ -376,6 +380,36 @@ class Simulation:
                 error.steps_done = int(clock[loop.CK_STEPS])
             raise error
         return result
+
+    #: How long the loop's first call may take before :meth:`_compile_notice` says why [s].
+    COMPILE_NOTICE_S = 2.0
+    #: A user law's kind of kernel compiles in about this long on the reference machine [s].
+    USER_LAW_COMPILE_S = 75
+
+    @contextmanager
+    def _compile_notice(self, run_steps):
+        """Say on stderr why the step loop's first call is slow when it takes longer than
+        COMPILE_NOTICE_S: numba compiles the kernel once per kind of user law (a control
+        law, a contact law, both) and caches it; a cached one loads in a second or two, so
+        nothing is said then. The built-in laws' native object announces its own build."""
+        if not self.laws or self.scenario.simulation.loop == "python":
+            yield
+            return
+        from hexapod import _numba_cache_dir
+
+        kinds = " and ".join(f"{LAW_FIELDS[k]} {b.law.ref}" for k, b in self.laws.items())
+        text = (f"hexapod: compiling the step loop for a user law ({kinds}): once for each "
+                f"kind of law (control, contact, both), about {self.USER_LAW_COMPILE_S} s; "
+                f"cached in {os.environ.get('NUMBA_CACHE_DIR') or _numba_cache_dir()}/, later "
+                "runs load it in a second or two")  # fmt: skip
+        timer = threading.Timer(self.COMPILE_NOTICE_S, print, (text,),
+                                {"file": sys.stderr, "flush": True})  # fmt: skip
+        timer.daemon = True
+        timer.start()
+        try:
+            yield
+        finally:
+            timer.cancel()
 
     def _params_and_loop(self):
         """The kernel's Params block and the step loop (compiled or Python) with the

@@ -397,3 +397,6 @@ def test_view_web_serves_the_recordings_and_prints_the_address(tmp_path, monkeyp
     url = err.split("open\n  ", 1)[1].split("\n", 1)[0]
     assert url.startswith(f"http://localhost:{web}/?url=")
     assert unquote(url.split("?url=", 1)[1]) == f"rerun+http://localhost:{grpc}/proxy"
+    assert cmd[cmd.index("--bind") + 1] == "127.0.0.1"  # this machine only, unless asked
+    assert main(["view", "--web", "--web-bind", "0.0.0.0", str(a)]) == 0
+    assert called[1][called[1].index("--bind") + 1] == "0.0.0.0"

@@ -190,3 +190,27 @@ def test_cli_runs_a_user_law_and_rejects_a_bad_one(tmp_path):
     bad = subprocess.run([*hexapod, "run", "--set", "control.law=nope"], capture_output=True,
                          text=True)  # fmt: skip
     assert bad.returncode == 2 and "control.law" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_a_slow_first_call_with_a_user_law_says_it_compiles(monkeypatch, capsys):
+    """The first run of a kind of user law compiles the kernel (about a minute): stderr
+    says so once the call is slow; a fast (cached) call and the built-in laws say nothing."""
+    import time
+
+    from hexapod.sim import Simulation
+
+    user = Simulation(load_scenario(EXAMPLES / "impedance.yaml", ["simulation.duration_s=0.01"]))
+    monkeypatch.setattr(Simulation, "COMPILE_NOTICE_S", 0.01)
+    with user._compile_notice(None):
+        time.sleep(1.0)  # a compile
+    err = capsys.readouterr().err
+    assert "compiling the step loop for a user law (control.law " in err
+    assert "impedance.py:law" in err and "once for each kind of law" in err
+    monkeypatch.setattr(Simulation, "COMPILE_NOTICE_S", 30.0)
+    with user._compile_notice(None):
+        pass  # loaded from the cache
+    builtin = Simulation(scenario("simulation.duration_s=0.01"))
+    monkeypatch.setattr(Simulation, "COMPILE_NOTICE_S", 0.01)
+    with builtin._compile_notice(None):
+        time.sleep(0.3)
+    assert capsys.readouterr().err == ""
