@@ -55,7 +55,8 @@ Gain = Annotated[float, Field(ge=0, le=1e7)]
 #: ``\p{L}``; ECMA 262 has it only in Unicode mode): it refuses whitespace, the C0 and C1
 #: controls and ASCII's punctuation and symbols other than '_', '.', '-' (these three not
 #: first), and leaves the classes of non-ASCII characters to :func:`name_problem`. For an
-#: ASCII name it is the whole rule.
+#: ASCII name it is the whole rule (Python's ``$`` also matches before a final newline,
+#: which :func:`name_problem` refuses).
 NAME_PATTERN = (
     r"^[^\s\x00-\x2f\x3a-\x40\x5b-\x60\x7b-\x9f]"
     r"[^\s\x00-\x2c\x2f\x3a-\x40\x5b-\x5e\x60\x7b-\x9f]*$"

@@ -396,9 +396,10 @@ def test_the_schemas_name_pattern_states_the_name_rule(name):
         matches = True
     except ValidationError:
         matches = False
-    assert matches == (re.search(NAME_PATTERN, name) is not None), name
+    python = re.search(NAME_PATTERN, name) is not None  # as the jsonschema package reads it
     ok = name_problem(name) is None
-    if ok:
-        assert matches, name
-    if name.isascii():
-        assert matches == ok, name
+    if ok:  # never refuses a valid name, in either engine
+        assert matches and python, name
+    if name.isascii():  # and for ASCII it is the rule (Python's `$` also matches before a
+        assert matches == ok, name  # final newline, which the scenario itself refuses)
+        assert python == ok or name.endswith("\n"), name
