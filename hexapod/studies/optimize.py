@@ -1106,8 +1106,8 @@ def render_report(opt: Optimization, res: OptimizationResult, figures: list[str]
                 if opt.constraints else "") + ".", "",
              f"scipy `differential_evolution`, seed {opt.seed}, "
              + ", ".join(f"{k} {v}" for k, v in opt.settings.items()) + ".", "",
-             f"{len(rows)} evaluations ({', '.join(f'{v} {k}' for k, v in counts.items())}): "
-             f"{format_counts(res)}; {res.generations} generations; "
+             f"{format_counts(res)} ({', '.join(f'{v} {k}' for k, v in counts.items())} in "
+             f"all); {res.generations} generations; "
              f"{res.wall_s:.1f} s wall in this run. scipy: {res.message}", "",
              f"The log holds {len(sims)} simulations ({sum(sims):.0f} s of wall time in "
              "the workers, summed over all runs of this search).", ""]  # fmt: skip
