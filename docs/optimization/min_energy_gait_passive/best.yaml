@@ -1,4 +1,4 @@
-# best feasible scenario of optimizations/min_energy_gait_passive.yaml: energy_per_distance_J_m = 543.294
+# best feasible scenario of optimizations/min_energy_gait_passive.yaml: energy_per_distance_J_m = 542.903
 name: min_energy_gait_passive-best
 robot:
   legs: 6
@@ -20,10 +20,10 @@ robot:
 locomotion:
   gait: wave
   phases: null
-  duty_factor: 0.5169177402796193
-  step_length_m: 0.9423618990679863
-  body_height_m: 0.8190208513924788
-  foot_clearance_m: 0.09203693246908226
+  duty_factor: 0.5191112162199074
+  step_length_m: 0.969617184329193
+  body_height_m: 0.8339787001053124
+  foot_clearance_m: 0.08641636993674834
   speed_m_s: 1.0
   foot_angle_rad: 0.0
 ground:
@@ -59,7 +59,16 @@ ankle:
   spring_rest_rad: null
 simulation:
   duration_s: 3.0
+  stepping: error
   dt_s: 2.5e-06
+  dt_max_s: 0.001
+  tolerance:
+    rtol: 0.001
+    atol_m: 5.0e-06
+    atol_m_s: 0.001
+    atol_N: 1.0
+  error_estimate: richardson
+  check_convergence: false
   dt_coarse_s: 0.0005
   step_growth: 0.02
   approach_fraction: 0.5
@@ -72,5 +81,6 @@ simulation:
 output:
   rate_hz: 1000.0
   scene_rate_hz: 100.0
+  timeseries: parquet
   rerun: false
   mcap: false
