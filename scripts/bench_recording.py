@@ -1,6 +1,7 @@
 """What the recordings cost: the default walk with and without run.rrd + run.mcap.
 
-Both cases write scenario.yaml, timeseries.csv and metrics.json (that is ``--no-record``);
+Both cases write scenario.yaml, the time series (timeseries.parquet, the default
+``output.timeseries``) and metrics.json (that is ``--no-record``);
 the recorded case adds the Rerun and MCAP sinks. Two measurements, interleaved repeats,
 medians and their ratio (recorded / not recorded):
 
