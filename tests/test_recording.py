@@ -277,7 +277,19 @@ def test_blueprint_side_view_following_eye_and_keys(run_dir):
     assert side["ViewBlueprint:space_origin"] == "/side"
     robot = views["robot (the eye follows the body)"]
     assert robot["ViewBlueprint:class_identifier"] == "3D"
-    assert robot["EyeControls3D:tracking_entity"] == "/world/robot/segments"
+    # the eye sits in a frame that moves with the body (Rerun's tracking_entity put it
+    # inside a segment on opening a finished recording): the frame's x is the hips' mean x
+    assert robot["ViewBlueprint:space_origin"] == "/world/follow"
+    columns, data = read_timeseries(run_dir / "timeseries.parquet")
+    chunks = _rrd(run_dir / "run.rrd")["/world/follow"]["chunks"]
+    moved, times = _column(chunks, "translation"), _times(chunks)
+    assert len(moved) == SCENE
+    hips = [columns.index(f"L{i + 1}.hip.x_m") for i in range(Scenario().robot.legs)]
+    for k in (0, 11, SCENE - 1):
+        row = data[10 * k]
+        assert times[k] == pytest.approx(row[0], abs=1e-9)
+        x = np.array(moved[k]).ravel()
+        assert x[0] == pytest.approx(row[hips].mean(), abs=1e-6) and x[1] == x[2] == 0.0
     # the power plot's legend is hidden (it covered the data); the key is above it
     assert views["power [W]"]["PlotLegend:visible"] is False
     keys = {v["ViewBlueprint:space_origin"] for v in all_views

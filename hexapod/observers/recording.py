@@ -73,7 +73,10 @@ SPINE_RGB = (235, 235, 235)
 #: eq. (9)'s spring-dashpots drawn as zig-zags between the segments' centres: teeth, the
 #: amplitude [m] (vertical, so that the side view shows it) and the straight ends' share
 SPINE_TEETH, SPINE_AMPLITUDE_M, SPINE_LEAD = 6, 0.05, 0.3
-BODY_ENTITY = "/world/robot/segments"  # the 3D eye follows it
+BODY_ENTITY = "/world/robot/segments"
+#: The 3D view's frame: a transform that moves with the body's mean x (the eye, fixed in it,
+#: follows the robot; the ground moves under it).
+FOLLOW_ENTITY = "/world/follow"
 SIDE_ENTITY = "/side/xz"  # the side view's (x, z) plane, z mirrored to point up on screen
 #: The side view's traces: the hip and knee in their joints' colours, the toe in its own
 TRACE_RGB = {"hips": JOINT_RGB["hip"], "knees": JOINT_RGB["knee"], "toes": POINT_RGB["toe"]}
@@ -297,12 +300,12 @@ def blueprint(
 
     cx, cz = centre
     scene = rrb.Spatial3DView(
-        origin="/world",
+        origin=FOLLOW_ENTITY,
+        contents=["/world/**"],
         name="robot (the eye follows the body)",
         eye_controls=rrb.EyeControls3D(
-            kind=rrb.Eye3DKind.Orbital, position=[cx - 1.2, -3.6, cz + 0.9],
-            look_target=[cx, 0.0, cz - 0.3], eye_up=[0.0, 0.0, 1.0],
-            tracking_entity=BODY_ENTITY,
+            kind=rrb.Eye3DKind.Orbital, position=[-1.2, -3.6, cz + 0.9],
+            look_target=[0.0, 0.0, cz - 0.3], eye_up=[0.0, 0.0, 1.0],
         ),
     )  # fmt: skip
     side = rrb.Spatial2DView(
@@ -542,6 +545,9 @@ class RerunSink(Buffered):
         send("/world/robot/legs", idx, rr.LineStrips3D.columns(strips=legs).partition([n] * r))
         segments = rr.Boxes3D.columns(centers=hip.reshape(-1, 3))
         send(BODY_ENTITY, idx, segments.partition([n] * r))
+        follow = np.zeros((r, 3))
+        follow[:, 0] = hip[:, :, 0].mean(axis=1)
+        send(FOLLOW_ENTITY, idx, rr.Transform3D.columns(translation=follow))
         spine = g.spine(hip)  # (r, links, points, 3)
         strips = rr.LineStrips3D.columns(strips=spine.reshape(-1, *spine.shape[2:]))
         send("/world/robot/spine", idx, strips.partition([spine.shape[1]] * r))
