@@ -131,9 +131,10 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-record", action="store_true", help="write no run.rrd / run.mcap")
     run.add_argument(
         "--check-convergence", action="store_true",
-        help="after the run, run it again at simulation.tolerance x 0.1 (stepping fixed / "
-        "rules: the steps / 10) and report each index's difference and whether it is within "
-        "its tolerance (metrics.json 'convergence'; = --set simulation.check_convergence=true)",
+        help="after the run, run it again at simulation.tolerance x 0.1 and dt_s / 10 "
+        "(stepping fixed / rules: the steps / 10) and report each index's difference and "
+        "whether it is within its tolerance (metrics.json 'convergence'; = --set "
+        "simulation.check_convergence=true)",
     )  # fmt: skip
 
     def backend_args(q, what):
@@ -447,7 +448,8 @@ def cmd_run(args) -> int:
         f"{m['window_s'][1]:g}] s"
     )
     if scn.simulation.stepping == "error":
-        print(f"  steps: {m['steps']} accepted ({m['fine_steps']} of one dt_s), "
+        print(f"  steps: {m['steps']} accepted ({m['fine_steps']} of one dt_s, "
+              f"{m.get('floor_steps', 0)} of them where the error control wanted one or less), "
               f"{m['rejected_steps']} rejected on the error test, {m['event_steps']} retried to "
               f"locate a contact event; {m['step_evaluations']} evaluations")  # fmt: skip
     if m.get("startup_s", 0.0) > STARTUP_NOTE_S:

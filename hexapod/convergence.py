@@ -45,9 +45,16 @@ def _divisor(factor: float) -> int:
     return k
 
 
+def _whole(factor: float) -> int:
+    """The whole number k <= 1 / factor (at least 2) that divides the shortest step under
+    error control (any whole k keeps dt_s a divisor of the sample interval)."""
+    return max(2, math.floor(1.0 / factor + 1e-9))
+
+
 def tightened(scenario: Scenario, factor: float = FACTOR) -> Scenario:
     """``scenario`` with tighter numerics: stepping 'error': every ``simulation.tolerance``
-    times ``factor`` (dt_s, the event location precision, and dt_max_s kept); 'fixed':
+    times ``factor`` and dt_s (the shortest step, the event location precision) / k, k the
+    whole number <= 1 / factor (dt_max_s kept); 'fixed':
     dt_s / k; 'rules': dt_s and dt_coarse_s / k (k = 1 / factor, a whole number >= 2: the
     rules' time constants are kept). ``check_convergence`` is off in it. ValueError (one
     line, naming the field) when the result is not a valid scenario, e.g. dt_s / k below
@@ -60,6 +67,11 @@ def tightened(scenario: Scenario, factor: float = FACTOR) -> Scenario:
     own = scenario.simulation
     if own.stepping == "error":
         sim["tolerance"] = own.tolerance.scaled(factor)
+        # the shortest step too: a step the error control wants shorter than dt_s is taken
+        # at dt_s unchecked, and the contact events are located within dt_s, so a
+        # tolerance alone cannot tighten what dt_s limits (issue 23: a walk 3 % off its
+        # reference whose tolerance x 0.1 moved nothing)
+        sim["dt_s"] = own.dt_s / _whole(factor)
     else:
         k = _divisor(factor)
         sim["dt_s"] = own.dt_s / k
@@ -189,7 +201,8 @@ def settings_text(conv: dict[str, Any]) -> str:
     """What the check tightened, in words (``simulation.tolerance x 0.1``, ``dt_s / 10``)."""
     factor = conv.get("factor", FACTOR)
     if conv.get("stepping") == "error":
-        return f"{_tightened_fields(conv)} x {factor:g}"
+        k = _whole(factor) if factor else 0
+        return f"{_tightened_fields(conv)} x {factor:g} and dt_s / {k}"
     return f"{_tightened_fields(conv)} / {round(1 / factor) if factor else 0}"
 
 
@@ -234,7 +247,15 @@ def verdict(conv: dict[str, Any]) -> str:
     return (f"NOT within tolerance: {len(out)} of {len(indices)} indices differ from the "
             f"tightened run by more than their tolerance ({names}; the worst, {label}, at "
             f"{at} x its tolerance): this run's numerics are too coarse for them, tighten "
-            f"{_tightened_fields(conv)}")  # fmt: skip
+            f"{_advice(conv)}")  # fmt: skip
+
+
+def _advice(conv: dict[str, Any]) -> str:
+    """What to tighten, by name: under error control the tolerance or the shortest step
+    (the check tightened both, so either may be what the run lacks)."""
+    if conv.get("stepping") != "error":
+        return _tightened_fields(conv)
+    return "simulation.tolerance or simulation.dt_s (the shortest step)"
 
 
 def format_check(conv: dict[str, Any], title: str = "convergence check") -> str:

@@ -393,8 +393,9 @@ class Simulation(_Section):
     )
     check_convergence: bool = Field(
         False,
-        description="after the run, run it again with every simulation.tolerance x 0.1 "
-        "(stepping 'fixed': dt_s / 10; 'rules': dt_s and dt_coarse_s / 10) and report each "
+        description="after the run, run it again with every simulation.tolerance x 0.1 and "
+        "dt_s / 10 (the shortest step and the event precision; stepping 'fixed': dt_s / 10; "
+        "'rules': dt_s and dt_coarse_s / 10) and report each "
         "index with a convergence tolerance: its relative difference and whether it is "
         "within that tolerance (metrics.json 'convergence'); costs the tightened run. Read "
         "by hexapod run (--check-convergence), compare, sweeps and optimisations (from "
@@ -538,10 +539,11 @@ class Scenario(_Section):
         return self
 
     def _check_problems(self) -> list[tuple[str, Any, str]]:
-        """``check_convergence`` under stepping 'fixed' or 'rules': the tightened run's step
-        dt_s / 10 must be a valid dt_s, its cost within MAX_STEPS (hexapod.convergence)."""
+        """``check_convergence``: the tightened run's dt_s / 10 (every stepping: the step,
+        the fine step, or the shortest step and event precision under error control) must be
+        a valid dt_s, its base steps within MAX_STEPS (hexapod.convergence)."""
         sim = self.simulation
-        if not sim.check_convergence or sim.stepping == "error":
+        if not sim.check_convergence:
             return []
         divisor = round(1 / params.CONVERGENCE_CHECK_FACTOR)
         dt = sim.dt_s / divisor
@@ -550,8 +552,8 @@ class Scenario(_Section):
         if dt < lowest * (1 - 1e-9):
             return [("simulation.check_convergence", True,
                      f"the check re-runs at simulation.dt_s / {divisor} = {dt:g} s, below the "
-                     f"shortest step {lowest:g} s: simulation.dt_s >= {lowest * divisor:g} s, "
-                     "or stepping: error")]  # fmt: skip
+                     f"shortest step {lowest:g} s: simulation.dt_s >= "
+                     f"{lowest * divisor:g} s")]  # fmt: skip
         if sim.duration_s / dt > MAX_STEPS:
             return [("simulation.check_convergence", True,
                      f"the check re-runs at simulation.dt_s / {divisor} = {dt:g} s: "

@@ -359,6 +359,7 @@ class Simulation:
             result.metrics = compute_metrics(
                 scn, st.acc, steps=int(clock[loop.CK_STEPS]),
                 fine_steps=int(clock[loop.CK_FINE]), impact_steps=int(clock[loop.CK_IMPACT]),
+                floor_steps=int(clock[loop.CK_FLOOR]),
                 rejected_steps=int(clock[loop.CK_REJ_ERR]),
                 event_steps=int(clock[loop.CK_REJ_EVENT]),
                 step_evaluations=int(clock[loop.CK_EVALS]) if sim.stepping == "error" else None,

@@ -281,6 +281,9 @@ _INDEX_LIST = [
     Index("simulated_s", "simulated time", "t", "simulated time of the run"),
     Index("steps", "physics steps", "", "physics steps taken"),
     Index("fine_steps", "fine steps", "", "physics steps taken at dt_s"),
+    Index("floor_steps", "floor steps", "", "error control: steps of one dt_s that the "
+          "controller wanted (one dt_s or shorter), taken unchecked: where dt_s, not the "
+          "tolerance, limits the accuracy (the convergence check divides dt_s too)"),
     Index("impact_steps", "impact steps", "", "steps shortened after a touchdown (error "
           "control: shortened to end at a predicted touchdown)"),
     Index("stepping", "stepping", "", "the step scheme (simulation.stepping): error, fixed or "
@@ -350,8 +353,9 @@ _INDEX_LIST = [
           "steps solved by the explicit contact fall-back"),
     Index("convergence.within", "convergence check within tolerance", "",
           "simulation.check_convergence: every index with a convergence tolerance within it "
-          "of the same run at simulation.tolerance x 0.1 (stepping fixed / rules: the steps "
-          "/ 10); its per-index differences are under 'convergence' in metrics.json"),
+          "of the same run at simulation.tolerance x 0.1 and dt_s / 10 (stepping fixed / "
+          "rules: the steps / 10); its per-index differences are under 'convergence' in "
+          "metrics.json"),
     Index("convergence.worst_ratio", "convergence check worst ratio", "",
           "simulation.check_convergence: the largest abs(relative difference) / tolerance "
           "over those indices (within tolerance: at most 1)", fmt=".3g"),
@@ -400,6 +404,7 @@ COUNTS = frozenset(
     {
         "steps",
         "fine_steps",
+        "floor_steps",
         "impact_steps",
         "rejected_steps",
         "event_steps",

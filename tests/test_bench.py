@@ -111,6 +111,14 @@ def test_quick_benchmark_writes_every_section(tmp_path, capsys, monkeypatch):
         ratios = {k: abs(row["relative_error"][k]) / tol for k, _, tol in bench.INDICES}
         assert row["worst_ratio"] == max(ratios.values()) == ratios[row["worst_index"]]
         assert row["within_tolerance"] == (row["worst_ratio"] <= 1.0)
+        # quick: every reference walked again at half its step, its drift from that run
+        fine = row["finer_reference"]
+        assert fine["stepping"] == "fixed" and fine["steps"] == round(duration / (ref_dt / 2))
+        for k, _, _ in bench.INDICES:
+            want = row["reference"]["values"][k] / fine["values"][k] - 1.0
+            assert row["reference_drift"][k] == pytest.approx(want, rel=1e-12, abs=1e-15)
+        assert row["reference_settled"] == all(
+            abs(row["reference_drift"][k]) <= tol for k, _, tol in bench.INDICES)  # fmt: skip
     s = sample["summary"]
     assert s["configurations"] == s["compared"] == count and not s["not_compared"]
     assert s["worst_ratio"] == max(r["worst_ratio"] for r in sample["rows"])
@@ -120,6 +128,12 @@ def test_quick_benchmark_writes_every_section(tmp_path, capsys, monkeypatch):
     )
     assert "## Convergence on a random sample" in md and "`hexapod run --set robot.legs=" in md
     assert f"numpy.random.default_rng({bench.SAMPLE_SEED})" in md
+    unsettled = [not r["within_tolerance"] and not r["reference_settled"] for r in sample["rows"]]
+    assert s["beyond_unsettled"] == sum(unsettled)
+    assert (
+        f"Is the reference settled? These configurations walked again at a fixed {ref_dt / 2:g} s"
+        in md
+    )
     assert f"random sample (seed {bench.SAMPLE_SEED}): {s['within_tolerance']} of 2" in said
 
     # --only reruns one section and keeps the others of the report on disk

@@ -41,10 +41,17 @@ def test_tightened_tightens_what_each_stepping_steps_by():
     t = C.tightened(err)
     assert t.simulation.tolerance.model_dump() == pytest.approx(
         {k: 0.1 * v for k, v in err.simulation.tolerance.model_dump().items()})  # fmt: skip
-    assert t.simulation.dt_s == err.simulation.dt_s  # the event precision is kept
+    # the shortest step (the event precision) too: a tolerance cannot tighten what it limits
+    assert t.simulation.dt_s == pytest.approx(err.simulation.dt_s / 10)
+    assert t.steps_per_sample == 10 * err.steps_per_sample
     assert t.simulation.dt_max_s == err.simulation.dt_max_s
     assert t.simulation.check_convergence is False  # no check of the check
-    assert set(C.changes(err, t)) == {f"simulation.tolerance.{k}" for k in Tolerance.model_fields}
+    assert set(C.changes(err, t)) == {
+        *(f"simulation.tolerance.{k}" for k in Tolerance.model_fields),
+        "simulation.dt_s",
+    }
+    # any factor: dt_s / the whole number below 1 / factor
+    assert C.tightened(err, 0.3).simulation.dt_s == pytest.approx(err.simulation.dt_s / 3)
     fixed = scenario(SHORT, "simulation.stepping=fixed", "simulation.dt_s=1e-4")
     t = C.tightened(fixed)
     assert t.simulation.dt_s == pytest.approx(1e-5) and t.steps_per_sample == 100
@@ -71,9 +78,10 @@ def test_the_check_is_an_independent_run_at_tolerance_over_10():
     scn = scenario(SHORT)
     metrics = simulate(scn).metrics
     conv = C.check(scn, metrics)
-    # the same scenario, its tolerances set by hand to 0.1 x the defaults
+    # the same scenario, its tolerances and its shortest step set by hand to 0.1 x theirs
     tol = Tolerance().scaled(0.1)
-    ref = simulate(scenario(SHORT, *(f"simulation.tolerance.{k}={v!r}" for k, v in tol.items())))
+    ref = simulate(scenario(SHORT, *(f"simulation.tolerance.{k}={v!r}" for k, v in tol.items()),
+                            f"simulation.dt_s={scn.simulation.dt_s / 10!r}"))  # fmt: skip
     flat, ref_flat = V.flatten(metrics), V.flatten(ref.metrics)
     assert list(conv["indices"]) == list(V.CONVERGED)
     for key, e in conv["indices"].items():
@@ -186,6 +194,51 @@ def test_the_field_is_documented_and_a_check_that_cannot_run_is_refused(tmp_path
     err = capsys.readouterr().err
     assert "simulation.check_convergence: the check re-runs at simulation.dt_s / 10" in err
     assert "Traceback" not in err and not (tmp_path / "r").exists()
+    # under error control too: the check divides the shortest step
+    args[args.index("simulation.stepping=fixed")] = "simulation.stepping=error"
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "simulation.check_convergence: the check re-runs at simulation.dt_s / 10" in err
+
+
+#: Configuration 24 of the bench's random sample (6 legs, EPFC, motor ankle, pd, soil x1.56,
+#: body mass x1.48), whose feet chatter on the soil: its indices depend on the shortest step.
+CHATTER = (
+    "locomotion.gait=equal_phase_full_cycle",
+    "locomotion.duty_factor=0.6442",
+    "locomotion.speed_m_s=1.914",
+    "locomotion.step_length_m=1.179",
+    "locomotion.body_height_m=0.7123",
+    "locomotion.foot_angle_rad=0.1569",
+    "ground.stiffness_x_N_m=2031357.0",
+    "ground.stiffness_z_N_m=2660110.0",
+    "ankle.stiffness_Nm_rad=250.5",
+    "control.law=pd",
+    "control.force_sensor.time_constant_s=0.002705",
+    "robot.body_mass_kg=130.24",
+    "simulation.duration_s=1",
+)
+
+
+def test_the_check_sees_what_the_shortest_step_limits():
+    """A walk whose error the tolerance cannot reach: with dt_s = 2e-5 s the error control
+    takes the steps it wants shorter at dt_s, unchecked. Its tolerance x 0.1 alone moves
+    no index beyond its tolerance (the check before issue 23's fix said 'within'); the
+    check, which divides dt_s by 10 too, finds the run several tolerances off."""
+    scn = scenario(*CHATTER, "simulation.dt_s=2e-5")
+    metrics = simulate(scn).metrics
+    tol = Tolerance().scaled(0.1)
+    tol_only = simulate(
+        scenario(
+            *CHATTER,
+            "simulation.dt_s=2e-5",
+            *(f"simulation.tolerance.{k}={v!r}" for k, v in tol.items()),
+        )
+    )
+    assert C.difference(metrics, tol_only.metrics)["within"] is True
+    conv = C.check(scn, metrics)
+    assert conv["within"] is False and conv["worst_ratio"] > 2
+    assert "tighten simulation.tolerance or simulation.dt_s" in C.verdict(conv)
 
 
 def test_compare_shows_the_checks_when_the_runs_have_them(tmp_path, capsys):
@@ -200,7 +253,7 @@ def test_compare_shows_the_checks_when_the_runs_have_them(tmp_path, capsys):
     for name in ("paper_motor_ankle", "paper_passive_ankle"):
         conv = json.loads((out / name / "metrics.json").read_text())["convergence"]
         line = next(x.strip() for x in tail.splitlines() if x.strip().startswith(name))
-        assert line.endswith(f"at simulation.tolerance x 0.1: {C.verdict(conv)}")
+        assert line.endswith(f"at simulation.tolerance x 0.1 and dt_s / 10: {C.verdict(conv)}")
     md = (out / "comparison.md").read_text()
     assert "## Convergence check" in md and "| energy per distance | 1 % | " in md
     rows = (out / "comparison.csv").read_text().splitlines()

@@ -42,7 +42,7 @@ def test_the_stated_tolerances_are_the_convergence_tolerances():
 @pytest.fixture(scope="module")
 def sample_runs():
     return bench.sample_section(bench.SAMPLE_SEED, CONFIGURATIONS, DURATION_S, REFERENCE_DT_S,
-                                workers=2, progress=False)  # fmt: skip
+                                workers=2, progress=False, recheck="none")  # fmt: skip
 
 
 #: Configurations of the sample known to be beyond tolerance at the default numerics, with

@@ -60,7 +60,7 @@ def compute_metrics(
     scenario, acc: np.ndarray, *, steps: int, fine_steps: int, ticks: int, wall_s: float,
     window: tuple[float, float], window_ticks: int, body_x: tuple[float, float],
     impact_steps: int = 0, startup_s: float = 0.0, rejected_steps: int = 0,
-    event_steps: int = 0, step_evaluations: int | None = None,
+    event_steps: int = 0, step_evaluations: int | None = None, floor_steps: int = 0,
 ) -> dict[str, Any]:  # fmt: skip
     """``ticks``, ``window_ticks``: simulated time in whole base steps ``simulation.dt_s``;
     ``steps``: physics steps taken (fewer than ticks with a coarse step), ``fine_steps`` of
@@ -68,7 +68,9 @@ def compute_metrics(
     (or, under error control, by a predicted touchdown); ``rejected_steps`` and
     ``event_steps``: steps the error control rejected on its error test and to locate a
     contact event; ``step_evaluations``: the kernel and MuJoCo step evaluations in all
-    (three per error-controlled step; default ``steps``) (:mod:`hexapod.plant.loop`)."""
+    (three per error-controlled step; default ``steps``); ``floor_steps``: the steps of
+    one ``dt_s`` that the error control asked for itself, unchecked (dt_s limits the
+    accuracy there) (:mod:`hexapod.plant.loop`)."""
     h = scenario.simulation.dt_s
     n = scenario.robot.legs
     span = window_ticks * h
@@ -93,6 +95,7 @@ def compute_metrics(
         "simulated_s": simulated,
         "steps": steps,
         "fine_steps": fine_steps,
+        "floor_steps": floor_steps,
         "impact_steps": impact_steps,
         "rejected_steps": rejected_steps,
         "event_steps": event_steps,

@@ -48,10 +48,12 @@ from hexapod.plant.mjc import mj_kinematics, mj_step, mj_step1, mj_step2
 # clock (int64): where the loop is. CK_STEPS: accepted steps; CK_FINE: of them one tick
 # long; CK_IMPACT: steps shortened by the rules' impact or approach rule, or (error
 # control) by a predicted touchdown; CK_REJ_ERR, CK_REJ_EVENT: steps rejected by the error
-# test and to locate a contact event; CK_EVALS: kernel + MuJoCo step evaluations in all.
+# test and to locate a contact event; CK_EVALS: kernel + MuJoCo step evaluations in all;
+# CK_FLOOR: one-tick steps the error control itself asked for (it wanted a step no longer
+# than one tick: the tick, dt_s, limits the accuracy there, the step being unchecked).
 CK_TICK, CK_ROW, CK_STEPS, CK_FINE, CK_WIN_TICKS, CK_STATUS, CK_IMPACT = 0, 1, 2, 3, 4, 5, 6
-CK_REJ_ERR, CK_REJ_EVENT, CK_EVALS = 7, 8, 9
-NCK = 10
+CK_REJ_ERR, CK_REJ_EVENT, CK_EVALS, CK_FLOOR = 7, 8, 9, 10
+NCK = 11
 # schedule (int64): ticks of the run; SC_COARSE: the coarse step (rules) or the largest step
 # (error control) [ticks]; SC_MODE: the step scheme.
 SC_TPS, SC_END, SC_W0, SC_W1, SC_COARSE, SC_MODE, SC_ESTIMATE = 0, 1, 2, 3, 4, 5, 6
@@ -417,7 +419,9 @@ def error_steps(
     velocities [m/s, rad/s] and the sensed soil forces [N] ``atol + rtol * |value|``. A step
     with norm > 1 is rejected and retried shorter; the next step is H * min(grow, max(shrink,
     safety * norm^(-1/2))), between one tick (``dt_s``) and ``sched[SC_COARSE]`` ticks. A
-    one-tick step is taken once, unchecked.
+    one-tick step is taken once, unchecked; those the controller asked for itself (it
+    wanted one tick or less: dt_s limits the accuracy there) are counted in
+    ``clock[CK_FLOOR]``.
 
     Contact events: a heel or toe entering or leaving the soil, or the pushing set changing,
     within a sub-step longer than one tick rejects the step (a half that ends before the
@@ -453,6 +457,7 @@ def error_steps(
         if tick == w1:
             marks[1] = _mean_hip_x(qpos, body_dofs, hip_x0)
         limit = _limit(tick, tps, w0, w1, end)
+        floored = hc < 2.0  # the controller's own proposal is one tick or less
         nt = int(hc)
         if nt > hmax:
             nt = hmax
@@ -483,6 +488,8 @@ def error_steps(
             _sub_step(m_addr, d_addr, timestep, tick, 1, dt, w0, w1, mj, legs, par, st, log,
                       log_row)  # fmt: skip
             clock[CK_EVALS] += 1
+            if floored:
+                clock[CK_FLOOR] += 1
             used = 1
             err = 0.0
         else:

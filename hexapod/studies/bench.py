@@ -751,13 +751,22 @@ def _sample_run(row: dict[str, Any]) -> dict[str, Any]:
 def sample_section(seed: int = SAMPLE_SEED, count: int = SAMPLE_COUNT,
                    duration: float = SAMPLE_DURATION_S,
                    reference_dt: float = SAMPLE_REFERENCE_DT, workers: int = 2,
-                   progress: bool = True) -> dict[str, Any]:  # fmt: skip
+                   progress: bool = True, recheck: str = "beyond") -> dict[str, Any]:  # fmt: skip
     """Convergence on a random sample: each configuration of :func:`draw_sample` walked
     for ``duration`` s at the default numerics and at a fixed ``reference_dt`` step (the
     reference), in ``workers`` worker processes; for every index of :data:`INDICES` the
     default's relative error against the reference, the worst |error| / tolerance, the
     default run's CPU seconds and real-time factor (simulated s per CPU s). A run that
-    diverged (or failed) makes a row saying so."""
+    diverged (or failed) makes a row saying so.
+
+    Is the reference itself settled? ``recheck`` ('beyond': the rows beyond tolerance;
+    'all'; 'none') walks those configurations again at ``reference_dt`` / 2: each row gets
+    ``finer_reference``, ``reference_drift`` (the reference's relative difference from
+    it, per index) and ``reference_settled`` (every drift within its tolerance). A row
+    beyond tolerance against a reference that is not settled says nothing yet about the
+    default."""
+    if recheck not in ("beyond", "all", "none"):
+        raise ValueError(f"recheck must be 'beyond', 'all' or 'none', got {recheck!r}")
     from hexapod.progress import Bar
     from hexapod.studies.backend import LocalBackend
 
@@ -793,7 +802,12 @@ def sample_section(seed: int = SAMPLE_SEED, count: int = SAMPLE_COUNT,
             row.update(status=" and ".join(f"{w} {got[i, w]['status']}" for w in failed),
                        worst_ratio=None, worst_index=None, within_tolerance=False)  # fmt: skip
         rows.append(row)
+    _recheck_references(rows, draws, [*base, *FIXED, f"simulation.dt_s={reference_dt / 2!r}"],
+                        recheck, workers, progress)  # fmt: skip
     compared = [r for r in rows if r["status"] == "ok"]
+    beyond_unsettled = sum(
+        not r["within_tolerance"] and r.get("reference_settled") is False for r in rows
+    )
     worst = max(compared, key=lambda r: r["worst_ratio"], default=None)
     rtf = [r["default"]["real_time_factor_cpu"] for r in rows
            if r["default"]["status"] == "ok" and r["default"]["real_time_factor_cpu"]]  # fmt: skip
@@ -809,11 +823,39 @@ def sample_section(seed: int = SAMPLE_SEED, count: int = SAMPLE_COUNT,
             "worst_label": worst["label"] if worst else None,
             "worst_index": worst["worst_index"] if worst else None,
             "within_tolerance": sum(r["within_tolerance"] for r in rows),
+            "beyond_unsettled": beyond_unsettled,
             "compared": len(compared), "configurations": len(rows),
             "not_compared": [f"{r['label']}: {r['status']}" for r in rows if r["status"] != "ok"],
             "median_real_time_factor_cpu": statistics.median(rtf) if rtf else None,
         },
     }  # fmt: skip
+
+
+def _recheck_references(rows, draws, finer: list[str], recheck: str, workers: int,
+                        progress: bool) -> None:  # fmt: skip
+    """:func:`sample_section`'s second reference (``finer``: the overrides of a step half
+    as long), for the rows that ``recheck`` names, into those rows."""
+    from hexapod.progress import Bar
+    from hexapod.studies.backend import LocalBackend
+
+    wanted = {"all": lambda r: True, "beyond": lambda r: not r["within_tolerance"],
+              "none": lambda r: False}[recheck]  # fmt: skip
+    pick = [i for i, r in enumerate(rows) if r["status"] == "ok" and wanted(r)]
+    if not pick:
+        return
+    tasks = [{"index": k, "key": f"{draws[i][0]} | finer reference",
+              "overrides": [*draws[i][1], *finer]} for k, i in enumerate(pick)]  # fmt: skip
+    with Bar(len(tasks), "run", "bench sample, finer references", progress) as bar:
+        for got in LocalBackend(workers, _sample_job).run(tasks):
+            row = rows[pick[got["index"]]]
+            fine = _sample_run(got)
+            row["finer_reference"] = fine
+            if fine["status"] == "ok":
+                ref = row["reference"]["values"]
+                drift = {k: _relative_error(ref[k], fine["values"][k]) for k, _, _ in INDICES}
+                row["reference_drift"] = drift
+                row["reference_settled"] = all(abs(drift[k]) <= tol for k, _, tol in INDICES)
+            bar.update()
 
 
 #: The marker of each numerical scheme in accuracy_speed.png (others: the spare ones).
@@ -1004,12 +1046,37 @@ def sample_markdown(sec: dict[str, Any] | None) -> list[str]:
     if rtf is not None:
         text += f". Median RTF of the default runs: **{rtf:.2f}**"
     lines += ["", text + ".", ""]
+    lines += _recheck_markdown(sec)
     lines += ["| # | the configuration at its default numerics |", "|---|---|"]
     for row in sec["rows"]:
         num = row["label"].partition(" ")[0]
         sets = " ".join(f"--set {o}" for o in [*row["overrides"], duration])
         lines.append(f"| {num} | `hexapod run {sets}` |")
     return lines
+
+
+def _recheck_markdown(sec: dict[str, Any]) -> list[str]:
+    """The sample's second references (:func:`_recheck_references`) as a paragraph."""
+    checked = [r for r in sec["rows"] if "finer_reference" in r]
+    if not checked:
+        return []
+    fine_dt = sec["reference_dt_s"] / 2
+    out = [f"Is the reference settled? These configurations walked again at a fixed "
+           f"{fine_dt:g} s step; the reference's largest |difference| from it / tolerance "
+           "(settled: every index within its tolerance):", ""]  # fmt: skip
+    for row in checked:
+        num = row["label"].partition(" ")[0]
+        if "reference_drift" not in row:
+            out.append(f"- {num}: the finer run {row['finer_reference']['status']}")
+            continue
+        ratios = {k: abs(row["reference_drift"][k]) / tol for k, _, tol in INDICES}
+        worst = max(ratios, key=ratios.__getitem__)
+        verdict = "settled: the default's error is its own"
+        if not row["reference_settled"]:
+            verdict = "**not settled**: the default's error against it says nothing yet"
+        out.append(f"- {num}: {ratios[worst]:.2f} ({V.index(worst).label}, "
+                   f"{100 * row['reference_drift'][worst]:+.2f} %), {verdict}")  # fmt: skip
+    return [*out, ""]
 
 
 def markdown(report: dict[str, Any]) -> str:
@@ -1259,7 +1326,7 @@ def run(out: Path, quick: bool = False, workers: int = 2, repeats: int = 3,
         "sample": (f"convergence on a random sample (seed {sample_seed}, {count} "
                    "configurations) ...",
                    lambda: sample_section(sample_seed, count, sample_s, sample_dt, workers,
-                                          progress)),
+                                          progress, "all" if quick else "beyond")),
     }  # fmt: skip
     try:
         for name in SECTIONS:
