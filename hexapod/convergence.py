@@ -53,8 +53,9 @@ def _whole(factor: float) -> int:
 
 def tightened(scenario: Scenario, factor: float = FACTOR) -> Scenario:
     """``scenario`` with tighter numerics: stepping 'error': every ``simulation.tolerance``
-    times ``factor`` and dt_s (the shortest step, the event location precision) / k, k the
-    whole number <= 1 / factor (dt_max_s kept); 'fixed':
+    times ``factor`` and dt_s (the shortest step, the event location precision) and
+    event_precision_s (if set) / k, k the whole number <= 1 / factor (dt_max_s kept);
+    'fixed':
     dt_s / k; 'rules': dt_s and dt_coarse_s / k (k = 1 / factor, a whole number >= 2: the
     rules' time constants are kept). ``check_convergence`` is off in it. ValueError (one
     line, naming the field) when the result is not a valid scenario, e.g. dt_s / k below
@@ -72,6 +73,8 @@ def tightened(scenario: Scenario, factor: float = FACTOR) -> Scenario:
         # tolerance alone cannot tighten what dt_s limits (issue 23: a walk 3 % off its
         # reference whose tolerance x 0.1 moved nothing)
         sim["dt_s"] = own.dt_s / _whole(factor)
+        if own.event_precision_s is not None:  # the events' precision likewise
+            sim["event_precision_s"] = own.event_precision_s / _whole(factor)
     else:
         k = _divisor(factor)
         sim["dt_s"] = own.dt_s / k
@@ -97,7 +100,7 @@ def changes(scenario: Scenario, tight: Scenario) -> dict[str, list[float]]:
         x, y = getattr(a.tolerance, name), getattr(b.tolerance, name)
         if x != y:
             out[f"simulation.tolerance.{name}"] = [x, y]
-    for name in ("dt_s", "dt_coarse_s"):
+    for name in ("dt_s", "event_precision_s", "dt_coarse_s"):
         x, y = getattr(a, name), getattr(b, name)
         if x != y:
             out[f"simulation.{name}"] = [x, y]
@@ -216,6 +219,9 @@ def step_text(scn: Scenario, metrics: dict[str, Any] | None = None) -> str:
         text = (f"error-controlled steps of {sim.dt_s:g}-{scn.coarse_ticks * sim.dt_s:g} s "
                 f"(rtol {tol.rtol:g}, atol {tol.atol_m:g} m, {tol.atol_m_s:g} m/s, "
                 f"{tol.atol_N:g} N)")  # fmt: skip
+        if scn.event_ticks > 1:
+            text += f", contact events within {scn.event_ticks * sim.dt_s:g} s"
+
     elif scn.coarse_ticks == 1:
         text = f"fixed steps of {sim.dt_s:g} s"
     else:

@@ -380,6 +380,12 @@ class Simulation(_Section):
         1e-3, gt=0, le=0.01,
         description="stepping 'error': the longest step [s] (rounded down to whole dt_s)",
     )  # fmt: skip
+    event_precision_s: float | None = Field(
+        None, gt=0, le=0.01,
+        description="stepping 'error': the contact events are located within this time [s], "
+        "a whole multiple of dt_s (null: within dt_s). With it, dt_s (the shortest step) can "
+        "be made finer without locating every event that finely",
+    )  # fmt: skip
     tolerance: Tolerance = Tolerance()
     error_estimate: Literal["richardson", "doubling", "halves"] = Field(
         "richardson",
@@ -527,6 +533,20 @@ class Scenario(_Section):
         if sim.stepping == "error" and sim.dt_max_s < sim.dt_s:
             problems.append(("simulation.dt_max_s", sim.dt_max_s,
                              f"must be at least simulation.dt_s = {sim.dt_s:g} s"))  # fmt: skip
+        ev = sim.event_precision_s
+        if ev is not None:
+            k = ev / sim.dt_s
+            if sim.stepping != "error":
+                problems.append(("simulation.event_precision_s", ev,
+                                 "is read by stepping: error only (null under "
+                                 f"stepping: {sim.stepping})"))  # fmt: skip
+            elif k < 1 - 1e-9 or abs(k - round(k)) > 1e-6 * k:
+                problems.append(("simulation.event_precision_s", ev,
+                                 f"must be a whole multiple of simulation.dt_s = {sim.dt_s:g} s "
+                                 f"(it is {k:.6g} times it)"))  # fmt: skip
+            elif ev > sim.dt_max_s * (1 + 1e-9):
+                limit = f"must be at most simulation.dt_max_s = {sim.dt_max_s:g} s"
+                problems.append(("simulation.event_precision_s", ev, limit))
         if sim.duration_s < sim.dt_s:
             problems.append(("simulation.duration_s", sim.duration_s,
                              f"must be at least one timestep ({sim.dt_s:g} s)"))  # fmt: skip
@@ -595,6 +615,13 @@ class Scenario(_Section):
         if sim.stepping == "fixed" or sim.dt_coarse_s is None:
             return 1
         return max(1, math.floor(sim.dt_coarse_s / sim.dt_s + 1e-9))
+
+    @property
+    def event_ticks(self) -> int:
+        """The precision of the contact events in base steps dt_s under error control:
+        simulation.event_precision_s / dt_s (null: 1)."""
+        ev = self.simulation.event_precision_s
+        return 1 if ev is None else max(1, round(ev / self.simulation.dt_s))
 
     @property
     def steps_per_sample(self) -> int:

@@ -260,6 +260,7 @@ class Simulation:
         sched[loop.SC_W0] = round(t0_win / dt)
         sched[loop.SC_W1] = round(t1_win / dt)
         sched[loop.SC_COARSE] = scn.coarse_ticks
+        sched[loop.SC_EVENT] = scn.event_ticks
         rule = np.zeros(loop.NRU)
         rule[loop.RU_DT] = dt
         rule[loop.RU_LEAD] = sim.touchdown_lead_s

@@ -50,6 +50,14 @@ def test_tightened_tightens_what_each_stepping_steps_by():
         *(f"simulation.tolerance.{k}" for k in Tolerance.model_fields),
         "simulation.dt_s",
     }
+    # a set event precision is divided likewise, and the step text names it
+    ev = scenario(SHORT, "simulation.dt_s=2.5e-7", "simulation.event_precision_s=2.5e-6")
+    t = C.tightened(ev)
+    assert t.simulation.event_precision_s == pytest.approx(2.5e-7)
+    assert t.event_ticks == ev.event_ticks == 10
+    assert C.changes(ev, t)["simulation.event_precision_s"] == [2.5e-6, pytest.approx(2.5e-7)]
+    assert "contact events within 2.5e-06 s" in C.step_text(ev)
+    assert "contact events" not in C.step_text(err)
     # any factor: dt_s / the whole number below 1 / factor
     assert C.tightened(err, 0.3).simulation.dt_s == pytest.approx(err.simulation.dt_s / 3)
     fixed = scenario(SHORT, "simulation.stepping=fixed", "simulation.dt_s=1e-4")

@@ -300,3 +300,45 @@ def test_tightening_the_tolerance_moves_the_indices_towards_a_fixed_fine_step():
         e1 = abs(tight[key] / ref[key] - 1)
         assert e0 <= V.index(key).tolerance, key
         assert e1 <= e0 + 5e-4, (key, e0, e1)
+
+
+def test_event_precision_keeps_events_coarse_while_the_shortest_step_is_finer():
+    """simulation.event_precision_s: with dt_s = 2.5e-7 s (the shortest step) and events
+    located within 2.5e-6 s, the events cost fewer retries than locating them within
+    2.5e-7 s, and the indices agree with both the finer-located run and the default to
+    within their convergence tolerances; event_precision_s = dt_s is the default, bit for
+    bit."""
+    base = ("simulation.duration_s=0.6",)
+    default = simulate(scenario(*base)).metrics
+    same = simulate(scenario(*base, "simulation.event_precision_s=2.5e-6")).metrics
+
+    def physics(m):
+        return {k: v for k, v in V.flatten(m).items() if k not in V.MACHINE_DEPENDENT}
+
+    assert physics(same) == physics(default)
+    fine = ("simulation.dt_s=2.5e-7",)
+    every = simulate(scenario(*base, *fine)).metrics
+    coarse = simulate(scenario(*base, *fine, "simulation.event_precision_s=2.5e-6")).metrics
+    assert coarse["event_steps"] < every["event_steps"]
+    for key in V.CONVERGED:
+        tol = V.index(key).tolerance
+        a, b, c = (V.flatten(m)[key] for m in (coarse, every, default))
+        assert abs(a / b - 1) <= tol and abs(a / c - 1) <= tol, key
+
+
+@pytest.mark.parametrize(
+    ("sets", "says"),
+    [
+        (("simulation.event_precision_s=3e-6",), "whole multiple of simulation.dt_s"),
+        (("simulation.event_precision_s=1e-6",), "whole multiple of simulation.dt_s"),
+        (("simulation.event_precision_s=2e-3",), "at most simulation.dt_max_s"),
+        (("simulation.stepping=fixed", "simulation.event_precision_s=2.5e-6"),
+         "read by stepping: error only"),
+    ],
+)  # fmt: skip
+def test_event_precision_is_refused_naming_the_field(sets, says):
+    from hexapod.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"simulation\.event_precision_s") as err:
+        scenario(*sets)
+    assert says in str(err.value)

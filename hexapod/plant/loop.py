@@ -55,9 +55,10 @@ CK_TICK, CK_ROW, CK_STEPS, CK_FINE, CK_WIN_TICKS, CK_STATUS, CK_IMPACT = 0, 1, 2
 CK_REJ_ERR, CK_REJ_EVENT, CK_EVALS, CK_FLOOR = 7, 8, 9, 10
 NCK = 11
 # schedule (int64): ticks of the run; SC_COARSE: the coarse step (rules) or the largest step
-# (error control) [ticks]; SC_MODE: the step scheme.
-SC_TPS, SC_END, SC_W0, SC_W1, SC_COARSE, SC_MODE, SC_ESTIMATE = 0, 1, 2, 3, 4, 5, 6
-NSC = 7
+# (error control) [ticks]; SC_MODE: the step scheme; SC_EVENT: the precision to which the
+# error control locates a contact event [ticks] (simulation.event_precision_s; 1: one tick).
+SC_TPS, SC_END, SC_W0, SC_W1, SC_COARSE, SC_MODE, SC_ESTIMATE, SC_EVENT = 0, 1, 2, 3, 4, 5, 6, 7
+NSC = 8
 EST_HALVES, EST_DOUBLING, EST_RICHARDSON = 0, 1, 2  # the error estimate (error_steps)
 MODE_RULES, MODE_ERROR = 0, 1  # (a fixed step: the rules with coarse = 1 tick)
 # rule (float64): dt [s], touchdown lead [s], contact settle [s], max depth [m], step growth
@@ -424,10 +425,11 @@ def error_steps(
     ``clock[CK_FLOOR]``.
 
     Contact events: a heel or toe entering or leaving the soil, or the pushing set changing,
-    within a sub-step longer than one tick rejects the step (a half that ends before the
-    event is kept), and the step is retried ending at the event's estimated instant (the
-    zero of the height, linearly; a bisection for the pushing set), so each event is
-    located within one tick. A point above the ground that its rate would carry into it
+    within a sub-step longer than ``sched[SC_EVENT]`` ticks (one, unless
+    ``simulation.event_precision_s`` says more) rejects the step (a half that ends before
+    the event is kept), and the step is retried ending at the event's estimated instant
+    (the zero of the height, linearly; a bisection for the pushing set), so each event is
+    located within that many ticks. A point above the ground that its rate would carry into it
     within the step shortens the step to end there.
 
     Only accepted sub-steps reach the metric integrals, the interval means and the log:
@@ -435,6 +437,7 @@ def error_steps(
     """
     tps, end, w0, w1 = sched[SC_TPS], sched[SC_END], sched[SC_W0], sched[SC_W1]
     hmax = sched[SC_COARSE]
+    ev_ticks = sched[SC_EVENT]  # a sub-step this short holding an event is kept
     dt = rule[RU_DT]
     rtol, atol_q, atol_v, atol_f = rule[RU_RTOL], rule[RU_ATOL_Q], rule[RU_ATOL_V], rule[RU_ATOL_F]
     safety, grow, shrink = rule[RU_SAFETY], rule[RU_GROW], rule[RU_SHRINK]
@@ -550,13 +553,13 @@ def error_steps(
                     break
                 continue
             used = nt
-            if ev1 >= 0.0 and n1 > 1:  # an event within the first half: retry to it
+            if ev1 >= 0.0 and n1 > ev_ticks:  # an event within the first half: retry to it
                 K.restore(sv0, mj, st)
                 mj_step1(m_addr, d_addr)
                 clock[CK_REJ_EVENT] += 1
                 cap = max(1, int(ev1 * n1))
                 continue
-            if ev2 >= 0.0 and n2 > 1:  # within the second: keep the first half, go on to it
+            if ev2 >= 0.0 and n2 > ev_ticks:  # within the second: keep the first half, go to it
                 K.restore(sv1, mj, st)
                 mj_step1(m_addr, d_addr)
                 clock[CK_REJ_EVENT] += 1

@@ -802,16 +802,11 @@ def sample_section(seed: int = SAMPLE_SEED, count: int = SAMPLE_COUNT,
             row.update(status=" and ".join(f"{w} {got[i, w]['status']}" for w in failed),
                        worst_ratio=None, worst_index=None, within_tolerance=False)  # fmt: skip
         rows.append(row)
-    _recheck_references(rows, draws, [*base, *FIXED, f"simulation.dt_s={reference_dt / 2!r}"],
-                        recheck, workers, progress)  # fmt: skip
     compared = [r for r in rows if r["status"] == "ok"]
-    beyond_unsettled = sum(
-        not r["within_tolerance"] and r.get("reference_settled") is False for r in rows
-    )
     worst = max(compared, key=lambda r: r["worst_ratio"], default=None)
     rtf = [r["default"]["real_time_factor_cpu"] for r in rows
            if r["default"]["status"] == "ok" and r["default"]["real_time_factor_cpu"]]  # fmt: skip
-    return {
+    sec = {
         "seed": seed, "count": count, "duration_s": duration, "reference_dt_s": reference_dt,
         "reference": [*FIXED, f"simulation.dt_s={reference_dt}"],
         "legs": list(SAMPLE_LEGS), "ranges": {k: list(v) for k, v in SAMPLE_RANGES.items()},
@@ -823,18 +818,37 @@ def sample_section(seed: int = SAMPLE_SEED, count: int = SAMPLE_COUNT,
             "worst_label": worst["label"] if worst else None,
             "worst_index": worst["worst_index"] if worst else None,
             "within_tolerance": sum(r["within_tolerance"] for r in rows),
-            "beyond_unsettled": beyond_unsettled,
             "compared": len(compared), "configurations": len(rows),
             "not_compared": [f"{r['label']}: {r['status']}" for r in rows if r["status"] != "ok"],
             "median_real_time_factor_cpu": statistics.median(rtf) if rtf else None,
         },
     }  # fmt: skip
+    return recheck_sample(sec, recheck, workers, progress)
+
+
+def recheck_sample(sec: dict[str, Any], recheck: str = "beyond", workers: int = 2,
+                   progress: bool = True) -> dict[str, Any]:  # fmt: skip
+    """The second references of a sample section (:func:`sample_section`, also one read
+    back from bench.json): the configurations ``recheck`` names walked again at half the
+    reference's step, into their rows; the summary's ``beyond_unsettled`` counts the rows
+    beyond tolerance against a reference that is not settled. Returns ``sec``."""
+    if recheck not in ("beyond", "all", "none"):
+        raise ValueError(f"recheck must be 'beyond', 'all' or 'none', got {recheck!r}")
+    rows = sec["rows"]
+    draws = [(r["label"], r["overrides"]) for r in rows]
+    finer = [f"simulation.duration_s={sec['duration_s']}", *FIXED,
+             f"simulation.dt_s={sec['reference_dt_s'] / 2!r}"]  # fmt: skip
+    _recheck_references(rows, draws, finer, recheck, workers, progress)
+    sec["summary"]["beyond_unsettled"] = sum(
+        not r["within_tolerance"] and r.get("reference_settled") is False for r in rows
+    )
+    return sec
 
 
 def _recheck_references(rows, draws, finer: list[str], recheck: str, workers: int,
                         progress: bool) -> None:  # fmt: skip
-    """:func:`sample_section`'s second reference (``finer``: the overrides of a step half
-    as long), for the rows that ``recheck`` names, into those rows."""
+    """:func:`recheck_sample`'s runs (``finer``: the overrides of a step half as long),
+    for the rows that ``recheck`` names, into those rows."""
     from hexapod.progress import Bar
     from hexapod.studies.backend import LocalBackend
 
@@ -1041,6 +1055,10 @@ def sample_markdown(sec: dict[str, Any] | None) -> list[str]:
     rtf = s["median_real_time_factor_cpu"]
     text = (f"Worst |error| / tolerance over the sample: {worst}. Within tolerance: "
             f"**{s['within_tolerance']} of {s['configurations']}** configurations")  # fmt: skip
+    beyond = s["compared"] - s["within_tolerance"]
+    if beyond and "beyond_unsettled" in s:
+        text += (f" (of the {beyond} beyond it, {s['beyond_unsettled']} against a reference "
+                 "that a step half as long moves beyond tolerance)")  # fmt: skip
     if s["not_compared"]:
         text += f" ({len(s['not_compared'])} not compared: {'; '.join(s['not_compared'])})"
     if rtf is not None:
