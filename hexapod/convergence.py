@@ -70,8 +70,8 @@ def tightened(scenario: Scenario, factor: float = FACTOR) -> Scenario:
         sim["tolerance"] = own.tolerance.scaled(factor)
         # the shortest step too: a step the error control wants shorter than dt_s is taken
         # at dt_s unchecked, and the contact events are located within dt_s, so a
-        # tolerance alone cannot tighten what dt_s limits (issue 23: a walk 3 % off its
-        # reference whose tolerance x 0.1 moved nothing)
+        # tolerance alone cannot tighten what dt_s limits (issue 23: a walk 3.8 % off its
+        # reference, which tolerance x 0.1 moved by at most 0.2 %)
         sim["dt_s"] = own.dt_s / _whole(factor)
         if own.event_precision_s is not None:  # the events' precision likewise
             sim["event_precision_s"] = own.event_precision_s / _whole(factor)
