@@ -204,8 +204,11 @@ def settings_text(conv: dict[str, Any]) -> str:
     """What the check tightened, in words (``simulation.tolerance x 0.1``, ``dt_s / 10``)."""
     factor = conv.get("factor", FACTOR)
     if conv.get("stepping") == "error":
-        k = _whole(factor) if factor else 0
-        return f"{_tightened_fields(conv)} x {factor:g} and dt_s / {k}"
+        text = f"{_tightened_fields(conv)} x {factor:g}"
+        dt = (conv.get("changed") or {}).get("simulation.dt_s")
+        if dt is None and "changed" in conv:  # a check from before dt_s was divided too
+            return text
+        return f"{text} and dt_s / {round(dt[0] / dt[1]) if dt else _whole(factor)}"
     return f"{_tightened_fields(conv)} / {round(1 / factor) if factor else 0}"
 
 
@@ -261,6 +264,8 @@ def _advice(conv: dict[str, Any]) -> str:
     (the check tightened both, so either may be what the run lacks)."""
     if conv.get("stepping") != "error":
         return _tightened_fields(conv)
+    if "changed" in conv and "simulation.dt_s" not in conv["changed"]:
+        return "simulation.tolerance"  # a check from before dt_s was divided too
     return "simulation.tolerance or simulation.dt_s (the shortest step)"
 
 

@@ -565,11 +565,13 @@ class Scenario(_Section):
         sim = self.simulation
         if not sim.check_convergence:
             return []
-        divisor = round(1 / params.CONVERGENCE_CHECK_FACTOR)
+        # the divisor of hexapod.convergence.tightened at the default factor (its _divisor
+        # and _whole agree there: 10)
+        divisor = max(2, math.floor(1.0 / params.CONVERGENCE_CHECK_FACTOR + 1e-9))
         dt = sim.dt_s / divisor
         lowest = next(m.ge for m in type(sim).model_fields["dt_s"].metadata
                       if getattr(m, "ge", None) is not None)  # fmt: skip
-        if dt < lowest * (1 - 1e-9):
+        if dt < lowest:  # as the schema compares it
             return [("simulation.check_convergence", True,
                      f"the check re-runs at simulation.dt_s / {divisor} = {dt:g} s, below the "
                      f"shortest step {lowest:g} s: simulation.dt_s >= "

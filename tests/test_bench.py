@@ -113,6 +113,7 @@ def test_quick_benchmark_writes_every_section(tmp_path, capsys, monkeypatch):
         assert row["within_tolerance"] == (row["worst_ratio"] <= 1.0)
         # quick: every reference walked again at half its step, its drift from that run
         fine = row["finer_reference"]
+        assert fine["key"] == f"{row['label']} | finer reference"  # this row's own run
         assert fine["stepping"] == "fixed" and fine["steps"] == round(duration / (ref_dt / 2))
         for k, _, _ in bench.INDICES:
             want = row["reference"]["values"][k] / fine["values"][k] - 1.0
@@ -128,8 +129,9 @@ def test_quick_benchmark_writes_every_section(tmp_path, capsys, monkeypatch):
     )
     assert "## Convergence on a random sample" in md and "`hexapod run --set robot.legs=" in md
     assert f"numpy.random.default_rng({bench.SAMPLE_SEED})" in md
-    unsettled = [not r["within_tolerance"] and not r["reference_settled"] for r in sample["rows"]]
-    assert s["beyond_unsettled"] == sum(unsettled)
+    beyond = [r for r in sample["rows"] if not r["within_tolerance"]]
+    assert s["beyond_rechecked"] == len(beyond)  # quick: every row rechecked
+    assert s["beyond_unsettled"] == sum(not r["reference_settled"] for r in beyond)
     assert (
         f"Is the reference settled? These configurations walked again at a fixed {ref_dt / 2:g} s"
         in md
@@ -236,3 +238,64 @@ def test_figures_keep_the_callers_matplotlib_settings(tmp_path):
         assert {k: matplotlib.rcParams[k] for k in mine} == mine
     assert (tmp_path / "a.svg").read_bytes() == (tmp_path / "b.svg").read_bytes()
     assert "font-size: 9px" in (tmp_path / "b.svg").read_text()  # the style's font.size
+
+
+def _fake_metrics(scale: float) -> dict:
+    values = {k: scale * (1.0 + i) for i, (k, _, _) in enumerate(bench.INDICES)}
+    m = {"steps": 10, "step_evaluations": 10, "rejected_steps": 0, "event_steps": 0,
+         "stepping": "fixed", "simulated_s": 1.0, "torque_rms_Nm": {}}  # fmt: skip
+    for k, v in values.items():
+        head, _, joint = k.partition(".")
+        if joint:
+            m[head][joint] = v
+        else:
+            m[k] = v
+    return m
+
+
+def test_recheck_sample_rechecks_the_rows_beyond_and_says_what_it_found(monkeypatch):
+    """recheck_sample with a stand-in backend: only the row beyond tolerance walks again
+    (with the section's reference settings, its step halved); its drift is the reference
+    against that run; a finer run that diverges leaves no verdict (not a stale one)."""
+    from hexapod.studies import backend
+
+    ref = bench._sample_run({"status": "ok", "cpu_s": 1.0, "metrics": _fake_metrics(1.0)})
+    rows = [
+        {"label": "01 a", "overrides": ["robot.legs=4"], "status": "ok", "reference": ref,
+         "within_tolerance": True},
+        {"label": "02 b", "overrides": ["robot.legs=6"], "status": "ok", "reference": ref,
+         "within_tolerance": False},
+        {"label": "03 c", "overrides": ["robot.legs=8"], "status": "default diverged",
+         "reference": ref, "within_tolerance": False},
+    ]  # fmt: skip
+    sec = {"rows": rows, "duration_s": 3.0, "reference_dt_s": 1e-6, "summary": {},
+           "reference": ["simulation.stepping=fixed", "simulation.dt_s=1e-06"]}  # fmt: skip
+    seen, outcome = [], {"status": "ok", "cpu_s": 1.0, "metrics": _fake_metrics(1.5)}
+
+    class Stand:
+        def __init__(self, workers, fn):
+            pass
+
+        def run(self, tasks):
+            for t in tasks:
+                seen.append(t)
+                yield {"index": t["index"], "key": t["key"], **outcome}
+
+    monkeypatch.setattr(backend, "LocalBackend", Stand)
+    bench.recheck_sample(sec, "beyond", workers=1, progress=False)
+    assert [t["key"] for t in seen] == ["02 b | finer reference"]
+    want = ["robot.legs=6", "simulation.duration_s=3.0", "simulation.stepping=fixed",
+            "simulation.dt_s=5e-07"]  # fmt: skip
+    assert seen[0]["overrides"] == want
+    b = rows[1]
+    assert all(d == pytest.approx(1 / 1.5 - 1) for d in b["reference_drift"].values())
+    assert b["reference_settled"] is False and "finer_reference" not in rows[0]
+    assert sec["summary"] == {"beyond_rechecked": 1, "beyond_unsettled": 1}
+    md = "\n".join(bench._recheck_markdown(sec))
+    assert "- 02: " in md and "**not settled**" in md and "- 01" not in md
+    # the same section again, the finer run diverging: no verdict left from the first
+    outcome = {"status": "diverged", "error": "x", "cpu_s": 1.0}
+    bench.recheck_sample(sec, "beyond", workers=1, progress=False)
+    assert "reference_settled" not in b and "reference_drift" not in b
+    assert sec["summary"] == {"beyond_rechecked": 0, "beyond_unsettled": 0}
+    assert "- 02: the finer run diverged" in "\n".join(bench._recheck_markdown(sec))

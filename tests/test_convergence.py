@@ -58,6 +58,11 @@ def test_tightened_tightens_what_each_stepping_steps_by():
     assert C.changes(ev, t)["simulation.event_precision_s"] == [2.5e-6, pytest.approx(2.5e-7)]
     assert "contact events within 2.5e-06 s" in C.step_text(ev)
     assert "contact events" not in C.step_text(err)
+    # the words follow what a check changed: one from before dt_s was divided reads as it ran
+    old = {"stepping": "error", "factor": 0.1, "changed": {"simulation.tolerance.rtol": [1, 2]}}
+    assert C.settings_text(old) == "simulation.tolerance x 0.1"
+    now = {"stepping": "error", "factor": 0.1, "changed": C.changes(err, C.tightened(err))}
+    assert C.settings_text(now) == "simulation.tolerance x 0.1 and dt_s / 10"
     # any factor: dt_s / the whole number below 1 / factor
     assert C.tightened(err, 0.3).simulation.dt_s == pytest.approx(err.simulation.dt_s / 3)
     fixed = scenario(SHORT, "simulation.stepping=fixed", "simulation.dt_s=1e-4")

@@ -306,16 +306,10 @@ def test_event_precision_keeps_events_coarse_while_the_shortest_step_is_finer():
     """simulation.event_precision_s: with dt_s = 2.5e-7 s (the shortest step) and events
     located within 2.5e-6 s, the events cost fewer retries than locating them within
     2.5e-7 s, and the indices agree with both the finer-located run and the default to
-    within their convergence tolerances; event_precision_s = dt_s is the default, bit for
-    bit."""
+    within their convergence tolerances. (Null, the default, is guarded bit for bit by the
+    baselines, tests/test_compare.py.)"""
     base = ("simulation.duration_s=0.6",)
     default = simulate(scenario(*base)).metrics
-    same = simulate(scenario(*base, "simulation.event_precision_s=2.5e-6")).metrics
-
-    def physics(m):
-        return {k: v for k, v in V.flatten(m).items() if k not in V.MACHINE_DEPENDENT}
-
-    assert physics(same) == physics(default)
     fine = ("simulation.dt_s=2.5e-7",)
     every = simulate(scenario(*base, *fine)).metrics
     coarse = simulate(scenario(*base, *fine, "simulation.event_precision_s=2.5e-6")).metrics

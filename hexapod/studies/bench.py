@@ -836,12 +836,14 @@ def recheck_sample(sec: dict[str, Any], recheck: str = "beyond", workers: int = 
         raise ValueError(f"recheck must be 'beyond', 'all' or 'none', got {recheck!r}")
     rows = sec["rows"]
     draws = [(r["label"], r["overrides"]) for r in rows]
-    finer = [f"simulation.duration_s={sec['duration_s']}", *FIXED,
+    # the section's own reference settings, its step halved
+    kept = [o for o in sec["reference"] if not o.startswith("simulation.dt_s=")]
+    finer = [f"simulation.duration_s={sec['duration_s']}", *kept,
              f"simulation.dt_s={sec['reference_dt_s'] / 2!r}"]  # fmt: skip
     _recheck_references(rows, draws, finer, recheck, workers, progress)
-    sec["summary"]["beyond_unsettled"] = sum(
-        not r["within_tolerance"] and r.get("reference_settled") is False for r in rows
-    )
+    beyond = [r for r in rows if r["status"] == "ok" and not r["within_tolerance"]]
+    sec["summary"]["beyond_rechecked"] = sum("reference_settled" in r for r in beyond)
+    sec["summary"]["beyond_unsettled"] = sum(r.get("reference_settled") is False for r in beyond)
     return sec
 
 
@@ -862,7 +864,9 @@ def _recheck_references(rows, draws, finer: list[str], recheck: str, workers: in
     with Bar(len(tasks), "run", "bench sample, finer references", progress) as bar:
         for got in LocalBackend(workers, _sample_job).run(tasks):
             row = rows[pick[got["index"]]]
-            fine = _sample_run(got)
+            fine = _sample_run(got) | {"key": got["key"]}
+            row.pop("reference_drift", None)  # (a section read back: no stale verdict)
+            row.pop("reference_settled", None)
             row["finer_reference"] = fine
             if fine["status"] == "ok":
                 ref = row["reference"]["values"]
@@ -1056,9 +1060,10 @@ def sample_markdown(sec: dict[str, Any] | None) -> list[str]:
     text = (f"Worst |error| / tolerance over the sample: {worst}. Within tolerance: "
             f"**{s['within_tolerance']} of {s['configurations']}** configurations")  # fmt: skip
     beyond = s["compared"] - s["within_tolerance"]
-    if beyond and "beyond_unsettled" in s:
-        text += (f" (of the {beyond} beyond it, {s['beyond_unsettled']} against a reference "
-                 "that a step half as long moves beyond tolerance)")  # fmt: skip
+    if beyond and s.get("beyond_rechecked"):
+        text += (f" (of the {beyond} beyond it, {s['beyond_rechecked']} with the reference "
+                 f"rechecked at half its step: {s['beyond_unsettled']} against a reference "
+                 "that moves beyond tolerance)")  # fmt: skip
     if s["not_compared"]:
         text += f" ({len(s['not_compared'])} not compared: {'; '.join(s['not_compared'])})"
     if rtf is not None:
