@@ -739,6 +739,14 @@ def field_info(path: str) -> tuple[str, str]:
     return _shorten(short_desc, 44), unit
 
 
+def field_label(path: str) -> str:
+    """A scenario field's axis label: its dotted path, symbol and unit from the schema
+    (:func:`field_info`), e.g. ``control.kp[0]`` -> ``control.kp[0] (Kp_j hip) [N m/rad]``."""
+    desc, unit = field_info(path)
+    label = path + (f" ({desc})" if desc else "")
+    return f"{label} [{unit}]" if unit else label
+
+
 def _shorten(text: str, width: int) -> str:
     """``text`` cut to about ``width`` characters at a space, with an ellipsis, and without
     an unclosed parenthesis (a label's description: never cut in a word)."""

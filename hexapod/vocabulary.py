@@ -505,19 +505,6 @@ def flatten(metrics: dict[str, Any], prefix: str = "") -> dict[str, float]:
     return flat
 
 
-# ------------------------------------------------------------------------ scenario fields
-
-
-def field_label(path: str) -> str:
-    """A scenario field's axis label: its dotted path, symbol and unit from the schema,
-    e.g. ``control.kp[0]`` -> ``control.kp[0] (Kp_1 hip) [N m/rad]``."""
-    from hexapod.scenario import field_info  # the schema lives with the scenario
-
-    desc, unit = field_info(path)
-    label = path + (f" ({desc})" if desc else "")
-    return f"{label} [{unit}]" if unit else label
-
-
 def markdown() -> str:
     """Every channel and index as markdown tables (``hexapod names``, ``docs/names.md``)."""
     lines = [

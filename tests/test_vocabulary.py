@@ -102,10 +102,12 @@ def test_display_units_and_formats():
 
 
 def test_scenario_field_labels_name_symbol_and_unit():
-    assert V.field_label("control.kp[0]") == "control.kp[0] (Kp_j hip) [N m/rad]"
-    assert V.field_label("ground.stiffness_z_N_m") == "ground.stiffness_z_N_m (K_yF) [N/m]"
-    assert V.field_label("simulation.dt_s").endswith("[s]")
-    assert V.field_label("no.such.field") == "no.such.field"
+    from hexapod.scenario import field_label
+
+    assert field_label("control.kp[0]") == "control.kp[0] (Kp_j hip) [N m/rad]"
+    assert field_label("ground.stiffness_z_N_m") == "ground.stiffness_z_N_m (K_yF) [N/m]"
+    assert field_label("simulation.dt_s").endswith("[s]")
+    assert field_label("no.such.field") == "no.such.field"
 
 
 def test_parquet_and_csv_columns_carry_units(tmp_path):

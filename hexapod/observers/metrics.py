@@ -31,8 +31,7 @@ from typing import Any
 import numpy as np
 
 from hexapod.plant import kernel as K
-
-JOINTS = ("hip", "knee", "ankle")
+from hexapod.vocabulary import JOINTS
 
 
 def hip_drift(s0, s1, s2, t0: float, span: float) -> tuple[np.ndarray, np.ndarray]:

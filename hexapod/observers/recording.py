@@ -54,7 +54,7 @@ from hexapod import vocabulary as V
 from hexapod.observers.outputs import Buffered, _jsonable
 from hexapod.plant.model import SEGMENT_HALF_SIZE, hip_layout, spine_links
 
-JOINTS = ("hip", "knee", "ankle")
+JOINTS = V.JOINTS
 ARROW_M_PER_N = 2e-3  # ground-reaction arrow length per newton [m/N]
 VIEW_SPAN_M = 6.0  # the side view's default framing: at most this much of the walk [m]
 PUSH_RGBA = (40, 200, 80, 255)

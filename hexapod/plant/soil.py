@@ -309,24 +309,6 @@ def _load_workspace(m5, f0, v, jac, bmat, a, c, x_on, curv):
 
 
 @_jit.njit(cache=True)
-def free_motion(m5, f0, lo, y0, ymat):
-    """No soil force: y0 = M^-1 f0 and M^-1 B = 0 (ymat), where :func:`solve_leg_views`
-    leaves them, so that v+ = v + h (y0 + Y F) holds either way; lo (5x5) scratch."""
-    wk = np.zeros((NW_ROWS, NW_COLS))
-    for i in range(5):
-        wk[W_F0[0], W_F0[1] + i] = f0[i]
-        for k in range(5):
-            wk[W_M[0] + i, W_M[1] + k] = m5[i, k]
-    free_motion_work(wk)
-    for i in range(5):
-        y0[i] = wk[W_Y0[0] + i, W_Y0[1]]
-        for k in range(5):
-            lo[i, k] = wk[W_LO[0] + i, W_LO[1] + k]
-        for k in range(4):
-            ymat[i, k] = 0.0
-
-
-@_jit.njit(cache=True)
 def solve_leg(m5, f0, v, jac, bmat, a, c, x_on, h, curv, force, work, rows):
     """Implicit complementarity contact solve for one leg (module docstring).
 

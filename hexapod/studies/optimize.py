@@ -75,6 +75,7 @@ from hexapod.scenario import (
     NOT_ECHOED,
     SCENARIO_SUFFIXES,
     Scenario,
+    field_label,
     format_problems,
     name_problem,
     plan_problems,
@@ -1036,7 +1037,7 @@ def plot_optimization(opt: Optimization, res: OptimizationResult) -> list[str]:
                     mec="k", ms=8, label="base scenario")  # fmt: skip
         if var.kind == "choice":
             ax.set_xticks(range(len(var.choices)), [str(c) for c in var.choices], fontsize=7)
-        ax.set_xlabel(V.field_label(var.path))
+        ax.set_xlabel(field_label(var.path))
     for ax in axes[:, 0]:
         ax.set_ylabel(label)
     limits(axes.flat[0])

@@ -34,6 +34,7 @@ import numpy as np
 from hexapod import params
 from hexapod import vocabulary as V
 from hexapod.observers.figures import styled as _styled
+from hexapod.scenario import field_label
 
 ROOT = Path(__file__).resolve().parents[2]
 K3_VALUES = (0.0, 0.1, 0.5, 1.0, 3.0, 5.0, 10.0, 100.0, 1000.0)
@@ -560,7 +561,7 @@ def _plot_k3(plt, k3_rows, out: Path) -> None:
         ax.set_xscale("log")
         if key == "heel_touch_fraction":
             ax.set_ylim(-0.05, 1.05)
-        ax.set_xlabel(V.field_label("ankle.stiffness_Nm_rad") + "; 0 drawn at 0.01")
+        ax.set_xlabel(field_label("ankle.stiffness_Nm_rad") + "; 0 drawn at 0.01")
         ax.set_ylabel(label)
     b3_unit = V.unit_of("damping_Nms_rad")
     fig.suptitle(f"Passive ankle: foot behaviour against K_3 (B_3 = 2.5 {b3_unit}, "

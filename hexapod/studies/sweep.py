@@ -65,6 +65,7 @@ from hexapod.scenario import (
     Scenario,
     ScenarioError,
     field_info,
+    field_label,
     format_problems,
     load_scenario,
     name_problem,
@@ -764,7 +765,7 @@ def plot_results(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> list[Pa
                 kind = "-o" if p in sweep.grid or p in sweep.zipped else "o"
                 ax.plot(xs, ys, kind, ms=3, label=f"{group} = {g:g} {field_info(group)[1]}"
                         if group and ax is axes.flat[0] else None)  # fmt: skip
-            ax.set_xlabel(wrap_label(V.field_label(p), 44), fontsize=7)
+            ax.set_xlabel(wrap_label(field_label(p), 44), fontsize=7)
             ax.set_ylabel(ix.heading, fontsize=8)
             ax.set_xscale(scale, **scale_kw)
             ax.grid(alpha=0.3)
@@ -793,8 +794,8 @@ def plot_results(rows: list[dict[str, Any]], out: Path, sweep: Sweep) -> list[Pa
             _cell_ticks(ax.set_yticks, ys, fontsize=6)
             ax.grid(False)  # grid lines would cut the cells
             # wrapped: a one-line label longer than the panel ran into the next panel
-            ax.set_xlabel(wrap_label(V.field_label(px), 36), fontsize=7)
-            ax.set_ylabel(wrap_label(V.field_label(py), 28), fontsize=7)
+            ax.set_xlabel(wrap_label(field_label(px), 36), fontsize=7)
+            ax.set_ylabel(wrap_label(field_label(py), 28), fontsize=7)
             ax.set_title(ix.heading, fontsize=8)
             fig.colorbar(im, ax=ax)
         for ax in list(axes.flat)[len(metrics) :]:
