@@ -141,3 +141,17 @@ def test_a_foot_sunk_into_the_soil_is_named_with_its_leg_and_point(tmp_path):
     assert "the soil cannot carry the robot" in msg
     assert msg.split(": ", 1)[1].startswith(("the heel of leg ", "the toe of leg "))
     assert 0.09 < err.t < 0.2  # free fall by 5 cm: 0.1 s
+
+
+def test_the_bounds_check_visits_each_spine_link_of_the_model_once():
+    """The divergence check's spine links (loop.spine_partner) are the model's tendons
+    (model.spine_links), each once, for every leg count."""
+    from hexapod.plant import loop
+    from hexapod.plant.model import spine_links
+
+    partner = loop.spine_partner.py_func
+    for n in range(2, 13, 2):
+        pairs = [(i, partner(i, s, n)) for i in range(n) for s in (1, 2)]
+        pairs = [(i, j) for i, j in pairs if j >= 0]
+        assert sorted(pairs) == sorted(spine_links(n)), n
+        assert len(pairs) == len(set(pairs))

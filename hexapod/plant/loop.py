@@ -180,6 +180,17 @@ def _worse(r, worst):
 
 
 @_jit.njit(cache=True, inline="always")
+def spine_partner(i, step, n):
+    """The leg that segment i's spine link number ``step`` joins (1: its pair partner, i + 1
+    for an even i; 2: the next on its side, i + 2), -1 if it has none: the links of
+    :func:`hexapod.plant.model.spine_links`, each once (tests/test_run_errors.py)."""
+    j = i + step
+    if j >= n or (step == 1 and i % 2 == 1):
+        return -1
+    return j
+
+
+@_jit.njit(cache=True, inline="always")
 def out_of_bounds(t, h, qpos, qvel, legs, st, rule):
     """Whether the state at the end of an accepted step is out of its bounds; if it is and
     nothing was recorded before, the state farthest out of its bound (|value| / bound, a
@@ -212,9 +223,9 @@ def out_of_bounds(t, h, qpos, qvel, legs, st, rule):
                 r = abs(qpos[dof]) * inv_qh
                 if _worse(r, worst):
                     worst, code, a, b, c, value = r, K.FAULT_ANGLE, i, k, 0, qpos[dof]
-        for step in range(1, 3):  # the spine links to legs i + 1 (a pair) and i + 2 (a side)
-            j = i + step
-            if j >= n or (step == 1 and i % 2 == 1):
+        for step in range(1, 3):
+            j = spine_partner(i, step, n)
+            if j < 0:
                 continue
             for axis in range(2):
                 s = qpos[ix[i, K.IX_DOF + axis]] - qpos[ix[j, K.IX_DOF + axis]]
