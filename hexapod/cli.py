@@ -448,7 +448,8 @@ def cmd_run(args) -> int:
         f"{m['window_s'][1]:g}] s"
     )
     if scn.simulation.stepping == "error":
-        print(f"  steps: {m['steps']} accepted ({m['fine_steps']} of one dt_s, "
+        print(f"  steps: {m['steps']} accepted ({m['fine_steps']} of the shortest, "
+              f"{m.get('min_step_s', m['dt_s']):g} s, "
               f"{m.get('floor_steps', 0)} of them where the error control wanted one or less), "
               f"{m['rejected_steps']} rejected on the error test, {m['event_steps']} retried to "
               f"locate a contact event; {m['step_evaluations']} evaluations")  # fmt: skip

@@ -53,11 +53,11 @@ def _whole(factor: float) -> int:
 
 def tightened(scenario: Scenario, factor: float = FACTOR) -> Scenario:
     """``scenario`` with tighter numerics: stepping 'error': every ``simulation.tolerance``
-    times ``factor`` and dt_s (the shortest step, the event location precision) and
-    event_precision_s (if set) / k, k the whole number <= 1 / factor (dt_max_s kept);
-    'fixed':
-    dt_s / k; 'rules': dt_s and dt_coarse_s / k (k = 1 / factor, a whole number >= 2: the
-    rules' time constants are kept). ``check_convergence`` is off in it. ValueError (one
+    times ``factor`` and dt_s (the event location precision; the shortest step follows it
+    when min_step_s is null) and event_precision_s and min_step_s (if set) / k, k the whole
+    number <= 1 / factor (dt_max_s kept); 'fixed': dt_s / k; 'rules': dt_s and
+    dt_coarse_s / k (k = 1 / factor, a whole number >= 2: the rules' time constants are
+    kept). ``check_convergence`` is off in it. ValueError (one
     line, naming the field) when the result is not a valid scenario, e.g. dt_s / k below
     the shortest step."""
     if not (isinstance(factor, int | float) and math.isfinite(factor) and 0 < factor < 1):
@@ -73,8 +73,9 @@ def tightened(scenario: Scenario, factor: float = FACTOR) -> Scenario:
         # tolerance alone cannot tighten what dt_s limits (issue 23: a walk 3.8 % off its
         # reference, which tolerance x 0.1 moved by at most 0.2 %)
         sim["dt_s"] = own.dt_s / _whole(factor)
-        if own.event_precision_s is not None:  # the events' precision likewise
-            sim["event_precision_s"] = own.event_precision_s / _whole(factor)
+        for name in ("event_precision_s", "min_step_s"):  # likewise, when set
+            if getattr(own, name) is not None:
+                sim[name] = getattr(own, name) / _whole(factor)
     else:
         k = _divisor(factor)
         sim["dt_s"] = own.dt_s / k
@@ -100,7 +101,7 @@ def changes(scenario: Scenario, tight: Scenario) -> dict[str, list[float]]:
         x, y = getattr(a.tolerance, name), getattr(b.tolerance, name)
         if x != y:
             out[f"simulation.tolerance.{name}"] = [x, y]
-    for name in ("dt_s", "event_precision_s", "dt_coarse_s"):
+    for name in ("dt_s", "min_step_s", "event_precision_s", "dt_coarse_s"):
         x, y = getattr(a, name), getattr(b, name)
         if x != y:
             out[f"simulation.{name}"] = [x, y]
@@ -219,11 +220,12 @@ def step_text(scn: Scenario, metrics: dict[str, Any] | None = None) -> str:
     sim = scn.simulation
     if sim.stepping == "error":
         tol = sim.tolerance
-        text = (f"error-controlled steps of {sim.dt_s:g}-{scn.coarse_ticks * sim.dt_s:g} s "
+        tick = scn.tick_s
+        text = (f"error-controlled steps of {tick:g}-{scn.coarse_ticks * tick:g} s "
                 f"(rtol {tol.rtol:g}, atol {tol.atol_m:g} m, {tol.atol_m_s:g} m/s, "
                 f"{tol.atol_N:g} N)")  # fmt: skip
         if scn.event_ticks > 1:
-            text += f", contact events within {scn.event_ticks * sim.dt_s:g} s"
+            text += f", contact events within {scn.event_ticks * tick:g} s"
 
     elif scn.coarse_ticks == 1:
         text = f"fixed steps of {sim.dt_s:g} s"

@@ -81,6 +81,13 @@ GRAVITY_M_S2 = 9.81
 #: (docs/bench.md, "Convergence").
 STEP_TOLERANCE = MappingProxyType({"rtol": 1e-3, "atol_m": 5e-6, "atol_m_s": 1e-3, "atol_N": 1.0})
 
+#: Not the paper's: under error control the shortest step (the time quantum every step is a
+#: whole number of, ``simulation.min_step_s`` when null) is ``simulation.dt_s`` / this, the
+#: contact events still located within dt_s. Some walks are limited by the shortest step,
+#: not by the tolerance: their feet chatter, and a step the controller wants shorter is
+#: taken at the shortest, unchecked (docs/model.md, "What dt_s limits") [-].
+MIN_STEP_DIVISOR = 10
+
 #: The error controller's constants (standard values, e.g. Hairer, Norsett & Wanner, Solving
 #: ODEs I, II.4): the safety factor on the optimal step and the bounds on its change per
 #: step [-].

@@ -372,10 +372,18 @@ class Simulation(_Section):
         2.5e-6,
         ge=1e-8,
         le=1e-3,
-        description="base step [s]: every step is a whole number of it. stepping 'error': "
-        "the shortest step and the precision to which contact events are located; 'fixed': "
-        "the step; 'rules': the fine step around contact events",
+        description="base step [s]. stepping 'error': the precision to which contact events "
+        "are located (simulation.event_precision_s may widen it), the shortest step being "
+        "simulation.min_step_s (null: dt_s / 10); 'fixed': the step; 'rules': the fine step "
+        "around contact events, every step a whole number of it",
     )
+    min_step_s: float | None = Field(
+        None, ge=1e-9, le=1e-3,
+        description="stepping 'error': the shortest step [s], the time quantum every step is "
+        "a whole number of (a step the error control wants shorter is taken at it, "
+        "unchecked); dt_s must be a whole multiple of it. null: dt_s / 10 (min_step_s = "
+        "dt_s: the earlier default, bit for bit)",
+    )  # fmt: skip
     dt_max_s: float = Field(
         1e-3, gt=0, le=0.01,
         description="stepping 'error': the longest step [s] (rounded down to whole dt_s)",
@@ -383,8 +391,7 @@ class Simulation(_Section):
     event_precision_s: float | None = Field(
         None, gt=0, le=0.01,
         description="stepping 'error': the contact events are located within this time [s], "
-        "a whole multiple of dt_s (null: within dt_s). With it, dt_s (the shortest step) can "
-        "be made finer without locating every event that finely",
+        "a whole multiple of dt_s (null: within dt_s)",
     )  # fmt: skip
     tolerance: Tolerance = Tolerance()
     error_estimate: Literal["richardson", "doubling", "halves"] = Field(
@@ -516,7 +523,7 @@ class Scenario(_Section):
             if bad:
                 problems.append(("locomotion.phases", bad, "phases must lie in [0, 1)"))
         sim = self.simulation
-        per_sample = 1.0 / (self.output.rate_hz * sim.dt_s)
+        per_sample = 1.0 / (self.output.rate_hz * sim.dt_s)  # (dt_s a multiple of the tick)
         if per_sample < 1.0 - 1e-9 or abs(per_sample - round(per_sample)) > 1e-6 * per_sample:
             problems.append(("output.rate_hz", self.output.rate_hz,
                              f"must divide 1 / simulation.dt_s = {1.0 / sim.dt_s:g} Hz "
@@ -533,6 +540,16 @@ class Scenario(_Section):
         if sim.stepping == "error" and sim.dt_max_s < sim.dt_s:
             problems.append(("simulation.dt_max_s", sim.dt_max_s,
                              f"must be at least simulation.dt_s = {sim.dt_s:g} s"))  # fmt: skip
+        if sim.min_step_s is not None:
+            k = sim.dt_s / sim.min_step_s
+            if sim.stepping != "error":
+                problems.append(("simulation.min_step_s", sim.min_step_s,
+                                 "is read by stepping: error only (null under stepping: "
+                                 f"{sim.stepping}, whose shortest step is dt_s)"))  # fmt: skip
+            elif k < 1 - 1e-9 or abs(k - round(k)) > 1e-6 * k:
+                problems.append(("simulation.min_step_s", sim.min_step_s,
+                                 f"simulation.dt_s = {sim.dt_s:g} s must be a whole multiple "
+                                 f"of it (it is {k:.6g} times it)"))  # fmt: skip
         ev = sim.event_precision_s
         if ev is not None:
             k = ev / sim.dt_s
@@ -576,6 +593,14 @@ class Scenario(_Section):
                      f"the check re-runs at simulation.dt_s / {divisor} = {dt:g} s, below the "
                      f"shortest step {lowest:g} s: simulation.dt_s >= "
                      f"{lowest * divisor:g} s")]  # fmt: skip
+        if sim.stepping == "error" and sim.min_step_s is not None:
+            low = next(m.ge for m in type(sim).model_fields["min_step_s"].metadata
+                       if getattr(m, "ge", None) is not None)  # fmt: skip
+            if sim.min_step_s / divisor < low:
+                return [("simulation.check_convergence", True,
+                         f"the check re-runs at simulation.min_step_s / {divisor} = "
+                         f"{sim.min_step_s / divisor:g} s, below the shortest {low:g} s: "
+                         f"simulation.min_step_s >= {low * divisor:g} s (or null)")]  # fmt: skip
         if sim.duration_s / dt > MAX_STEPS:
             return [("simulation.check_convergence", True,
                      f"the check re-runs at simulation.dt_s / {divisor} = {dt:g} s: "
@@ -604,30 +629,56 @@ class Scenario(_Section):
 
     # Derived values used across blocks -------------------------------------------------
     @property
+    def tick_ratio(self) -> int:
+        """dt_s in ticks: dt_s / min_step_s under stepping 'error' (null: 10), else 1."""
+        sim = self.simulation
+        if sim.stepping != "error":
+            return 1
+        if sim.min_step_s is None:
+            return params.MIN_STEP_DIVISOR
+        return max(1, round(sim.dt_s / sim.min_step_s))
+
+    @property
+    def tick_s(self) -> float:
+        """The time quantum [s] every step is a whole number of: the shortest step,
+        simulation.min_step_s (null: dt_s / 10) under stepping 'error'; dt_s otherwise."""
+        return self.simulation.dt_s / self.tick_ratio
+
+    def time_s(self, ticks: int) -> float:
+        """The time [s] of a tick count, as the step loop reckons it
+        (:func:`hexapod.plant.loop.tick_time`): whole dt_s, then the ticks beyond them."""
+        r = self.tick_ratio
+        return (ticks // r) * self.simulation.dt_s + (ticks % r) * self.tick_s
+
+    @property
     def steps(self) -> int:
-        return int(round(self.simulation.duration_s / self.simulation.dt_s))
+        """The run's length in ticks (:attr:`tick_s`)."""
+        return int(round(self.simulation.duration_s / self.simulation.dt_s)) * self.tick_ratio
 
     @property
     def coarse_ticks(self) -> int:
-        """The longest step in base steps dt_s, rounded down: dt_max_s (stepping 'error'),
-        dt_coarse_s ('rules'; 1 when null), 1 ('fixed')."""
+        """The longest step in ticks (:attr:`tick_s`), rounded down: dt_max_s (stepping
+        'error'), dt_coarse_s ('rules'; 1 when null), 1 ('fixed')."""
         sim = self.simulation
         if sim.stepping == "error":
-            return max(1, math.floor(sim.dt_max_s / sim.dt_s + 1e-9))
+            return max(1, math.floor(sim.dt_max_s / self.tick_s + 1e-9))
         if sim.stepping == "fixed" or sim.dt_coarse_s is None:
             return 1
         return max(1, math.floor(sim.dt_coarse_s / sim.dt_s + 1e-9))
 
     @property
     def event_ticks(self) -> int:
-        """The precision of the contact events in base steps dt_s under error control:
-        simulation.event_precision_s / dt_s (null: 1)."""
+        """The precision of the contact events in ticks under error control:
+        simulation.event_precision_s (null: dt_s) / tick_s."""
         ev = self.simulation.event_precision_s
-        return 1 if ev is None else max(1, round(ev / self.simulation.dt_s))
+        ratio = 1 if ev is None else max(1, round(ev / self.simulation.dt_s))
+        return ratio * self.tick_ratio
 
     @property
     def steps_per_sample(self) -> int:
-        return int(round(1.0 / (self.output.rate_hz * self.simulation.dt_s)))
+        """Ticks per output sample."""
+        per = int(round(1.0 / (self.output.rate_hz * self.simulation.dt_s)))
+        return per * self.tick_ratio
 
     @property
     def max_penetration_m(self) -> float:

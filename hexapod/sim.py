@@ -252,7 +252,7 @@ class Simulation:
         for s in sinks:
             s.start(columns, scn)
         t0_win, t1_win = analysis_window(scn)
-        dt = sim.dt_s
+        dt = scn.tick_s  # the time quantum: every step is a whole number of ticks
         tps = scn.steps_per_sample
         sched = np.zeros(loop.NSC, dtype=np.int64)
         sched[loop.SC_TPS] = tps
@@ -263,6 +263,8 @@ class Simulation:
         sched[loop.SC_EVENT] = scn.event_ticks
         rule = np.zeros(loop.NRU)
         rule[loop.RU_DT] = dt
+        rule[loop.RU_BASE] = sim.dt_s
+        sched[loop.SC_RATIO] = scn.tick_ratio
         rule[loop.RU_LEAD] = sim.touchdown_lead_s
         rule[loop.RU_SETTLE] = sim.contact_settle_s
         rule[loop.RU_MAXDEPTH] = MAX_DEPTH_M
@@ -327,26 +329,28 @@ class Simulation:
 
                     if not isinstance(err, LawRaised):
                         raise
-                    raise SimulationDiverged(float(clock[loop.CK_TICK] * dt), str(err)) from None
+                    raise SimulationDiverged(
+                        scn.time_s(int(clock[loop.CK_TICK])), str(err)
+                    ) from None
                 row = int(clock[loop.CK_ROW])
                 done_samples += row - row0
                 if clock[loop.CK_STATUS] != loop.OK:
-                    t = float(clock[loop.CK_TICK] * dt)
+                    t = scn.time_s(int(clock[loop.CK_TICK]))
                     raise self._diagnose(t, st.fault, warning, chunk[max(row - 1, 0)])
                 if row == CHUNK_SAMPLES:
                     self._flush(chunk, row, kept, sinks, shift)
                     clock[loop.CK_ROW] = 0
                 if stop:
-                    raise SimulationInterrupted(float(clock[loop.CK_TICK] * dt))
+                    raise SimulationInterrupted(scn.time_s(int(clock[loop.CK_TICK])))
                 if progress is not None and done_samples >= next_report:
-                    progress(done_samples / total_samples, float(clock[loop.CK_TICK] * dt))
+                    progress(done_samples / total_samples, scn.time_s(int(clock[loop.CK_TICK])))
                     next_report += report_every
         except (SimulationDiverged, KeyboardInterrupt) as err:
             error = err
         finally:
             for sig, handler in handlers.items():
                 signal.signal(sig, handler)
-            m.opt.timestep = dt
+            m.opt.timestep = sim.dt_s  # the model's own (MJCF) value
         wall = time.perf_counter() - wall0
         if math.isnan(marks[1]):
             marks[1] = float(np.mean(self.hip_x0 + d.qpos[self.ix[:, kernel.IX_DOF]]))
@@ -356,7 +360,7 @@ class Simulation:
         result = SimResult(scn, columns, data)
         if error is None:
             if progress is not None:
-                progress(1.0, scn.steps * dt)
+                progress(1.0, scn.time_s(scn.steps))
             result.metrics = compute_metrics(
                 scn, st.acc, steps=int(clock[loop.CK_STEPS]),
                 fine_steps=int(clock[loop.CK_FINE]), impact_steps=int(clock[loop.CK_IMPACT]),

@@ -280,10 +280,12 @@ _INDEX_LIST = [
     Index("status", "status", "", "ok, diverged, interrupted, io_error or failed"),
     Index("simulated_s", "simulated time", "t", "simulated time of the run"),
     Index("steps", "physics steps", "", "physics steps taken"),
-    Index("fine_steps", "fine steps", "", "physics steps taken at dt_s"),
-    Index("floor_steps", "floor steps", "", "error control: steps of one dt_s that the "
-          "controller wanted (one dt_s or shorter), taken unchecked: where dt_s, not the "
-          "tolerance, limits the accuracy (the convergence check divides dt_s too)"),
+    Index("fine_steps", "fine steps", "", "physics steps of the shortest step (dt_s; error "
+          "control: min_step_s)"),
+    Index("floor_steps", "floor steps", "", "error control: steps of the shortest step "
+          "(min_step_s) that the controller wanted (that short or shorter), taken unchecked: "
+          "where the shortest step, not the tolerance, limits the accuracy (the convergence "
+          "check divides it too)"),
     Index("impact_steps", "impact steps", "", "steps shortened after a touchdown (error "
           "control: shortened to end at a predicted touchdown)"),
     Index("stepping", "stepping", "", "the step scheme (simulation.stepping): error, fixed or "
@@ -291,10 +293,13 @@ _INDEX_LIST = [
     Index("rejected_steps", "rejected steps", "", "steps the error control rejected on its "
           "error test (taken again shorter)"),
     Index("event_steps", "event rejections", "", "steps the error control rejected to locate a "
-          "contact event within dt_s"),
+          "contact event within dt_s (or simulation.event_precision_s)"),
     Index("step_evaluations", "step evaluations", "", "kernel + MuJoCo step evaluations (error "
           "control: the whole step and its two halves, rejected ones included)"),
     Index("dt_s", "base step", "h", "the base physics step simulation.dt_s", fmt=".3g"),
+    Index("min_step_s", "shortest step", "", "the shortest step, the time quantum of every "
+          "step: dt_s, or simulation.min_step_s under error control (null: dt_s / 10)",
+          fmt=".3g"),
     Index("dt_coarse_s", "coarse step", "", "the step between touchdowns", fmt=".3g"),
     Index("us_per_step", "wall time per step", "", "wall time per physics step",
           base_unit="us", fmt=".3g"),

@@ -336,7 +336,9 @@ def test_comparison_md_names_the_step_scheme_not_a_fixed_dt(paper_comparison):
     assert "dt 2.5e-06 s" not in md and ", dt " not in md
     m = paper_comparison.outcomes[0].metrics
     mean = m["simulated_s"] / m["steps"]
-    assert "error-controlled steps of 2e-05-" in md and " s (rtol " in md  # SHORT: dt_s 2e-5
+    # SHORT: dt_s 2e-5, the shortest step dt_s / 10, the events within dt_s
+    assert "error-controlled steps of 2e-06-" in md and " s (rtol " in md
+    assert "contact events within 2e-05 s" in md
     assert f"mean step {mean:.3g} s over {m['steps']} steps" in md
 
 

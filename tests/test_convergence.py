@@ -54,10 +54,19 @@ def test_tightened_tightens_what_each_stepping_steps_by():
     ev = scenario(SHORT, "simulation.dt_s=2.5e-7", "simulation.event_precision_s=2.5e-6")
     t = C.tightened(ev)
     assert t.simulation.event_precision_s == pytest.approx(2.5e-7)
-    assert t.event_ticks == ev.event_ticks == 10
+    assert t.event_ticks == ev.event_ticks == 100  # ticks of dt_s / 10
     assert C.changes(ev, t)["simulation.event_precision_s"] == [2.5e-6, pytest.approx(2.5e-7)]
+    assert "steps of 2.5e-08-0.001 s" in C.step_text(ev)
     assert "contact events within 2.5e-06 s" in C.step_text(ev)
-    assert "contact events" not in C.step_text(err)
+    # the default: the shortest step dt_s / 10, the events within dt_s
+    assert "steps of 2.5e-07-0.001 s" in C.step_text(err)
+    assert "contact events within 2.5e-06 s" in C.step_text(err)
+    # a set shortest step is divided likewise; min_step_s = dt_s: events within it, unsaid
+    own = scenario(SHORT, "simulation.min_step_s=2.5e-6")
+    t = C.tightened(own)
+    assert t.simulation.min_step_s == pytest.approx(2.5e-7) and t.tick_s == pytest.approx(2.5e-7)
+    assert C.changes(own, t)["simulation.min_step_s"] == [2.5e-6, pytest.approx(2.5e-7)]
+    assert "contact events" not in C.step_text(own)
     # the words follow what a check changed: one from before dt_s was divided reads as it ran
     old = {"stepping": "error", "factor": 0.1, "changed": {"simulation.tolerance.rtol": [1, 2]}}
     assert C.settings_text(old) == "simulation.tolerance x 0.1"
@@ -234,17 +243,19 @@ CHATTER = (
 
 
 def test_the_check_sees_what_the_shortest_step_limits():
-    """A walk whose error the tolerance cannot reach: with dt_s = 2e-5 s the error control
-    takes the steps it wants shorter at dt_s, unchecked. Its tolerance x 0.1 alone moves
-    no index beyond its tolerance (the check before issue 23's fix said 'within'); the
-    check, which divides dt_s by 10 too, finds the run several tolerances off."""
-    scn = scenario(*CHATTER, "simulation.dt_s=2e-5")
+    """A walk whose error the tolerance cannot reach: with the shortest step 2e-5 s
+    (min_step_s = dt_s) the error control takes the steps it wants shorter at it,
+    unchecked. Its tolerance x 0.1 alone moves no index beyond its tolerance (the check
+    before issue 23's fix said 'within'); the check, which divides the shortest step by 10
+    too, finds the run several tolerances off."""
+    scn = scenario(*CHATTER, "simulation.dt_s=2e-5", "simulation.min_step_s=2e-5")
     metrics = simulate(scn).metrics
     tol = Tolerance().scaled(0.1)
     tol_only = simulate(
         scenario(
             *CHATTER,
             "simulation.dt_s=2e-5",
+            "simulation.min_step_s=2e-5",
             *(f"simulation.tolerance.{k}={v!r}" for k, v in tol.items()),
         )
     )

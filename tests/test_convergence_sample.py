@@ -46,13 +46,10 @@ def sample_runs():
 
 
 #: Configurations of the sample known to be beyond tolerance at the default numerics, with
-#: what was measured (issue 23 stays open on them): strict, so a fix must unmark them.
-KNOWN_BEYOND = {
-    2: "6 legs, backward EPFC, passive ankle, pd, soil x0.19, mass x1.68: at 1 s max "
-    "penetration +5.4 % and hip z RMS +1.2 % against the 1e-6 s step (Richardson default); "
-    "the 1e-6 s step itself differs from 5e-7 s by 1.3 % in max penetration, and at 3 s the "
-    "walk chatters (docs/bench.md, random sample)",
-}
+#: what was measured: strict, so a fix must unmark them. (None since the shortest step
+#: became dt_s / 10: configuration 2, 6 legs, backward EPFC, passive ankle, pd, soil x0.19,
+#: mass x1.68, was at max penetration +5.4 % and hip z RMS +1.2 % at 1 s before.)
+KNOWN_BEYOND: dict[int, str] = {}
 
 
 @pytest.mark.parametrize(

@@ -303,21 +303,58 @@ def test_tightening_the_tolerance_moves_the_indices_towards_a_fixed_fine_step():
 
 
 def test_event_precision_keeps_events_coarse_while_the_shortest_step_is_finer():
-    """simulation.event_precision_s: with dt_s = 2.5e-7 s (the shortest step) and events
-    located within 2.5e-6 s, the events cost fewer retries than locating them within
-    2.5e-7 s, and the indices agree with both the finer-located run and the default to
-    within their convergence tolerances. (Null, the default, is guarded bit for bit by the
-    baselines, tests/test_compare.py.)"""
+    """The default shortest step is dt_s / 10 with the events located within dt_s: the
+    events cost fewer retries than locating them within the shortest step too
+    (event_precision_s = min_step_s = dt_s / 10), and the indices agree with that run and
+    with the earlier default (min_step_s = dt_s) to within their convergence tolerances."""
     base = ("simulation.duration_s=0.6",)
     default = simulate(scenario(*base)).metrics
-    fine = ("simulation.dt_s=2.5e-7",)
-    every = simulate(scenario(*base, *fine)).metrics
-    coarse = simulate(scenario(*base, *fine, "simulation.event_precision_s=2.5e-6")).metrics
-    assert coarse["event_steps"] < every["event_steps"]
+    assert default["min_step_s"] == pytest.approx(2.5e-7) and default["dt_s"] == 2.5e-6
+    earlier = simulate(scenario(*base, "simulation.min_step_s=2.5e-6")).metrics
+    every = simulate(scenario(*base, "simulation.dt_s=2.5e-7",
+                              "simulation.min_step_s=2.5e-7")).metrics  # fmt: skip
+    assert default["event_steps"] < every["event_steps"]
     for key in V.CONVERGED:
         tol = V.index(key).tolerance
-        a, b, c = (V.flatten(m)[key] for m in (coarse, every, default))
+        a, b, c = (V.flatten(m)[key] for m in (default, every, earlier))
         assert abs(a / b - 1) <= tol and abs(a / c - 1) <= tol, key
+
+
+def test_the_default_shortest_step_is_dt_s_over_ten_with_events_within_dt_s():
+    """min_step_s null means dt_s / 10 and the events within dt_s: the same walk as
+    dt_s = min_step_s = 2.5e-7 s with event_precision_s = 2.5e-6 s (to the round-off of
+    the model's own timestep, 1e-9), and not the walk with the events within 2.5e-7 s."""
+    base = ("simulation.duration_s=0.4",)
+    default = V.flatten(simulate(scenario(*base)).metrics)
+    spell = ("simulation.dt_s=2.5e-7", "simulation.min_step_s=2.5e-7",
+             "simulation.event_precision_s=2.5e-6")  # fmt: skip
+    spelled = V.flatten(simulate(scenario(*base, *spell)).metrics)
+    finer = V.flatten(simulate(scenario(*base, "simulation.dt_s=2.5e-7")).metrics)
+    for key in V.CONVERGED:
+        assert default[key] == pytest.approx(spelled[key], rel=1e-9, abs=0.0), key
+    assert default["steps"] == spelled["steps"] and default["event_steps"] == spelled["event_steps"]
+    assert finer["event_steps"] != default["event_steps"]
+
+
+@pytest.mark.parametrize(
+    ("sets", "says"),
+    [
+        (("simulation.min_step_s=1e-6",), "whole multiple of it"),
+        (("simulation.min_step_s=5e-6",), "whole multiple of it"),
+        (("simulation.stepping=fixed", "simulation.min_step_s=2.5e-7"),
+         "read by stepping: error only"),
+        (("simulation.stepping=rules", "simulation.min_step_s=2.5e-7"),
+         "read by stepping: error only"),
+        (("simulation.min_step_s=5e-9", "simulation.dt_s=1e-6",
+          "simulation.check_convergence=true"), "min_step_s / 10"),
+    ],
+)  # fmt: skip
+def test_min_step_is_refused_naming_the_field(sets, says):
+    from hexapod.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"simulation\.(min_step_s|check_convergence)") as e:
+        scenario(*sets)
+    assert says in str(e.value)
 
 
 @pytest.mark.parametrize(

@@ -107,7 +107,10 @@ def test_a_spine_too_stiff_for_the_step_is_named_with_its_link_and_the_stable_st
     from hexapod.sim import SimulationDiverged, simulate, spine_omega_max
 
     stiff = ["robot.body_stiffness_x_N_m=1e9", "robot.body_stiffness_z_N_m=1e9"]
-    scn = scenario_from_dict({}, [*stiff, "simulation.dt_s=1e-3", "simulation.duration_s=0.05"])
+    # the shortest step 1e-3 s too: at dt_s / 10 (1e-4 s, below the stable step) the error
+    # control resolves the spine instead
+    scn = scenario_from_dict({}, [*stiff, "simulation.dt_s=1e-3", "simulation.min_step_s=1e-3",
+                                  "simulation.duration_s=0.05"])  # fmt: skip
     with pytest.raises(SimulationDiverged) as err:
         simulate(scn)
     msg = str(err.value)

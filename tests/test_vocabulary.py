@@ -53,9 +53,8 @@ def test_every_metric_has_an_index_and_counts_stay_integers():
     ]
     assert isinstance(flat["touchdowns.L3"], int) and isinstance(flat["steps"], int)
     assert isinstance(flat["energy_per_distance_J_m"], float)
-    assert flat["window_s.start"] == 0.0 and flat["window_s.end"] == pytest.approx(
-        1e-4 * 10 / 1e-4 * 2.5e-6
-    )
+    # ten ticks of the default shortest step, dt_s / 10
+    assert flat["window_s.start"] == 0.0 and flat["window_s.end"] == pytest.approx(10 * 2.5e-7)
     # every registered scalar index is produced by the metrics (no stale entry; status and
     # stepping are text)
     stale = [k for k in V.INDICES if k not in flat and k not in ("status", "stepping")]

@@ -61,22 +61,23 @@ def compute_metrics(
     impact_steps: int = 0, startup_s: float = 0.0, rejected_steps: int = 0,
     event_steps: int = 0, step_evaluations: int | None = None, floor_steps: int = 0,
 ) -> dict[str, Any]:  # fmt: skip
-    """``ticks``, ``window_ticks``: simulated time in whole base steps ``simulation.dt_s``;
+    """``ticks``, ``window_ticks``: simulated time in whole ticks (``scenario.tick_s``: the
+    shortest step, ``simulation.dt_s`` unless error control divides it);
     ``steps``: physics steps taken (fewer than ticks with a coarse step), ``fine_steps`` of
-    them at ``dt_s`` and ``impact_steps`` shortened by the step growth after a touchdown
+    them one tick long and ``impact_steps`` shortened by the step growth after a touchdown
     (or, under error control, by a predicted touchdown); ``rejected_steps`` and
     ``event_steps``: steps the error control rejected on its error test and to locate a
     contact event; ``step_evaluations``: the kernel and MuJoCo step evaluations in all
     (three per error-controlled step; default ``steps``); ``floor_steps``: the steps of
-    one ``dt_s`` that the error control asked for itself, unchecked (dt_s limits the
+    one tick that the error control asked for itself, unchecked (the tick limits the
     accuracy there) (:mod:`hexapod.plant.loop`)."""
-    h = scenario.simulation.dt_s
+    h = scenario.tick_s
     n = scenario.robot.legs
-    span = window_ticks * h
+    span = scenario.time_s(window_ticks)
     distance = body_x[1] - body_x[0]
     motor = [0, 1, 2] if scenario.ankle.mode == "motor" else [0, 1]
     energy = float(acc[:, K.ACC_ENERGY + np.array(motor)].sum())
-    simulated = ticks * h
+    simulated = scenario.time_s(ticks)
 
     def per_joint(values):
         return {name: float(values[j]) for j, name in enumerate(JOINTS)}
@@ -100,8 +101,9 @@ def compute_metrics(
         "event_steps": event_steps,
         "step_evaluations": steps if step_evaluations is None else step_evaluations,
         "stepping": scenario.simulation.stepping,
-        "dt_s": h,
-        "dt_coarse_s": scenario.coarse_ticks * h,
+        "dt_s": scenario.simulation.dt_s,
+        "min_step_s": h,
+        "dt_coarse_s": scenario.time_s(scenario.coarse_ticks),
         "us_per_step": 1e6 * wall_s / steps if steps else math.nan,
         "us_per_evaluation": 1e6 * wall_s / step_evaluations if step_evaluations else math.nan,
         "wall_s": wall_s,

@@ -3,7 +3,9 @@ error control (:func:`error_steps`, ``simulation.stepping: error``, the default)
 earlier hand-set rules (:func:`rule_steps`, ``stepping: rules``; ``fixed``: one tick).
 The rest of this docstring describes the rules.
 
-Time is counted in integer *ticks* of the base step ``simulation.dt_s``; every physics step
+Time is counted in integer *ticks* (``Scenario.tick_s``: the base step ``simulation.dt_s``,
+or under error control the shortest step ``simulation.min_step_s``, null: dt_s / 10); every
+physics step
 is a whole number of ticks, so sample instants (every ``ticks_per_sample``) and the analysis
 window's ends are hit exactly and no time is lost to round-off over millions of steps. A step
 is ``coarse_ticks`` long (``simulation.dt_coarse_s``) unless the contact rule asks for the
@@ -50,7 +52,7 @@ from hexapod.plant.mjc import mj_kinematics, mj_step, mj_step1, mj_step2
 # control) by a predicted touchdown; CK_REJ_ERR, CK_REJ_EVENT: steps rejected by the error
 # test and to locate a contact event; CK_EVALS: kernel + MuJoCo step evaluations in all;
 # CK_FLOOR: one-tick steps the error control itself asked for (it wanted a step no longer
-# than one tick: the tick, dt_s, limits the accuracy there, the step being unchecked).
+# than one tick: the tick, the shortest step, limits the accuracy there, unchecked).
 CK_TICK, CK_ROW, CK_STEPS, CK_FINE, CK_WIN_TICKS, CK_STATUS, CK_IMPACT = 0, 1, 2, 3, 4, 5, 6
 CK_REJ_ERR, CK_REJ_EVENT, CK_EVALS, CK_FLOOR = 7, 8, 9, 10
 NCK = 11
@@ -58,7 +60,8 @@ NCK = 11
 # (error control) [ticks]; SC_MODE: the step scheme; SC_EVENT: the precision to which the
 # error control locates a contact event [ticks] (simulation.event_precision_s; 1: one tick).
 SC_TPS, SC_END, SC_W0, SC_W1, SC_COARSE, SC_MODE, SC_ESTIMATE, SC_EVENT = 0, 1, 2, 3, 4, 5, 6, 7
-NSC = 8
+SC_RATIO = 8  # ticks per dt_s (1, or dt_s / min_step_s under error control)
+NSC = 9
 EST_HALVES, EST_DOUBLING, EST_RICHARDSON = 0, 1, 2  # the error estimate (error_steps)
 MODE_RULES, MODE_ERROR = 0, 1  # (a fixed step: the rules with coarse = 1 tick)
 # rule (float64): dt [s], touchdown lead [s], contact settle [s], max depth [m], step growth
@@ -71,7 +74,8 @@ MODE_RULES, MODE_ERROR = 0, 1  # (a fixed step: the rules with coarse = 1 tick)
 RU_DT, RU_LEAD, RU_SETTLE, RU_MAXDEPTH, RU_GROWTH, RU_APPROACH, RU_ACCEL = 0, 1, 2, 3, 4, 5, 6
 RU_RTOL, RU_ATOL_Q, RU_ATOL_V, RU_ATOL_F, RU_SAFETY, RU_GROW, RU_SHRINK = 7, 8, 9, 10, 11, 12, 13
 RU_MAX_SLIDE_V, RU_MAX_HINGE_V, RU_MAX_HINGE_Q, RU_MAX_SPINE = 14, 15, 16, 17
-NRU = 18
+RU_BASE = 18  # simulation.dt_s [s] (RU_DT is the tick, dt_s / sched[SC_RATIO])
+NRU = 19
 # The error control's own state between calls (float64 ``Stepper.ctl``): the proposed step
 # [ticks], the last accepted step's error norm [-].
 EC_H, EC_ERR = 0, 1
@@ -309,15 +313,24 @@ def _limit(tick, tps, w0, w1, end):
 
 
 @_jit.njit(cache=True, inline="always")
-def _sub_step(m_addr, d_addr, timestep, tick, nt, dt, w0, w1, mj, legs, par, st, log, log_row,
-              full=True):  # fmt: skip
-    """One physics step of ``nt`` ticks from ``tick`` (kernel between MuJoCo's two halves),
+def tick_time(tick, base, ratio, dt):
+    """The time [s] of ``tick``: whole base steps ``base`` (dt_s) plus the ticks ``dt``
+    (dt_s / ratio) beyond them, so that every dt_s instant (the samples) is the time a run
+    at one tick per dt_s gives, and ratio 1 is ``tick * base`` bit for bit."""
+    return (tick // ratio) * base + (tick % ratio) * dt
+
+
+@_jit.njit(cache=True, inline="always")
+def _sub_step(m_addr, d_addr, timestep, tick, nt, dt, base, ratio, w0, w1, mj, legs, par, st,
+              log, log_row, full=True):  # fmt: skip
+    """One physics step of ``nt`` ticks (``dt`` each; ``base``, ``ratio``: :func:`tick_time`)
+    from ``tick`` (kernel between MuJoCo's two halves),
     then MuJoCo at the step's end: ``full``, its whole first half (``mj_step1``: the next
     step starts from it); else the positions alone (``mj_kinematics``: the contact events
     are read off the sites), for a state that is restored or extrapolated next."""
     h = nt * dt
     timestep[0] = h
-    K.step(tick * dt, h, w0 <= tick < w1, mj, legs, par, st, log, log_row)
+    K.step(tick_time(tick, base, ratio, dt), h, w0 <= tick < w1, mj, legs, par, st, log, log_row)
     mj_step2(m_addr, d_addr)
     if full:
         mj_step1(m_addr, d_addr)
@@ -430,15 +443,16 @@ def error_steps(
     norm is the largest over the state of |error| / scale: positions [m, rad] ``atol_q``;
     velocities [m/s, rad/s] and the sensed soil forces [N] ``atol + rtol * |value|``. A step
     with norm > 1 is rejected and retried shorter; the next step is H * min(grow, max(shrink,
-    safety * norm^(-1/2))), between one tick (``dt_s``) and ``sched[SC_COARSE]`` ticks. A
-    one-tick step is taken once, unchecked; those the controller asked for itself (it
-    wanted one tick or less: dt_s limits the accuracy there) are counted in
+    safety * norm^(-1/2))), between one tick (``simulation.min_step_s``) and
+    ``sched[SC_COARSE]`` ticks. A one-tick step is taken once, unchecked; those the
+    controller asked for itself (it wanted one tick or less: the tick limits the accuracy
+    there) are counted in
     ``clock[CK_FLOOR]``.
 
     Contact events: a heel or toe entering or leaving the soil, or the pushing set changing,
-    within a sub-step longer than ``sched[SC_EVENT]`` ticks (one, unless
-    ``simulation.event_precision_s`` says more) rejects the step (a half that ends before
-    the event is kept), and the step is retried ending at the event's estimated instant
+    within a sub-step longer than ``sched[SC_EVENT]`` ticks (those in dt_s, or in
+    ``simulation.event_precision_s``) rejects the step (a half that ends before the event is
+    kept), and the step is retried ending at the event's estimated instant
     (the zero of the height, linearly; a bisection for the pushing set), so each event is
     located within that many ticks. A point above the ground that its rate would carry into it
     within the step shortens the step to end there.
@@ -450,6 +464,7 @@ def error_steps(
     hmax = sched[SC_COARSE]
     ev_ticks = sched[SC_EVENT]  # a sub-step this short holding an event is kept
     dt = rule[RU_DT]
+    base, ratio = rule[RU_BASE], sched[SC_RATIO]
     rtol, atol_q, atol_v, atol_f = rule[RU_RTOL], rule[RU_ATOL_Q], rule[RU_ATOL_V], rule[RU_ATOL_F]
     safety, grow, shrink = rule[RU_SAFETY], rule[RU_GROW], rule[RU_SHRINK]
     qpos, qvel, contact, hip_x0 = mj.qpos, mj.qvel, st.contact, legs.hip_x0
@@ -465,7 +480,7 @@ def error_steps(
     cap = end  # a bound on the next attempt only (a located event), in ticks
     mj_step1(m_addr, d_addr)  # kinematics of the present state (idempotent)
     while tick < end and row < max_row:
-        t = tick * dt
+        t = tick_time(tick, base, ratio, dt)
         if tick == w0:
             marks[0] = _mean_hip_x(qpos, body_dofs, hip_x0)
         if tick == w1:
@@ -499,8 +514,8 @@ def error_steps(
             truncated = True
         log_row = row if tick % tps == 0 else -1
         if nt == 1:  # the finest step: taken once, no estimate
-            _sub_step(m_addr, d_addr, timestep, tick, 1, dt, w0, w1, mj, legs, par, st, log,
-                      log_row)  # fmt: skip
+            _sub_step(m_addr, d_addr, timestep, tick, 1, dt, base, ratio, w0, w1, mj, legs, par,
+                      st, log, log_row)  # fmt: skip
             clock[CK_EVALS] += 1
             if floored:
                 clock[CK_FLOOR] += 1
@@ -532,14 +547,14 @@ def error_steps(
             for i in range(n):
                 for p in range(2):
                     z_a[i, p] = site_xpos[legs.ix[i, K.IX_HEEL + p], 2]
-            _sub_step(m_addr, d_addr, timestep, tick, n1, dt, w0, w1, mj, legs, par, st, log,
-                      log_row)  # fmt: skip
+            _sub_step(m_addr, d_addr, timestep, tick, n1, dt, base, ratio, w0, w1, mj, legs, par,
+                      st, log, log_row)  # fmt: skip
             ev1 = _event(z_a, z_b, sv0.contact[:, :, K.ST_PUSH], legs, st, site_xpos)
             K.save(mj, st, sv1)  # the middle (and its pushing flags)
             # its end's kinematics only: the step is then rejected (restored), kept with the
             # extrapolation (recomputed) or kept as it is (mj_step1 below)
-            _sub_step(m_addr, d_addr, timestep, tick + n1, n2, dt, w0, w1, mj, legs, par, st,
-                      log, -1, False)  # fmt: skip
+            _sub_step(m_addr, d_addr, timestep, tick + n1, n2, dt, base, ratio, w0, w1, mj, legs,
+                      par, st, log, -1, False)  # fmt: skip
             clock[CK_EVALS] += 2
             ev2 = _event(z_b, z_c, sv1.contact[:, :, K.ST_PUSH], legs, st, site_xpos)
             if doubling:
@@ -604,7 +619,8 @@ def error_steps(
         tick += used
         if log_row >= 0:
             row += 1
-        if _diverged(tick * dt, used * dt, warning, log, log_row, qpos, qvel, legs, st, rule):
+        t_end = tick_time(tick, base, ratio, dt)
+        if _diverged(t_end, used * dt, warning, log, log_row, qpos, qvel, legs, st, rule):
             clock[CK_STATUS] = DIVERGED
             break
     ctl[EC_H] = hc
