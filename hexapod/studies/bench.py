@@ -78,7 +78,11 @@ CONVERGENCE_CASES = {
     "EPFC gait, motor ankle": (["locomotion.gait=equal_phase_full_cycle"], 3.0),
     "heel walking, passive ankle": (["locomotion.foot_angle_rad=0.3", "ankle.mode=passive"],
                                     3.0),
-    "ideal sensor, motor ankle": (["control.force_sensor.time_constant_s=0"], 4.0),
+    # its steps are pinned at the shortest (it does not converge, docs/model.md): at the
+    # default dt_s / 10 its runs would take ten times the 1.6 M steps, so it keeps the
+    # earlier shortest step, dt_s (the fixed and rules schemes do not read min_step_s)
+    "ideal sensor, motor ankle (shortest step dt_s)": (
+        ["control.force_sensor.time_constant_s=0", "simulation.min_step_s=2.5e-6"], 4.0),
 }  # fmt: skip
 #: A fixed step of ``simulation.dt_s`` (every step the same).
 FIXED = ("simulation.stepping=fixed",)
@@ -509,6 +513,14 @@ def _convergence_job(job: dict[str, Any]) -> dict[str, Any]:
             "cpu_s": time.process_time() - c0}  # fmt: skip
 
 
+def _composed(case: list[str], scheme: list[str]) -> list[str]:
+    """A case's overrides then a scheme's; a scheme that sets its own stepping (fixed,
+    rules) drops the case's ``simulation.min_step_s``, which only error control reads."""
+    if any(s.startswith("simulation.stepping=") for s in scheme):
+        case = [s for s in case if not s.startswith("simulation.min_step_s=")]
+    return [*case, *scheme]
+
+
 def convergence_section(workers: int, cases=CONVERGENCE_CASES, schemes=SCHEMES,
                         durations=None, progress: bool = True) -> dict[str, Any]:  # fmt: skip
     """Every index of each case at each scheme against the fixed ``REFERENCE_DT`` step, and
@@ -523,10 +535,10 @@ def convergence_section(workers: int, cases=CONVERGENCE_CASES, schemes=SCHEMES,
         duration = (durations or {}).get(case, duration)
         base = [*extra, f"simulation.duration_s={duration}"]
         for label, settings in (REFERENCE, *schemes):
-            jobs.append((case, label, None, [*base, *settings]))
+            jobs.append((case, label, None, _composed(base, settings)))
         for label, settings in ((ref_label, ref_settings), ("default", [])):
             for which in PERTURBATIONS:
-                jobs.append((case, label, which, perturbed([*base, *settings], which)))
+                jobs.append((case, label, which, perturbed(_composed(base, settings), which)))
     jobs.sort(key=lambda j: j[1] != ref_label)  # the long runs first
     results: dict[str, dict[tuple[str, str | None], tuple[dict, float]]] = {c: {} for c in cases}
     from hexapod.studies.backend import LocalBackend

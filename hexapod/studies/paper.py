@@ -183,7 +183,9 @@ READINGS = {
 DEFAULT_READING = "lag, all points"
 SENSOR_OVERRIDES = {
     "lag": ["control.force_sensor.time_constant_s=0.001"],
-    "instant": ["control.force_sensor.time_constant_s=0"],
+    # the ideal sensor's steps are pinned at the shortest (docs/model.md): it keeps the
+    # earlier shortest step, dt_s, as its bench case does (at dt_s / 10 ten times the cost)
+    "instant": ["control.force_sensor.time_constant_s=0", "simulation.min_step_s=2.5e-6"],
 }
 #: The K_3 x B_3 section is run with the default sensor only (the instantaneous sensor's
 #: touchdown is not converged, docs/bench.md, and touchdown is what its descriptions are
@@ -442,7 +444,7 @@ ANKLE_PLAIN = (
 
 
 #: The case of ``docs/bench.json`` that measures the instantaneous sensor's convergence.
-INSTANT_BENCH_CASE = "ideal sensor, motor ankle"
+INSTANT_BENCH_CASE = "ideal sensor, motor ankle (shortest step dt_s)"
 
 
 def tolerances(reading: str) -> dict[str, float]:
