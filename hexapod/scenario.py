@@ -386,7 +386,8 @@ class Simulation(_Section):
     )  # fmt: skip
     dt_max_s: float = Field(
         1e-3, gt=0, le=0.01,
-        description="stepping 'error': the longest step [s] (rounded down to whole dt_s)",
+        description="stepping 'error': the longest step [s] (rounded down to whole "
+        "min_step_s)",
     )  # fmt: skip
     event_precision_s: float | None = Field(
         None, gt=0, le=0.01,

@@ -299,3 +299,23 @@ def test_recheck_sample_rechecks_the_rows_beyond_and_says_what_it_found(monkeypa
     assert "reference_settled" not in b and "reference_drift" not in b
     assert sec["summary"] == {"beyond_rechecked": 0, "beyond_unsettled": 0}
     assert "- 02: the finer run diverged" in "\n".join(bench._recheck_markdown(sec))
+
+
+def test_every_convergence_job_is_a_valid_scenario_and_keeps_its_own_stepping():
+    """Each case x scheme (and the reference) the convergence section runs validates: a
+    case's simulation.min_step_s (the ideal sensor keeps the earlier floor, dt_s) is
+    dropped where the scheme steps fixed or by the rules, which refuse it, and kept under
+    error control."""
+    for case, (extra, _duration) in bench.CONVERGENCE_CASES.items():
+        for label, settings in (bench.REFERENCE, *bench.SCHEMES):
+            scn = bench._scenario(bench._composed(extra, settings))
+            own = [s for s in extra if s.startswith("simulation.min_step_s=")]
+            if scn.simulation.stepping == "error" and own:
+                assert scn.simulation.min_step_s == float(own[0].split("=")[1]), (case, label)
+                assert scn.tick_s == scn.simulation.dt_s
+            elif scn.simulation.stepping != "error":
+                assert scn.simulation.min_step_s is None and scn.tick_s == scn.simulation.dt_s
+            else:
+                assert scn.tick_s == pytest.approx(scn.simulation.dt_s / 10), (case, label)
+    ideal = next(c for c in bench.CONVERGENCE_CASES if c.startswith("ideal sensor"))
+    assert "simulation.min_step_s=2.5e-6" in bench.CONVERGENCE_CASES[ideal][0]

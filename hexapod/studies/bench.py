@@ -291,7 +291,8 @@ def realtime_section(duration: float, repeats: int = 5) -> dict[str, Any]:
         cpu, wall = statistics.median(cpus[case]), statistics.median(walls[case])
         out[case] = {
             "duration_s": duration, "dt_s": scn.simulation.dt_s, "stepping": m["stepping"],
-            # the longest step the scheme takes (stepping 'error': dt_max_s, whole dt_s)
+            "min_step_s": m["min_step_s"],
+            # the longest step the scheme takes (stepping 'error': dt_max_s, whole ticks)
             "dt_coarse_s": m["dt_coarse_s"], "steps": m["steps"],
             "fine_steps": m["fine_steps"], "impact_steps": m["impact_steps"],
             "rejected_steps": m["rejected_steps"], "event_steps": m["event_steps"],
@@ -1160,7 +1161,8 @@ def markdown(report: dict[str, Any]) -> str:
     ]  # fmt: skip
     for case, r in report["realtime"].items():
         lines.append(
-            f"| {case} | {r['dt_s']:g} / {r['dt_coarse_s'] or r['dt_s']:g} | {r['steps']} "
+            f"| {case} | {r.get('min_step_s', r['dt_s']):g} / {r['dt_coarse_s'] or r['dt_s']:g} | "
+            f"{r['steps']} "
             f"({r['fine_steps']}) | {r['cpu_s_per_simulated_s']:.2f} | "
             f"{r['real_time_factor_cpu']:.2f} | {r['us_per_step_cpu']:.1f} |"
         )
