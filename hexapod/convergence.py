@@ -68,10 +68,11 @@ def tightened(scenario: Scenario, factor: float = FACTOR) -> Scenario:
     own = scenario.simulation
     if own.stepping == "error":
         sim["tolerance"] = own.tolerance.scaled(factor)
-        # the shortest step too: a step the error control wants shorter than dt_s is taken
-        # at dt_s unchecked, and the contact events are located within dt_s, so a
-        # tolerance alone cannot tighten what dt_s limits (issue 23: a walk 3.8 % off its
-        # reference, which tolerance x 0.1 moved by at most 0.2 %)
+        # the shortest step too: a step the error control wants shorter than the shortest
+        # (min_step_s; null: dt_s / 10, following dt_s) is taken at it unchecked, and the
+        # contact events are located within dt_s, so a tolerance alone cannot tighten what
+        # they limit (issue 23: a walk 3.8 % off its reference, which tolerance x 0.1 moved
+        # by at most 0.2 %)
         sim["dt_s"] = own.dt_s / _whole(factor)
         for name in ("event_precision_s", "min_step_s"):  # likewise, when set
             if getattr(own, name) is not None:
@@ -268,7 +269,10 @@ def _advice(conv: dict[str, Any]) -> str:
         return _tightened_fields(conv)
     if "changed" in conv and "simulation.dt_s" not in conv["changed"]:
         return "simulation.tolerance"  # a check from before dt_s was divided too
-    return "simulation.tolerance or simulation.dt_s (the shortest step)"
+    return (
+        "simulation.tolerance or the shortest step (simulation.dt_s, whose tenth it is, "
+        "or simulation.min_step_s when set)"
+    )
 
 
 def format_check(conv: dict[str, Any], title: str = "convergence check") -> str:

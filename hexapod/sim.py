@@ -554,8 +554,8 @@ class Simulation:
             f"; robot.body_stiffness_{axis}_N_m = {k:g} N/m is too stiff for steps of "
             f"{h:.3g} s: MuJoCo integrates the spine's springs explicitly, stable only for "
             f"steps below about {h_max:.3g} s (2 / omega, omega the spine's highest mode "
-            "with the segments' masses); set simulation.dt_s (and simulation.dt_max_s) "
-            "below that or make the spine softer"
+            "with the segments' masses); set simulation.dt_max_s (and simulation.dt_s, or "
+            "simulation.min_step_s when set) below that or make the spine softer"
         )
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import sys
 import time
@@ -28,13 +29,17 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 
-def _run(overrides: list[str]) -> tuple[dict[str, float], float, int]:
+def _run(overrides: list[str]) -> tuple[dict[str, float], float, int] | str:
+    """The converged indices, CPU [s] and steps of one run; its error in words if it fails."""
     from hexapod import vocabulary as V
     from hexapod.scenario import scenario_from_dict
     from hexapod.sim import simulate
 
     c0 = time.process_time()
-    m = simulate(scenario_from_dict({}, overrides)).metrics
+    try:
+        m = simulate(scenario_from_dict({}, overrides)).metrics
+    except Exception as err:  # a diverged or refused run is a row of the table, not a stop
+        return f"{type(err).__name__}: {err}"
     flat = V.flatten(m)
     return {k: flat[k] for k in V.CONVERGED}, time.process_time() - c0, m["steps"]
 
@@ -58,18 +63,24 @@ def main(argv: list[str] | None = None) -> int:
     with ProcessPoolExecutor(args.workers) as ex:
         results = list(ex.map(_run, jobs))
     within, rtfs = 0, []
-    for r, (values, cpu, steps) in zip(rows, results, strict=True):
+    for r, got in zip(rows, results, strict=True):
+        if isinstance(got, str):
+            print(f"{r['label'][:60]:60s} stored {r['worst_ratio']:.2f} | now failed: {got}")
+            continue
+        values, cpu, steps = got
         ref = r["reference"]["values"]
-        ratio = {k: abs(values[k] / ref[k] - 1) / V.index(k).tolerance for k in values}
+        ratio = {}
+        for k in values:
+            rel = abs(values[k] / ref[k] - 1) if ref[k] else abs(values[k])
+            ratio[k] = rel / V.index(k).tolerance if math.isfinite(rel) else math.inf
         worst = max(ratio, key=ratio.get)
         within += ratio[worst] <= 1.0
         rtfs.append(sec["duration_s"] / cpu)
         print(f"{r['label'][:60]:60s} stored {r['worst_ratio']:.2f} | now {ratio[worst]:.2f} "
               f"({worst}), {steps} steps, {rtfs[-1]:.2f}x real time")  # fmt: skip
-    print(
-        f"within tolerance: {within} of {len(rows)}; median real time "
-        f"{statistics.median(rtfs):.2f}x; overrides: {' '.join(args.sets) or 'none'}"
-    )
+    median = statistics.median(rtfs) if rtfs else math.nan
+    print(f"within tolerance: {within} of {len(rows)}; median real time {median:.2f}x; "
+          f"overrides: {' '.join(args.sets) or 'none'}")  # fmt: skip
     return 0
 
 

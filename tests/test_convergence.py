@@ -262,7 +262,8 @@ def test_the_check_sees_what_the_shortest_step_limits():
     assert C.difference(metrics, tol_only.metrics)["within"] is True
     conv = C.check(scn, metrics)
     assert conv["within"] is False and conv["worst_ratio"] > 2
-    assert "tighten simulation.tolerance or simulation.dt_s" in C.verdict(conv)
+    assert "tighten simulation.tolerance or the shortest step (simulation.dt_s" in C.verdict(conv)
+    assert "or simulation.min_step_s when set" in C.verdict(conv)
 
 
 def test_compare_shows_the_checks_when_the_runs_have_them(tmp_path, capsys):

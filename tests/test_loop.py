@@ -336,6 +336,21 @@ def test_the_default_shortest_step_is_dt_s_over_ten_with_events_within_dt_s():
     assert finer["event_steps"] != default["event_steps"]
 
 
+def test_min_step_equal_to_dt_s_gives_the_earlier_default():
+    """simulation.min_step_s = dt_s is the numerics before the shortest step became
+    dt_s / 10: the committed baseline of then (tests/baselines/paper_motor_ankle_short.json
+    at 3059f9b, 1.2 s), to the baselines' 1e-9 and the counts exactly."""
+    m = V.flatten(simulate(scenario("simulation.duration_s=1.2",
+                                    "simulation.min_step_s=2.5e-6")).metrics)  # fmt: skip
+    assert (m["steps"], m["step_evaluations"], m["floor_steps"]) == (4013, 12612, 170)
+    earlier = {"energy_per_distance_J_m": 551.804158893325,
+               "max_penetration_m": 5.990746543277359e-05,
+               "torque_rms_Nm.hip": 51.70463094483813,
+               "torque_rms_Nm.ankle": 7.533692165531107}  # fmt: skip
+    for key, value in earlier.items():
+        assert m[key] == pytest.approx(value, rel=1e-9, abs=0.0), key
+
+
 @pytest.mark.parametrize(
     ("sets", "says"),
     [

@@ -383,3 +383,21 @@ def test_cli_interrupted_then_resumed_computes_only_the_rest(tmp_path, terminate
     assert (f" = {after - before - 1} computed now + {before} from the log + 0 refused "
             in again.stdout)  # fmt: skip
     assert "besides, 1 re-run (0 at the fixed fine step, 1 convergence check" in again.stdout
+
+
+def test_the_fine_step_rerun_drops_what_only_error_control_reads(tmp_path):
+    """The confirm run steps fixed at confirm.dt_s: a base scenario that sets the error
+    control's simulation.min_step_s or event_precision_s still gives a valid scenario
+    (the fixed step refuses both), with the rest of the base kept."""
+    from hexapod.scenario import Scenario
+
+    opt = _spec(tmp_path, confirm={"dt_s": 1e-5},
+                set={**dict(SHORT), "simulation.min_step_s": 2.5e-7,
+                     "simulation.event_precision_s": 5e-6})  # fmt: skip
+    assert opt.base_tree["simulation"]["min_step_s"] == 2.5e-7
+    point = {"locomotion.duty_factor": 0.6, "locomotion.step_length_m": 0.8,
+             "locomotion.body_height_m": 0.9}  # fmt: skip
+    fine = Scenario.model_validate(op._fine_tree(opt, point))
+    assert fine.simulation.stepping == "fixed" and fine.simulation.dt_s == 1e-5
+    assert fine.simulation.min_step_s is None and fine.simulation.event_precision_s is None
+    assert fine.locomotion.duty_factor == 0.6

@@ -58,7 +58,7 @@ CK_REJ_ERR, CK_REJ_EVENT, CK_EVALS, CK_FLOOR = 7, 8, 9, 10
 NCK = 11
 # schedule (int64): ticks of the run; SC_COARSE: the coarse step (rules) or the largest step
 # (error control) [ticks]; SC_MODE: the step scheme; SC_EVENT: the precision to which the
-# error control locates a contact event [ticks] (simulation.event_precision_s; 1: one tick).
+# error control locates a contact event [ticks] (simulation.event_precision_s, null: dt_s).
 SC_TPS, SC_END, SC_W0, SC_W1, SC_COARSE, SC_MODE, SC_ESTIMATE, SC_EVENT = 0, 1, 2, 3, 4, 5, 6, 7
 SC_RATIO = 8  # ticks per dt_s (1, or dt_s / min_step_s under error control)
 NSC = 9

@@ -80,7 +80,8 @@ CONVERGENCE_CASES = {
                                     3.0),
     # its steps are pinned at the shortest (it does not converge, docs/model.md): at the
     # default dt_s / 10 its runs would take ten times the 1.6 M steps, so it keeps the
-    # earlier shortest step, dt_s (the fixed and rules schemes do not read min_step_s)
+    # earlier shortest step, dt_s (2.5e-6 s, the default dt_s the cases keep; the fixed and
+    # rules schemes do not read min_step_s)
     "ideal sensor, motor ankle (shortest step dt_s)": (
         ["control.force_sensor.time_constant_s=0", "simulation.min_step_s=2.5e-6"], 4.0),
 }  # fmt: skip

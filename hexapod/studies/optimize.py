@@ -761,6 +761,9 @@ def _fine_tree(opt: Optimization, params: dict[str, Any]) -> dict[str, Any]:
     tree["simulation"]["dt_s"] = opt.confirm_dt_s
     tree["simulation"]["stepping"] = "fixed"
     tree["simulation"]["check_convergence"] = False
+    # read by error control only (a fixed step refuses it); event_precision_s likewise
+    tree["simulation"]["min_step_s"] = None
+    tree["simulation"]["event_precision_s"] = None
     return tree
 
 

@@ -184,7 +184,8 @@ DEFAULT_READING = "lag, all points"
 SENSOR_OVERRIDES = {
     "lag": ["control.force_sensor.time_constant_s=0.001"],
     # the ideal sensor's steps are pinned at the shortest (docs/model.md): it keeps the
-    # earlier shortest step, dt_s, as its bench case does (at dt_s / 10 ten times the cost)
+    # earlier shortest step, dt_s (2.5e-6 s, the default dt_s), as its bench case does (at
+    # dt_s / 10 ten times the cost)
     "instant": ["control.force_sensor.time_constant_s=0", "simulation.min_step_s=2.5e-6"],
 }
 #: The K_3 x B_3 section is run with the default sensor only (the instantaneous sensor's
