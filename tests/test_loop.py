@@ -388,3 +388,20 @@ def test_event_precision_is_refused_naming_the_field(sets, says):
     with pytest.raises(ScenarioError, match=r"simulation\.event_precision_s") as err:
         scenario(*sets)
     assert says in str(err.value)
+
+
+@pytest.mark.parametrize("sets", [(), ("simulation.min_step_s=5e-7",),
+                                  ("simulation.dt_s=1e-5", "simulation.min_step_s=1e-6"),
+                                  ("simulation.stepping=fixed",)])  # fmt: skip
+def test_the_python_time_of_a_tick_is_the_loops(sets):
+    """Scenario.time_s (metrics, progress, errors) and the compiled loop's tick_time give the
+    same double for every tick: whole dt_s plus the ticks beyond, so every dt_s instant is
+    exactly k * dt_s (the samples keep their times whatever the tick)."""
+    scn = scenario(*sets)
+    base, ratio, dt = scn.simulation.dt_s, scn.tick_ratio, scn.tick_s
+    rng = np.random.default_rng(7)
+    for tick in [0, 1, ratio - 1, ratio, *rng.integers(0, scn.steps, 200)]:
+        tick = int(tick)
+        assert scn.time_s(tick) == loop.tick_time.py_func(tick, base, ratio, dt), tick
+        if tick % ratio == 0:
+            assert scn.time_s(tick) == (tick // ratio) * base
