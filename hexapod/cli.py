@@ -396,8 +396,12 @@ def cmd_run(args) -> int:
     if sim_s.check_convergence and not args.quiet:
         from hexapod.convergence import FACTOR, settings_text
 
-        print(f"  then the convergence check: the run again at "
-              f"{settings_text({'stepping': sim_s.stepping, 'factor': FACTOR})}",
+        what = {
+            "stepping": sim_s.stepping,
+            "factor": FACTOR,
+            "error_estimate": sim_s.error_estimate,
+        }
+        print(f"  then the convergence check: the run again at {settings_text(what)}",
               file=sys.stderr)  # fmt: skip
     import contextlib
 

@@ -3,10 +3,11 @@
 ``simulation.check_convergence`` (``hexapod run --check-convergence``; sweeps and
 optimisations for a stated fraction of their points, the optimiser for its best point)
 runs a scenario again with tighter numerics (:func:`tightened`: every
-``simulation.tolerance`` x 0.1 under ``stepping: error``; the step dt_s / 10 under
-``fixed``; dt_s and dt_coarse_s / 10 under ``rules``) and compares each index that has a
-convergence tolerance (:data:`hexapod.vocabulary.CONVERGED`, the bench's indices and
-tolerances) with the tightened run's (:func:`difference`):
+``simulation.tolerance`` x 0.1 under ``stepping: error``, with the halves' state kept
+instead of the Richardson extrapolation, whose error floor no tolerance lowers; the step
+dt_s / 10 under ``fixed``; dt_s and dt_coarse_s / 10 under ``rules``) and compares each
+index that has a convergence tolerance (:data:`hexapod.vocabulary.CONVERGED`, the bench's
+indices and tolerances) with the tightened run's (:func:`difference`):
 
     relative difference d = value / tightened - 1,    within: abs(d) <= tolerance
 
@@ -77,6 +78,11 @@ def tightened(scenario: Scenario, factor: float = FACTOR) -> Scenario:
         for name in ("event_precision_s", "min_step_s"):  # likewise, when set
             if getattr(own, name) is not None:
                 sim[name] = getattr(own, name) / _whole(factor)
+        # and without the local extrapolation: it has an error floor that a tighter
+        # tolerance does not lower (docs/model.md, "Richardson's floor"), so a check at its
+        # own tolerance / 10 would agree with itself, off the reference by the same bias
+        if own.error_estimate == "richardson":
+            sim["error_estimate"] = "doubling"
     else:
         k = _divisor(factor)
         sim["dt_s"] = own.dt_s / k
@@ -94,15 +100,15 @@ def tightened(scenario: Scenario, factor: float = FACTOR) -> Scenario:
                          f"{detail}") from None  # fmt: skip
 
 
-def changes(scenario: Scenario, tight: Scenario) -> dict[str, list[float]]:
+def changes(scenario: Scenario, tight: Scenario) -> dict[str, list[Any]]:
     """The settings the tightened scenario changed: dotted path -> [run's, tightened]."""
     a, b = scenario.simulation, tight.simulation
-    out: dict[str, list[float]] = {}
+    out: dict[str, list[Any]] = {}
     for name in type(a.tolerance).model_fields:
         x, y = getattr(a.tolerance, name), getattr(b.tolerance, name)
         if x != y:
             out[f"simulation.tolerance.{name}"] = [x, y]
-    for name in ("dt_s", "min_step_s", "event_precision_s", "dt_coarse_s"):
+    for name in ("dt_s", "min_step_s", "event_precision_s", "dt_coarse_s", "error_estimate"):
         x, y = getattr(a, name), getattr(b, name)
         if x != y:
             out[f"simulation.{name}"] = [x, y]
@@ -210,7 +216,11 @@ def settings_text(conv: dict[str, Any]) -> str:
         dt = (conv.get("changed") or {}).get("simulation.dt_s")
         if dt is None and "changed" in conv:  # a check from before dt_s was divided too
             return text
-        return f"{text} and dt_s / {round(dt[0] / dt[1]) if dt else _whole(factor)}"
+        text = f"{text} and dt_s / {round(dt[0] / dt[1]) if dt else _whole(factor)}"
+        est = (conv.get("changed") or {}).get("simulation.error_estimate")
+        if est is None and "changed" not in conv and conv.get("error_estimate") == "richardson":
+            est = ["richardson", "doubling"]  # what tightened() will set (a run's header)
+        return f"{text}, error_estimate {est[1]}" if est else text
     return f"{_tightened_fields(conv)} / {round(1 / factor) if factor else 0}"
 
 
@@ -269,10 +279,14 @@ def _advice(conv: dict[str, Any]) -> str:
         return _tightened_fields(conv)
     if "changed" in conv and "simulation.dt_s" not in conv["changed"]:
         return "simulation.tolerance"  # a check from before dt_s was divided too
-    return (
+    text = (
         "simulation.tolerance or the shortest step (simulation.dt_s, whose tenth it is, "
         "or simulation.min_step_s when set)"
     )
+    if "simulation.error_estimate" in (conv.get("changed") or {}):
+        text += (", or drop the extrapolation (simulation.error_estimate: doubling; "
+                 "Richardson's error floor does not shrink with the tolerance)")  # fmt: skip
+    return text
 
 
 def format_check(conv: dict[str, Any], title: str = "convergence check") -> str:

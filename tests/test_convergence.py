@@ -49,7 +49,15 @@ def test_tightened_tightens_what_each_stepping_steps_by():
     assert set(C.changes(err, t)) == {
         *(f"simulation.tolerance.{k}" for k in Tolerance.model_fields),
         "simulation.dt_s",
+        "simulation.error_estimate",
     }
+    # without the extrapolation (its error floor does not shrink with the tolerance); a
+    # run that does not extrapolate keeps its own estimate
+    assert C.changes(err, t)["simulation.error_estimate"] == ["richardson", "doubling"]
+    for est in ("doubling", "halves"):
+        own = scenario(SHORT, f"simulation.error_estimate={est}")
+        assert C.tightened(own).simulation.error_estimate == est
+        assert "simulation.error_estimate" not in C.changes(own, C.tightened(own))
     # a set event precision is divided likewise, and the step text names it
     ev = scenario(SHORT, "simulation.dt_s=2.5e-7", "simulation.event_precision_s=2.5e-6")
     t = C.tightened(ev)
@@ -71,7 +79,13 @@ def test_tightened_tightens_what_each_stepping_steps_by():
     old = {"stepping": "error", "factor": 0.1, "changed": {"simulation.tolerance.rtol": [1, 2]}}
     assert C.settings_text(old) == "simulation.tolerance x 0.1"
     now = {"stepping": "error", "factor": 0.1, "changed": C.changes(err, C.tightened(err))}
-    assert C.settings_text(now) == "simulation.tolerance x 0.1 and dt_s / 10"
+    assert C.settings_text(now) == (
+        "simulation.tolerance x 0.1 and dt_s / 10, error_estimate doubling"
+    )
+    header = {"stepping": "error", "factor": 0.1, "error_estimate": "richardson"}  # a run's
+    assert C.settings_text(header) == C.settings_text(now)
+    header["error_estimate"] = "halves"
+    assert C.settings_text(header) == "simulation.tolerance x 0.1 and dt_s / 10"
     # any factor: dt_s / the whole number below 1 / factor
     assert C.tightened(err, 0.3).simulation.dt_s == pytest.approx(err.simulation.dt_s / 3)
     fixed = scenario(SHORT, "simulation.stepping=fixed", "simulation.dt_s=1e-4")
@@ -100,10 +114,12 @@ def test_the_check_is_an_independent_run_at_tolerance_over_10():
     scn = scenario(SHORT)
     metrics = simulate(scn).metrics
     conv = C.check(scn, metrics)
-    # the same scenario, its tolerances and its shortest step set by hand to 0.1 x theirs
+    # the same scenario, its tolerances and its shortest step set by hand to 0.1 x theirs,
+    # without the extrapolation
     tol = Tolerance().scaled(0.1)
     ref = simulate(scenario(SHORT, *(f"simulation.tolerance.{k}={v!r}" for k, v in tol.items()),
-                            f"simulation.dt_s={scn.simulation.dt_s / 10!r}"))  # fmt: skip
+                            f"simulation.dt_s={scn.simulation.dt_s / 10!r}",
+                            "simulation.error_estimate=doubling"))  # fmt: skip
     flat, ref_flat = V.flatten(metrics), V.flatten(ref.metrics)
     assert list(conv["indices"]) == list(V.CONVERGED)
     for key, e in conv["indices"].items():
@@ -278,7 +294,8 @@ def test_compare_shows_the_checks_when_the_runs_have_them(tmp_path, capsys):
     for name in ("paper_motor_ankle", "paper_passive_ankle"):
         conv = json.loads((out / name / "metrics.json").read_text())["convergence"]
         line = next(x.strip() for x in tail.splitlines() if x.strip().startswith(name))
-        assert line.endswith(f"at simulation.tolerance x 0.1 and dt_s / 10: {C.verdict(conv)}")
+        assert line.endswith("at simulation.tolerance x 0.1 and dt_s / 10, error_estimate "
+                             f"doubling: {C.verdict(conv)}")  # fmt: skip
     md = (out / "comparison.md").read_text()
     assert "## Convergence check" in md and "| energy per distance | 1 % | " in md
     rows = (out / "comparison.csv").read_text().splitlines()
