@@ -405,3 +405,24 @@ def test_the_python_time_of_a_tick_is_the_loops(sets):
         assert scn.time_s(tick) == loop.tick_time.py_func(tick, base, ratio, dt), tick
         if tick % ratio == 0:
             assert scn.time_s(tick) == (tick // ratio) * base
+
+
+def test_without_extrapolation_the_accepted_steps_are_euler_steps():
+    """Under error control with every step two ticks long (min_step_s = dt_s, dt_max_s =
+    2 dt_s), ``halves`` and ``doubling`` keep the halves: the run is the fixed dt_s run,
+    bit for bit, however many steps were rejected on the way. ``richardson`` keeps
+    2 halves - whole instead, which is not an Euler step (docs/model.md, "Richardson's
+    floor"): its walk differs."""
+    base = ("simulation.duration_s=0.15",)
+    fixed = V.flatten(simulate(scenario(*base, "simulation.stepping=fixed")).metrics)
+    pinned = ("simulation.min_step_s=2.5e-6", "simulation.dt_max_s=5e-6",
+              # a tolerance tight enough that steps are rejected (and retried at one tick)
+              "simulation.tolerance.rtol=1e-6", "simulation.tolerance.atol_m=5e-9",
+              "simulation.tolerance.atol_m_s=1e-6", "simulation.tolerance.atol_N=1e-3")  # fmt: skip
+    for est in ("halves", "doubling", "richardson"):
+        m = V.flatten(simulate(scenario(*base, *pinned, f"simulation.error_estimate={est}"))
+                      .metrics)  # fmt: skip
+        same = all(m[k] == fixed[k] for k in V.CONVERGED)
+        assert same == (est != "richardson"), est
+        if est != "richardson":
+            assert m["rejected_steps"] > 0  # the rejections restored the state exactly
