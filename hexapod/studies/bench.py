@@ -103,6 +103,10 @@ TOLERANCE_FACTORS = (10.0, 3.0, 0.3, 0.1)
 SCHEMES = (
     ("default", []),
     *((f"tolerance x {f:g}", _tolerance_x(f)) for f in TOLERANCE_FACTORS),
+    # without the extrapolation (whose error floor no tolerance lowers: docs/model.md,
+    # "Richardson's floor"), first order, at a tenth of the tolerance
+    ("halves, tolerance x 0.1", ["simulation.error_estimate=halves", *_tolerance_x(0.1)]),
+    ("doubling, tolerance x 0.1", ["simulation.error_estimate=doubling", *_tolerance_x(0.1)]),
     ("step rules (the earlier default)", ["simulation.stepping=rules"]),
     ("fixed 2e-5", ["simulation.dt_s=2e-5", *FIXED]),
     ("fixed 1e-5", ["simulation.dt_s=1e-5", *FIXED]),
