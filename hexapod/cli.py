@@ -394,14 +394,9 @@ def cmd_run(args) -> int:
         print(f"hexapod run: {scn.name}: {sim_s.duration_s:g} s simulated, {_step_text(scn)} "
               f"-> {out}/", file=sys.stderr)  # fmt: skip
     if sim_s.check_convergence and not args.quiet:
-        from hexapod.convergence import FACTOR, settings_text
+        from hexapod.convergence import plan_text
 
-        what = {
-            "stepping": sim_s.stepping,
-            "factor": FACTOR,
-            "error_estimate": sim_s.error_estimate,
-        }
-        print(f"  then the convergence check: the run again at {settings_text(what)}",
+        print(f"  then the convergence check: the run again at {plan_text(scn)}",
               file=sys.stderr)  # fmt: skip
     import contextlib
 

@@ -218,10 +218,17 @@ def settings_text(conv: dict[str, Any]) -> str:
             return text
         text = f"{text} and dt_s / {round(dt[0] / dt[1]) if dt else _whole(factor)}"
         est = (conv.get("changed") or {}).get("simulation.error_estimate")
-        if est is None and "changed" not in conv and conv.get("error_estimate") == "richardson":
-            est = ["richardson", "doubling"]  # what tightened() will set (a run's header)
         return f"{text}, error_estimate {est[1]}" if est else text
     return f"{_tightened_fields(conv)} / {round(1 / factor) if factor else 0}"
+
+
+def plan_text(scenario: Scenario, factor: float = FACTOR) -> str:
+    """What a check of ``scenario`` will tighten, in words, before it runs (a run's header):
+    :func:`settings_text` of the settings :func:`tightened` changes."""
+    tight = tightened(scenario, factor)
+    stepping = scenario.simulation.stepping
+    return settings_text({"stepping": stepping, "factor": factor,
+                          "changed": changes(scenario, tight)})  # fmt: skip
 
 
 def step_text(scn: Scenario, metrics: dict[str, Any] | None = None) -> str:

@@ -82,10 +82,13 @@ def test_tightened_tightens_what_each_stepping_steps_by():
     assert C.settings_text(now) == (
         "simulation.tolerance x 0.1 and dt_s / 10, error_estimate doubling"
     )
-    header = {"stepping": "error", "factor": 0.1, "error_estimate": "richardson"}  # a run's
-    assert C.settings_text(header) == C.settings_text(now)
-    header["error_estimate"] = "halves"
-    assert C.settings_text(header) == "simulation.tolerance x 0.1 and dt_s / 10"
+    # a run's header says the same before the check runs; a run that does not extrapolate
+    # keeps its estimate, and the words say nothing of it
+    assert C.plan_text(err) == C.settings_text(now)
+    halves = scenario(SHORT, "simulation.error_estimate=halves")
+    assert C.plan_text(halves) == "simulation.tolerance x 0.1 and dt_s / 10"
+    fixed_header = scenario(SHORT, "simulation.stepping=fixed", "simulation.dt_s=1e-4")
+    assert C.plan_text(fixed_header) == "simulation.dt_s / 10"
     # any factor: dt_s / the whole number below 1 / factor
     assert C.tightened(err, 0.3).simulation.dt_s == pytest.approx(err.simulation.dt_s / 3)
     fixed = scenario(SHORT, "simulation.stepping=fixed", "simulation.dt_s=1e-4")
